@@ -1,0 +1,106 @@
+"""Errors a user can cause, each saying what was wrong and where.
+
+Every exception here carries a :class:`Location` (an HPD/PDDL file with line
+and column, or the Python file and line of the DSL call that made the
+mistake) and, where it applies, the action it happened in.  The CLI prints
+``str(error)`` and nothing else, so the message must stand on its own.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Location:
+    """A place in user input: a file with a line and (for text input) a column."""
+
+    file: str
+    line: int
+    column: int | None = None
+
+    def __str__(self) -> str:
+        if self.column is None:
+            return f"{self.file}:{self.line}"
+        return f"{self.file}:{self.line}:{self.column}"
+
+
+class GtpmipError(Exception):
+    """Base class of every error the library raises on purpose."""
+
+
+class DslError(GtpmipError):
+    """A mistake in a domain or problem, located in the user's input."""
+
+    def __init__(self, message: str, location: Location | None = None, action: str | None = None):
+        self.message = message
+        self.location = location
+        self.action = action
+        super().__init__(self._render())
+
+    def _render(self) -> str:
+        where = f"{self.location}: " if self.location else ""
+        what = f"in action '{self.action}': " if self.action else ""
+        return f"{where}{what}{self.message}"
+
+    def at(self, location: Location | None = None, action: str | None = None) -> "DslError":
+        """Fill in a location or action that the raiser did not know."""
+        if self.location is None and location is not None:
+            self.location = location
+        if self.action is None and action is not None:
+            self.action = action
+        self.args = (self._render(),)
+        return self
+
+
+class ParseError(DslError):
+    """HPD/PDDL text that does not follow the grammar."""
+
+
+class UnsupportedError(DslError):
+    """A requirement or construct the reader recognises but does not implement."""
+
+
+class UnknownNameError(DslError):
+    """An unknown predicate, type, object, variable, control or action."""
+
+
+class ArityError(DslError):
+    """A predicate or variable applied to the wrong number of arguments."""
+
+
+class TypeMismatchError(DslError):
+    """An argument whose type is not the parameter's type (or a subtype)."""
+
+
+class ShapeError(DslError):
+    """Vectors of different shapes combined, or a value of the wrong shape."""
+
+
+class ScopeError(DslError):
+    """A control used outside the action that declared it, or a similar misuse."""
+
+
+class NonConvexError(DslError):
+    """A constraint or objective that is not convex; the message names the term."""
+
+
+class DegreeError(DslError):
+    """A term of degree above two, or a division by a non-constant."""
+
+
+_LIBRARY_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_LIBRARY_PACKAGES = tuple(os.path.join(_LIBRARY_DIR, p) + os.sep for p in ("dsl", "hfg", "solve", "robots"))
+
+
+def caller_location() -> Location | None:
+    """The innermost stack frame outside this library: where the user wrote the call."""
+    frame = sys._getframe(1)
+    while frame is not None:
+        filename = os.path.abspath(frame.f_code.co_filename)
+        if not filename.startswith(_LIBRARY_PACKAGES):
+            return Location(frame.f_code.co_filename, frame.f_lineno)
+        frame = frame.f_back
+    return None
