@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import inspect
 import numbers
+import sys
 from typing import Callable, Iterable
 
 import numpy as np
@@ -176,6 +177,7 @@ class Domain:
         code = fn.__code__
         location = Location(code.co_filename, code.co_firstlineno)
         sig = inspect.signature(fn)
+        caller = sys._getframe(1)
         names = list(sig.parameters)
         if not names:
             raise DslError("an action function takes the action builder as its first argument",
@@ -183,6 +185,8 @@ class Domain:
         params = []
         for pname in names[1:]:
             ann = sig.parameters[pname].annotation
+            if isinstance(ann, str):  # postponed annotations: resolve where the action is defined
+                ann = caller.f_locals.get(ann, fn.__globals__.get(ann, ann))
             if ann is inspect.Parameter.empty:
                 tname = "object"
             elif isinstance(ann, TypeHandle):
@@ -328,6 +332,9 @@ class ActionBuilder:
 
     # ---- checks
     def _check_atom(self, atom: Atom) -> None:
+        if atom.predicate not in self._domain.ir.predicates:
+            raise UnknownNameError(f"unknown predicate '{atom.predicate}' (not declared in domain "
+                                   f"'{self._domain.ir.name}')", caller_location())
         for a in atom.args:
             if isinstance(a, Param) and a not in self.schema.params:
                 raise ScopeError(f"parameter '{a.name}' belongs to another action", caller_location())
@@ -503,7 +510,10 @@ class Problem:
                                     caller_location())
 
     def _ground_atom(self, atom: Atom) -> Atom:
-        pdef = self.domain.ir.predicates[atom.predicate]
+        pdef = self.domain.ir.predicates.get(atom.predicate)
+        if pdef is None:
+            raise UnknownNameError(f"unknown predicate '{atom.predicate}' (not declared in domain "
+                                   f"'{self.domain.ir.name}')", caller_location())
         for a, t in zip(atom.args, pdef.param_types):
             if isinstance(a, Param):
                 raise ScopeError(f"the action parameter '{a.name}' is used in a problem", caller_location())
