@@ -1,0 +1,193 @@
+"""The plan: what a solve returns, and the JSON contract every consumer reads (DESIGN.md).
+
+State and control names are the front end's own: HPD scalars (``xr``,
+``xb3``) or DSL lifted names (``robot``, ``pose(b3)``) whose values are lists
+when the variable has shape > 1.  :func:`state_dict` and
+:func:`state_vector` convert between those dictionaries and the grounded
+state vector, so the validator can re-execute a plan from its JSON alone.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dsl.errors import DslError
+from hfg.ground import GroundAction, GroundTask
+
+
+@dataclass
+class Step:
+    t: int
+    action: str
+    args: list[str]
+    params: dict[str, Any]
+    before: dict[str, Any]
+    after: dict[str, Any]
+
+
+@dataclass
+class Plan:
+    domain: str
+    problem: str
+    status: str  # optimal | feasible | infeasible | time_limit | error
+    objective: float | None
+    bound: float | None
+    gap: float | None
+    horizon: int
+    timing_s: dict[str, float] = field(default_factory=dict)
+    model: dict[str, int] = field(default_factory=dict)
+    initial_state: dict[str, Any] = field(default_factory=dict)
+    steps: list[Step] = field(default_factory=list)
+    final_state: dict[str, Any] = field(default_factory=dict)
+    validation: dict[str, Any] = field(default_factory=lambda: {"valid": False, "errors": []})
+    horizon_reason: str = ""
+    message: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def to_json(self, path: str | None = None) -> str:
+        text = json.dumps(self.to_dict(), indent=2, default=_plain)
+        if path:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text + "\n")
+        return text
+
+    @staticmethod
+    def from_dict(d: dict) -> "Plan":
+        d = dict(d)
+        d["steps"] = [Step(**s) for s in d.get("steps", [])]
+        known = Plan.__dataclass_fields__
+        return Plan(**{k: v for k, v in d.items() if k in known})
+
+    @staticmethod
+    def from_json(path: str) -> "Plan":
+        with open(path, encoding="utf-8") as fh:
+            return Plan.from_dict(json.load(fh))
+
+    @property
+    def valid(self) -> bool:
+        return bool(self.validation.get("valid"))
+
+    def table(self) -> str:
+        """The plan for people: one row per real step with its parameters."""
+        head = (f"{self.problem}: {self.status}, objective {_num(self.objective)}, bound {_num(self.bound)}, "
+                f"gap {_num(self.gap)}, horizon {self.horizon}, {len(self.steps)} actions")
+        rows = [head, f"{'t':>4}  {'action':<28} params"]
+        for s in self.steps:
+            name = f"{s.action}({', '.join(s.args)})" if s.args else s.action
+            params = ", ".join(f"{k}={_num(v)}" for k, v in s.params.items())
+            rows.append(f"{s.t:>4}  {name:<28} {params}")
+        return "\n".join(rows)
+
+
+def _num(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_num(x) for x in v) + "]"
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+def _plain(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+# --------------------------------------------------------------------------- names <-> vectors
+
+
+def _groups(task: GroundTask) -> list[tuple[str, list[int], bool]]:
+    """(front-end name, state columns, is_vector) for every grounded variable."""
+    cached = getattr(task, "_plan_groups", None)
+    if cached is not None:
+        return cached
+    out: dict[str, tuple[list[int], bool]] = {}
+    dom = task.problem.domain
+    for col, s in enumerate(task.state_syms):
+        vdef = dom.variables[s.name]
+        key = vdef.base_name(tuple(str(a) for a in s.args))
+        cols, _ = out.setdefault(key, ([], vdef.shape > 1))
+        cols.append(col)
+    groups = [(k, c, v) for k, (c, v) in out.items()]
+    task._plan_groups = groups  # type: ignore[attr-defined]
+    return groups
+
+
+def state_dict(task: GroundTask, x: np.ndarray) -> dict[str, Any]:
+    return {name: ([float(x[c]) for c in cols] if vec else float(x[cols[0]]))
+            for name, cols, vec in _groups(task)}
+
+
+def state_vector(task: GroundTask, d: dict[str, Any], where: str = "state") -> np.ndarray:
+    """The state vector from a name -> value dictionary; every entry must be present."""
+    x = np.full(task.n_state, np.nan)
+    for name, cols, vec in _groups(task):
+        if name not in d:
+            raise DslError(f"{where}: the value of '{name}' is missing")
+        v = d[name]
+        values = list(v) if isinstance(v, (list, tuple)) else [v]
+        if len(values) != len(cols):
+            raise DslError(f"{where}: '{name}' has {len(values)} value(s), expected {len(cols)}")
+        x[cols] = [float(e) for e in values]
+    return x
+
+
+def params_dict(action: GroundAction, u: np.ndarray) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    i = 0
+    for c in action.schema.controls:
+        vals = [float(v) for v in u[i:i + c.shape]]
+        out[c.name] = vals if c.shape > 1 else vals[0]
+        i += c.shape
+    return out
+
+
+def params_vector(action: GroundAction, d: dict[str, Any], where: str = "params") -> np.ndarray:
+    u = []
+    for c in action.schema.controls:
+        if c.name not in d:
+            raise DslError(f"{where}: the parameter '{c.name}' of {action.name} is missing")
+        v = d[c.name]
+        vals = list(v) if isinstance(v, (list, tuple)) else [v]
+        if len(vals) != c.shape:
+            raise DslError(f"{where}: '{c.name}' has {len(vals)} value(s), expected {c.shape}")
+        u.extend(float(e) for e in vals)
+    return np.asarray(u, dtype=float)
+
+
+def find_action(task: GroundTask, name: str, args: list[str]) -> GroundAction:
+    """The ground action with this schema name and arguments."""
+    index = getattr(task, "_action_index", None)
+    if index is None:
+        index = {(a.schema.name, a.args): a for a in task.actions}
+        task._action_index = index  # type: ignore[attr-defined]
+    a = index.get((name, tuple(args)))
+    if a is None:
+        raise DslError(f"the plan names the action {name}({', '.join(args)}), which the problem does not have")
+    return a
+
+
+def build_plan(task: GroundTask, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]], *,
+               status: str, objective: float | None, bound: float | None = None, horizon: int | None = None,
+               **extra: Any) -> Plan:
+    """A :class:`Plan` from a trajectory: ``states`` is (T+1, n), ``steps`` (t, action index, controls)."""
+    T = len(states) - 1 if horizon is None else horizon
+    gap = None
+    if objective is not None and bound is not None:
+        gap = abs(objective - bound) / max(abs(objective), 1e-9) if objective != bound else 0.0
+    out = []
+    for t, a, u in sorted(steps, key=lambda s: s[0]):
+        act = task.actions[a]
+        out.append(Step(int(t), act.schema.name, list(act.args), params_dict(act, np.asarray(u, dtype=float)),
+                        state_dict(task, states[t]), state_dict(task, states[t + 1])))
+    return Plan(task.problem.domain.name, task.problem.name, status, objective, bound, gap, int(T),
+                initial_state=state_dict(task, states[0]), steps=out, final_state=state_dict(task, states[T]),
+                **extra)
