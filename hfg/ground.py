@@ -133,6 +133,23 @@ class GroundTask:
         }
 
 
+    def describe(self) -> str:
+        """The summary as text, as ``gtpmip check`` prints it."""
+        s, p = self.summary(), self.problem
+        per = ", ".join(f"{k} {v}" for k, v in s["actions_per_schema"].items())
+        return "\n".join([
+            f"domain '{p.domain.name}', problem '{p.name}' ({p.source.upper()})",
+            f"  objects              {s['objects']}",
+            f"  atoms                {s['atoms']} fluent ({s['static_facts']} static facts)",
+            f"  grounded actions     {s['actions']}" + (f" ({per})" if per else ""),
+            f"  continuous variables {s['state_entries']} state entries, {s['controls']} control components",
+            f"  constraints          {s['constraints']} ({s['guards']} guards, {s['effects']} continuous "
+            f"effects, {s['conditioned']} action-conditioned, {s['goal_constraints']} goal, "
+            f"{s['task_constraints']} task, {s['separation_pairs']} separation pairs)",
+            f"  goal                 {len(self.goal_pos)} atoms, {len(self.goal_neg)} negated atoms",
+        ])
+
+
 def _lower(c: Constraint, col_of) -> GroundConstraint:
     return GroundConstraint(c.expr.lower(col_of), c.sense, c.text)
 

@@ -24,17 +24,7 @@ def _check(args: argparse.Namespace) -> int:
     t1 = time.perf_counter()
     task = ground(problem)
     t2 = time.perf_counter()
-    s = task.summary()
-    print(f"domain '{problem.domain.name}', problem '{problem.name}' ({problem.source.upper()})")
-    print(f"  objects              {s['objects']}")
-    print(f"  atoms                {s['atoms']} fluent ({s['static_facts']} static facts)")
-    per = ", ".join(f"{k} {v}" for k, v in s["actions_per_schema"].items())
-    print(f"  grounded actions     {s['actions']}" + (f" ({per})" if per else ""))
-    print(f"  continuous variables {s['state_entries']} state entries, {s['controls']} control components")
-    print(f"  constraints          {s['constraints']} ({s['guards']} guards, {s['effects']} continuous effects, "
-          f"{s['conditioned']} action-conditioned, {s['goal_constraints']} goal, "
-          f"{s['task_constraints']} task, {s['separation_pairs']} separation pairs)")
-    print(f"  goal                 {len(task.goal_pos)} atoms, {len(task.goal_neg)} negated atoms")
+    print(task.describe())
     print(f"  time                 parse {t1 - t0:.3f} s, ground {t2 - t1:.3f} s")
     for note in problem.notes[1:]:
         print(f"  note: {note}")
