@@ -46,6 +46,7 @@ class Plan:
     validation: dict[str, Any] = field(default_factory=lambda: {"valid": False, "errors": []})
     horizon_reason: str = ""
     message: str = ""
+    checks: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,424 @@
+"""One MICP for a fixed horizon: the paper's Eq. 1-9 as a pyscipopt model, built from the graph.
+
+Variables exist only where the Hybrid Funnel Graph says something can
+happen: an action binary ``q[t][a]`` for each funnel applicable at level t;
+an atom binary ``p[t][f]`` only where the atom may hold *and* may have changed
+since the previous level (otherwise the previous level's variable, or the
+constant, is reused); a state variable ``x[t][i]`` only where some applicable
+funnel of step t-1 sets entry i (otherwise it *is* ``x[t-1][i]``, which is the
+continuous frame axiom for free).  Bounds come from the graph's levels, and
+every big-M constant is the range of the switched expression over those
+bounds (``hfg.intervals``), never an arbitrary large number.
+
+Switched constraints: linear guards, effects and region constraints are SCIP
+indicator constraints; nonlinear (quadratic or cone) ones are
+``g(z) <= M (1 - q)`` with ``M`` the upper end of ``g``'s range on the box.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from pyscipopt import Model, quicksum
+
+from dsl.errors import GtpmipError
+from dsl.expr import Lowered
+from hfg.ground import GroundConstraint, GroundTask, UnionOfRegions
+from hfg.intervals import IntervalForm
+
+log = logging.getLogger(__name__)
+
+
+class EncodingError(GtpmipError):
+    """The problem cannot be encoded (an unbounded switched constraint, a missing initial value)."""
+
+
+@dataclass
+class ModelSize:
+    binaries: int
+    continuous: int
+    constraints: int
+
+    def as_dict(self) -> dict[str, int]:
+        return {"binaries": self.binaries, "continuous": self.continuous, "constraints": self.constraints}
+
+
+def _form(low: Lowered) -> IntervalForm:
+    form = getattr(low, "_interval_form", None)
+    if form is None:
+        form = IntervalForm.of(low)
+        low._interval_form = form  # type: ignore[attr-defined]
+    return form
+
+
+def _is_var(v) -> bool:
+    return not isinstance(v, (float, int, np.floating))
+
+
+@dataclass
+class Encoding:
+    """The pyscipopt model of a task at horizon ``T`` and the variables needed to read a plan back."""
+
+    task: GroundTask
+    graph: object
+    T: int
+    objective: str = "problem"  # "problem" (the task's objective) or "count" (number of actions)
+    model: Model = field(init=False)
+    infeasible_reason: str | None = field(default=None, init=False)
+    # a violated constraint over entries no action changes: no horizon can help
+    permanent: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self.model = Model(f"{self.task.problem.name}_T{self.T}")
+        self.model.hideOutput()
+        self.q: list[dict[int, object]] = []
+        self.u: list[dict[int, list]] = []
+        self.x: list[list] = []
+        self.p: list[list] = []
+        self._costs: list = []
+        self._build()
+
+    # ------------------------------------------------------------------ helpers
+    def _z(self, t: int, a: int | None) -> tuple[list, np.ndarray, np.ndarray]:
+        """The vector z = [x_t, u_a,t] as SCIP variables/constants, with its box."""
+        lvl = self.graph.level(t)
+        zs = list(self.x[t])
+        lo, hi = lvl.lower.astype(float), lvl.upper.astype(float)
+        if a is not None:
+            zs = zs + self.u[t][a]
+            lo = np.concatenate([lo, lvl.control_lower[a]])
+            hi = np.concatenate([hi, lvl.control_upper[a]])
+        return zs, lo, hi
+
+    def _affine(self, low: Lowered, zs: list):
+        return low.const + quicksum(float(c) * zs[k] for k, c in zip(low.cols, low.lin) if c)
+
+    def _convex(self, low: Lowered, zs: list):
+        """A convex expression: squares from the interval form's split, cones through epigraph variables."""
+        form = _form(low)
+        if form.concave:
+            raise EncodingError("internal: a concave expression reached the encoder")
+        expr = form.c + quicksum(float(c) * zs[k] for k, c in zip(form.cols, form.n) if c)
+        for row, mk in zip(form.V, form.m):
+            term = mk + quicksum(float(c) * zs[k] for k, c in zip(form.cols, row) if abs(c) > 1e-15)
+            expr = expr + term * term
+        for w, A, c0 in low.norms:
+            s = self.model.addVar(lb=0.0, name="cone")
+            rows = [c0[r] + quicksum(float(c) * zs[k] for k, c in zip(low.cols, A[r]) if c) for r in range(len(A))]
+            self.model.addCons(quicksum(e * e for e in rows) <= s * s)
+            expr = expr + w * s
+        return expr
+
+    def _constant_value(self, low: Lowered, zs: list) -> float | None:
+        if any(_is_var(zs[k]) for k in low.cols):
+            return None
+        z = np.zeros(max(low.cols, default=-1) + 1)
+        for k in low.cols:
+            z[k] = float(zs[k])
+        return low.value(z)
+
+    def _add(self, c: GroundConstraint, zs: list, where: str) -> None:
+        """An unconditional constraint (constants are checked here and never reach SCIP)."""
+        v = self._constant_value(c.lowered, zs)
+        if v is not None:
+            if (c.sense == "<=" and v > 1e-6) or (c.sense == "==" and abs(v) > 1e-6):
+                self.infeasible_reason = self.infeasible_reason or (
+                    f"{where}: '{c.text}' is violated by {abs(v):.4g} on values no action can change")
+                self.permanent = True
+            return
+        if c.lowered.is_affine:
+            e = self._affine(c.lowered, zs)
+            self.model.addCons(e == 0 if c.sense == "==" else e <= 0)
+        else:
+            self.model.addCons(self._convex(c.lowered, zs) <= 0)
+
+    def _add_switched(self, c: GroundConstraint, zs: list, box: tuple[np.ndarray, np.ndarray], on, where: str):
+        """``c`` holds when the binary ``on`` is 1."""
+        if not _is_var(on):
+            if on:
+                self._add(c, zs, where)
+            return
+        low = c.lowered
+        if low.is_affine:
+            v = self._constant_value(low, zs)
+            if v is not None:
+                if (c.sense == "<=" and v > 1e-6) or (c.sense == "==" and abs(v) > 1e-6):
+                    self.model.addCons(on == 0)
+                return
+            e = self._affine(low, zs)
+            self.model.addConsIndicator(e <= 0, on)
+            if c.sense == "==":
+                self.model.addConsIndicator(-e <= 0, on)
+            return
+        _, big = _form(low).range(*box)
+        if not np.isfinite(big):
+            unbounded = [self._name(k) for k in low.cols if not (np.isfinite(box[0][k]) and np.isfinite(box[1][k]))]
+            raise EncodingError(f"{where}: the constraint '{c.text}' cannot be switched off: "
+                                f"{', '.join(unbounded) or 'its range'} is unbounded at this step")
+        self.model.addCons(self._convex(low, zs) <= max(big, 0.0) * (1 - on))
+
+    def _name(self, k: int) -> str:
+        n = self.task.n_state
+        return self.task.state_names[k] if k < n else f"control {k - n}"
+
+    def _union(self, union: UnionOfRegions, zs, box, on, where: str) -> None:
+        """At least one region holds (exactly one chosen) when ``on`` is 1 (``on`` may be the constant 1)."""
+        if len(union) == 1:
+            for c in union[0]:
+                self._add_switched(c, zs, box, on, where)
+            return
+        picks = [self.model.addVar(vtype="B", name="region") for _ in union]
+        self.model.addCons(quicksum(picks) == on)
+        for r, region in zip(picks, union):
+            for c in region:
+                self._add_switched(c, zs, box, r, where)
+
+    # ------------------------------------------------------------------ the model
+    def _build(self) -> None:
+        task, g, m, T = self.task, self.graph, self.model, self.T
+        n = task.n_state
+        missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
+        if missing:
+            raise EncodingError(f"problem '{task.problem.name}': no initial value for {', '.join(missing)}")
+        self.x.append([float(v) for v in task.init_state])
+        self.p.append([1.0 if b else 0.0 for b in task.init_atoms])
+        setters = [set() for _ in range(n)]  # filled per step
+        for t in range(T):
+            lvl, nxt = g.level(t), g.level(t + 1)
+            acts = [int(a) for a in lvl.actions]
+            qt = {a: m.addVar(vtype="B", name=f"q_{t}_{a}") for a in acts}
+            self.q.append(qt)
+            if qt:
+                m.addCons(quicksum(qt.values()) <= 1)
+            self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
+                               for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
+                           for a in acts})
+            # ---- symbolic: preconditions, effects, frame
+            pt = self.p[t]
+            for a, qa in qt.items():
+                act = task.actions[a]
+                for f in act.pre_pos:
+                    if _is_var(pt[f]):
+                        m.addCons(qa <= pt[f])
+                    elif pt[f] == 0.0:
+                        m.addCons(qa == 0)
+                for f in act.pre_neg:
+                    if _is_var(pt[f]):
+                        m.addCons(qa <= 1 - pt[f])
+                    elif pt[f] == 1.0:
+                        m.addCons(qa == 0)
+            adds: dict[int, list] = {}
+            dels: dict[int, list] = {}
+            for a, qa in qt.items():
+                act = task.actions[a]
+                for f in act.add:
+                    adds.setdefault(int(f), []).append(qa)
+                for f in act.delete:
+                    if f not in act.add:
+                        dels.setdefault(int(f), []).append(qa)
+            p_next = list(pt)
+            for f in sorted(set(adds) | set(dels)):
+                if f not in adds and not _is_var(pt[f]) and pt[f] == 0.0:
+                    continue  # deleting an atom that is false: it stays false
+                v = m.addVar(vtype="B", name=f"p_{t + 1}_{f}")
+                p_next[f] = v
+                m.addCons(v <= pt[f] + quicksum(adds.get(f, [])))
+                m.addCons(v >= pt[f] - quicksum(dels.get(f, [])))
+                for qa in adds.get(f, []):
+                    m.addCons(v >= qa)
+                for qa in dels.get(f, []):
+                    m.addCons(v <= 1 - qa)
+            self.p.append(p_next)
+            # ---- continuous: effects and frame
+            for s in setters:
+                s.clear()
+            for a in acts:
+                for col, _ in task.actions[a].effects:
+                    setters[col].add(a)
+            x_next = list(self.x[t])
+            for i in range(n):
+                if setters[i]:
+                    x_next[i] = m.addVar(lb=_fin(nxt.lower[i]), ub=_fin(nxt.upper[i]), name=f"x_{t + 1}_{i}")
+            self.x.append(x_next)
+            for a, qa in qt.items():
+                zs, lo, hi = self._z(t, a)
+                for col, eff in task.actions[a].effects:
+                    e = x_next[col] - self._affine(eff, zs)
+                    m.addConsIndicator(e <= 0, qa)
+                    m.addConsIndicator(-e <= 0, qa)
+            for i in range(n):
+                if not setters[i]:
+                    continue
+                moved = quicksum(qt[a] for a in setters[i])
+                up = nxt.upper[i] - lvl.lower[i]
+                down = lvl.upper[i] - nxt.lower[i]
+                if np.isfinite(up) and np.isfinite(down):
+                    m.addCons(x_next[i] - self.x[t][i] <= up * moved)
+                    m.addCons(self.x[t][i] - x_next[i] <= down * moved)
+                else:
+                    still = m.addVar(vtype="B", name=f"still_{t}_{i}")
+                    m.addCons(still + moved == 1)
+                    m.addConsIndicator(x_next[i] - self.x[t][i] <= 0, still)
+                    m.addConsIndicator(self.x[t][i] - x_next[i] <= 0, still)
+            # ---- guards and action-conditioned task constraints
+            for a, qa in qt.items():
+                act = task.actions[a]
+                zs, lo, hi = self._z(t, a)
+                where = f"step {t} {act.name}"
+                for gc in act.guards:
+                    self._add_switched(gc, zs, (lo, hi), qa, where)
+                for union in act.conditioned:
+                    self._union(union, zs, (lo, hi), qa, where)
+                if act.cost is not None:
+                    self._action_cost(act.cost, zs, (lo, hi), qa)
+        self._levels_constraints()
+        self._goal()
+        self._objective()
+
+    def _levels_constraints(self) -> None:
+        task = self.task
+        for t in range(self.T + 1):
+            lvl = self.graph.level(t)
+            box = (lvl.lower.astype(float), lvl.upper.astype(float))
+            for union in task.always:
+                self._union(union, self.x[t], box, 1.0, f"level {t}")
+            # atom mutexes of the graph, as cuts
+            for i, j in lvl.atom_mutex:
+                pi, pj = self.p[t][i], self.p[t][j]
+                if _is_var(pi) or _is_var(pj):
+                    self.model.addCons(pi + pj <= 1)
+        # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing)
+        if self._idle_is_free():
+            for t in range(self.T - 1):
+                if self.q[t] and self.q[t + 1]:
+                    self.model.addCons(quicksum(self.q[t].values()) >= quicksum(self.q[t + 1].values()))
+
+    def _idle_is_free(self) -> bool:
+        st = self.task.stage_cost
+        if self.objective == "count" or st is None:
+            return True
+        n = self.task.n_state
+        return bool(np.all(st.cols >= n)) and st.const == 0.0 and not np.any(st.lin)
+
+    def _goal(self) -> None:
+        task, T = self.task, self.T
+        lvl = self.graph.level(T)
+        box = (lvl.lower.astype(float), lvl.upper.astype(float))
+        for f in task.goal_pos:
+            v = self.p[T][f]
+            if _is_var(v):
+                self.model.addCons(v == 1)
+            elif v == 0.0:
+                self.infeasible_reason = self.infeasible_reason or f"goal atom {task.atoms[f]} cannot hold at {T}"
+        for f in task.goal_neg:
+            v = self.p[T][f]
+            if _is_var(v):
+                self.model.addCons(v == 0)
+            elif v == 1.0:
+                self.infeasible_reason = self.infeasible_reason or f"goal (not {task.atoms[f]}) cannot hold at {T}"
+        for c in task.goal_constraints:
+            self._add(c, self.x[T], "goal")
+        for union in task.final:
+            self._union(union, self.x[T], box, 1.0, "final state")
+        for cols, d in task.separations:
+            for i in range(len(cols)):
+                for j in range(i + 1, len(cols)):
+                    self._separate(cols[i], cols[j], d)
+
+    def _separate(self, ci: np.ndarray, cj: np.ndarray, d: float) -> None:
+        """``|x_i[k] - x_j[k]| >= d`` for some dimension k: one binary per side and dimension."""
+        picks = []
+        xT = self.x[self.T]
+        for a, b in zip(ci, cj):
+            for sign in (1.0, -1.0):
+                if not (_is_var(xT[a]) or _is_var(xT[b])):
+                    if sign * (xT[a] - xT[b]) >= d - 1e-9:
+                        return  # fixed values already apart
+                    continue
+                pick = self.model.addVar(vtype="B", name="sep")
+                self.model.addConsIndicator(sign * (xT[b] - xT[a]) + d <= 0, pick)
+                picks.append(pick)
+        if not picks:
+            names = self.task.state_names
+            self.infeasible_reason = self.infeasible_reason or (
+                f"{names[ci[0]]} and {names[cj[0]]} are fixed closer than the separation {d:g}")
+            self.permanent = True
+            return
+        self.model.addCons(quicksum(picks) >= 1)
+
+    def _action_cost(self, cost: Lowered, zs, box, qa) -> None:
+        lo, hi = _form(cost).range(*box)
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise EncodingError("an action cost is unbounded on the graph's bounds")
+        c = self.model.addVar(lb=min(lo, 0.0), name="cost")
+        expr = self._affine(cost, zs) if cost.is_affine else self._convex(cost, zs)
+        self.model.addCons(c >= expr - (hi - min(lo, 0.0)) * (1 - qa))
+        self.model.addCons(c >= min(lo, 0.0) * qa)
+        self._costs.append(c)
+
+    def _objective(self) -> None:
+        task, m = self.task, self.model
+        count = quicksum(q for qt in self.q for q in qt.values())
+        if self.objective == "count":
+            m.setObjective(count, "minimize")
+            return
+        terms = list(self._costs)
+        if task.count_actions:
+            terms.append(count)
+        st = task.stage_cost
+        if st is not None:
+            n = task.n_state
+            for t in range(self.T):
+                zs = list(self.x[t]) + [0.0 if self.x[t + 1][i] is self.x[t][i] else self.x[t + 1][i] - self.x[t][i]
+                                        for i in range(n)]
+                fixed = self._constant_value(st, zs)
+                if fixed is not None:
+                    terms.append(fixed)
+                elif st.is_affine:
+                    terms.append(self._affine(st, zs))
+                else:
+                    e = m.addVar(lb=None, name=f"stage_{t}")
+                    m.addCons(self._convex(st, zs) <= e)
+                    terms.append(e)
+        m.setObjective(quicksum(terms), "minimize")
+
+    # ------------------------------------------------------------------ reading back
+    def size(self) -> ModelSize:
+        m = self.model
+        return ModelSize(m.getNBinVars(), m.getNVars() - m.getNBinVars() - m.getNIntVars(), m.getNConss())
+
+    def read(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
+        """States (T+1, n) and the real steps (t, action, controls) of a solution."""
+        m = self.model
+        val = (lambda v: m.getSolVal(sol, v)) if sol is not None else m.getVal
+        states = np.array([[val(v) if _is_var(v) else float(v) for v in xt] for xt in self.x])
+        steps = []
+        for t, qt in enumerate(self.q):
+            for a, qa in qt.items():
+                if val(qa) > 0.5:
+                    steps.append((t, a, np.array([val(v) for v in self.u[t][a]])))
+        return states, steps
+
+    def set_start(self, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]]) -> bool:
+        """Give SCIP a known plan (same horizon) as a MIP start: action binaries, controls and states."""
+        m = self.model
+        sol = m.createPartialSol()
+        taken = {(t, a): u for t, a, u in steps}
+        for t, qt in enumerate(self.q):
+            for a, qa in qt.items():
+                m.setSolVal(sol, qa, 1.0 if (t, a) in taken else 0.0)
+                if (t, a) in taken:
+                    for v, val in zip(self.u[t][a], taken[(t, a)]):
+                        m.setSolVal(sol, v, float(val))
+        for t, xt in enumerate(self.x):
+            for i, v in enumerate(xt):
+                if _is_var(v):
+                    m.setSolVal(sol, v, float(states[t, i]))
+        return bool(m.addSol(sol))
+
+
+def _fin(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+

@@ -1,0 +1,252 @@
+"""Solving: horizon policy, SCIP parameters and status, plan extraction, validation, cvxpy cross-check.
+
+Horizon policy (default).  Every model allows idle steps, so the model at
+horizon T contains every plan with at most T actions.  The graph's first goal
+level T0 is a lower bound on the number of actions, so:
+
+1. solve at T0 with the problem's objective; if it is feasible, T0 is the
+   smallest feasible horizon and we are done;
+2. otherwise grow T geometrically (x1.5) solving *feasibility* models whose
+   objective is the number of actions, until one is feasible (or the graph's
+   ``max_levels`` is passed).  Its optimum k* is the smallest feasible horizon
+   (an idle step can always be dropped), found with one infeasible solve per
+   growth step instead of one per horizon;
+3. solve at k* with the problem's objective, starting from the plan of step 2.
+
+``extra_levels=k`` solves the last model at k* + k instead, which can only
+lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
+
+from dsl.errors import GtpmipError
+from dsl.ir import ProblemIR
+from hfg.graph import build_graph
+from hfg.ground import GroundTask, ground
+
+from .encode import Encoding
+from .plan import Plan, build_plan
+from .validate import validate
+
+log = logging.getLogger("gtpmip")
+
+
+class SolverError(GtpmipError):
+    """The solver returned a plan that does not validate: a bug, reported loudly."""
+
+
+@dataclass
+class Options:
+    horizon: int | None = None
+    extra_levels: int = 0
+    time_limit: float | None = None
+    gap: float | None = None
+    threads: int = 1
+    verbose: bool = False
+    max_levels: int = 200
+    backend: str = "jax"
+    polish: bool = True
+
+
+class _Progress(Eventhdlr):
+    """Logs each new incumbent with the dual bound and gap as SCIP improves them."""
+
+    def eventinit(self):
+        self.model.catchEvent(SCIP_EVENTTYPE.BESTSOLFOUND, self)
+
+    def eventexit(self):
+        self.model.dropEvent(SCIP_EVENTTYPE.BESTSOLFOUND, self)
+
+    def eventexec(self, event):
+        m = self.model
+        log.info("  incumbent %.6g  bound %.6g  gap %.3g%%  (%.1f s)", m.getPrimalbound(), m.getDualbound(),
+                 100 * m.getGap(), m.getSolvingTime())
+
+
+@dataclass
+class _Run:
+    enc: Encoding
+    status: str
+    objective: float | None
+    bound: float | None
+    seconds: float
+    encode_seconds: float
+
+
+def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
+         start: tuple | None = None) -> _Run:
+    t0 = time.perf_counter()
+    enc = Encoding(task, graph, T, objective)
+    t1 = time.perf_counter()
+    size = enc.size()
+    log.info("horizon %d (%s objective): %d binaries, %d continuous, %d constraints", T, objective,
+             size.binaries, size.continuous, size.constraints)
+    if enc.infeasible_reason:
+        return _Run(enc, "infeasible", None, None, 0.0, t1 - t0)
+    m = enc.model
+    if opts.verbose:
+        m.hideOutput(False)
+    if deadline is not None:
+        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+    if opts.gap is not None:
+        m.setParam("limits/gap", opts.gap)
+    if opts.threads > 1:
+        m.setParam("lp/threads", opts.threads)
+    m.includeEventhdlr(_Progress(), "gtpmip_progress", "logs incumbents")
+    if start is not None:
+        enc.set_start(*start)
+    m.optimize()
+    seconds = m.getSolvingTime()
+    scip = m.getStatus()
+    has_sol = m.getNSols() > 0
+    status = {"optimal": "optimal", "infeasible": "infeasible", "gaplimit": "feasible"}.get(
+        scip, "time_limit" if scip in ("timelimit", "userinterrupt", "nodelimit", "sollimit") else scip)
+    if status == "optimal" and not has_sol:
+        status = "infeasible"
+    obj = m.getObjVal() if has_sol else None
+    bound = m.getDualbound() if has_sol or status == "time_limit" else None
+    return _Run(enc, status, obj, bound, seconds, t1 - t0)
+
+
+def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
+    """Drop trailing idle steps (when idling is free) so the horizon is the number of steps used."""
+    if not idle_free:
+        return states, len(states) - 1
+    T = (max(t for t, _, _ in steps) + 1) if steps else 0
+    return states[:T + 1], T
+
+
+def solve(problem, **options: Any) -> Plan:
+    """Plan a problem (a :class:`dsl.model.Problem` or a :class:`dsl.ir.ProblemIR`) with one MICP.
+
+    Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, whole process), ``gap``,
+    ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("jax"/"numpy"),
+    ``polish`` (cvxpy cross-check of the continuous part).  Returns a validated :class:`Plan`.
+    """
+    ir: ProblemIR = getattr(problem, "ir", problem)
+    opts = Options(**options)
+    t_start = time.perf_counter()
+    deadline = t_start + opts.time_limit if opts.time_limit else None
+    timing: dict[str, float] = {}
+    task = ground(ir)
+    timing["ground"] = task.seconds
+    graph = build_graph(task, max_levels=opts.max_levels, backend=opts.backend)
+    timing["graph"] = graph.seconds
+    log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
+    base = dict(domain=ir.domain.name, problem=ir.name)
+    if opts.horizon is None and graph.first_goal_level is None:
+        return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
+                    timing_s=_total(timing, t_start), message=f"no plan: {graph.unsolvable_reason}",
+                    validation={"valid": False, "errors": []})
+    main_objective = "count" if ir.objective.stage is None and not _has_costs(task) else "problem"
+    if opts.horizon is not None:
+        run = _run(task, graph, opts.horizon, main_objective, opts, deadline)
+        return _finish(task, run, f"fixed by the caller (horizon={opts.horizon})", timing, t_start, opts, ir)
+    T0 = graph.first_goal_level
+    T = T0 + opts.extra_levels
+    run = _run(task, graph, T, main_objective, opts, deadline)
+    reason = f"the graph's first goal level {T0}" + (f" + {opts.extra_levels} extra" if opts.extra_levels else "")
+    if run.status != "infeasible" or run.enc.permanent:
+        return _finish(task, run, reason, timing, t_start, opts, ir)
+    spent = [run]
+    grown, why = _grow(task, graph, T, opts, deadline, spent)
+    if grown is None:
+        status = "infeasible" if why.startswith("infeasible") else "time_limit"
+        return Plan(**base, status=status, objective=None, bound=None, gap=None, horizon=T,
+                    timing_s=_total(_add_runs(timing, spent), t_start), message=f"no plan: the MICP was {why}",
+                    horizon_reason=reason)
+    states, steps = grown.enc.read()
+    k = len(steps)
+    proven = "the fewest" if grown.status == "optimal" else "at most"
+    reason = (f"the graph's first goal level {T0} is infeasible; feasible at {grown.enc.T}, where {proven} "
+              f"actions is {k}")
+    if main_objective == "count" and opts.extra_levels == 0:
+        return _finish(task, grown, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
+    order = sorted(steps, key=lambda s: s[0])
+    start = (states[[0] + [t + 1 for t, _, _ in order]], [(i, a, u) for i, (_, a, u) in enumerate(order)])
+    run = _run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
+               _pad(start, k + opts.extra_levels))
+    return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+
+
+def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
+    """Geometric growth of feasibility (fewest-actions) models until one has a plan."""
+    while True:
+        T = max(T + 1, math.ceil(T * 1.5))
+        if T > opts.max_levels:
+            return None, f"infeasible at every horizon up to {opts.max_levels}"
+        run = _run(task, graph, T, "count", opts, deadline)
+        spent.append(run)
+        if run.objective is not None:
+            return run, "feasible"
+        if run.enc.permanent:
+            return None, f"infeasible: {run.enc.infeasible_reason}"
+        if run.status != "infeasible":
+            return None, f"not solved within the time limit at horizon {T}"
+
+
+def _pad(start: tuple, T: int) -> tuple:
+    """A packed plan of k steps as a start at horizon T >= k (idle steps at the end)."""
+    states, steps = start
+    if len(states) < T + 1:
+        states = np.vstack([states] + [states[-1:]] * (T + 1 - len(states)))
+    return states, steps
+
+
+def _add_runs(timing: dict[str, float], runs: list) -> dict[str, float]:
+    timing["encode"] = timing.get("encode", 0.0) + sum(r.encode_seconds for r in runs)
+    timing["solve"] = timing.get("solve", 0.0) + sum(r.seconds for r in runs)
+    return timing
+
+
+def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Options, ir) -> Plan:
+    _add_runs(timing, [run])
+    T = run.enc.T
+    size = run.enc.size().as_dict()
+    base = dict(domain=ir.domain.name, problem=ir.name)
+    if run.objective is None:
+        msg = run.enc.infeasible_reason or f"the MICP at horizon {T} is {run.status}"
+        return Plan(**base, status=run.status, objective=None, bound=run.bound, gap=None, horizon=T,
+                    timing_s=_total(timing, t_start), model=size, message=f"no plan: {msg}",
+                    horizon_reason=reason)
+    states, steps = run.enc.read()
+    states, horizon = _trim(states, steps, run.enc._idle_is_free())
+    plan = build_plan(task, states, steps, status=run.status, objective=run.objective, bound=run.bound,
+                      horizon=horizon, model=size, horizon_reason=reason)
+    check = validate(ir, plan)
+    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
+    if not check.valid:
+        raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
+    if check.objective is not None:
+        plan.objective = check.objective
+    if opts.polish and run.status == "optimal" and steps:
+        from .polish import polish_plan
+
+        pol = polish_plan(task, plan)
+        if pol.status == "optimal":
+            diff = abs(pol.objective - plan.objective) / max(1.0, abs(plan.objective))
+            plan.checks["polish_objective"] = pol.objective
+            plan.checks["polish_relative_difference"] = diff
+            if diff > 1e-5:
+                log.warning("cvxpy re-optimisation of the continuous part differs by %.3g (relative)", diff)
+    plan.timing_s = _total(timing, t_start)
+    return plan
+
+
+def _has_costs(task: GroundTask) -> bool:
+    return any(a.cost is not None for a in task.actions)
+
+
+def _total(timing: dict[str, float], t_start: float) -> dict[str, float]:
+    out = {k: round(v, 4) for k, v in timing.items()}
+    out["total"] = round(time.perf_counter() - t_start, 4)
+    return out
