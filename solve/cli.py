@@ -31,6 +31,31 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solve(args: argparse.Namespace) -> int:
+    import dsl
+    from solve.solver import solve
+
+    t0 = time.perf_counter()
+    problem = dsl.load(args.domain, args.problem)
+    parse_s = time.perf_counter() - t0
+    plan = solve(problem, horizon=args.horizon, extra_levels=args.extra_levels, time_limit=args.time_limit,
+                 gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels)
+    plan.timing_s = {"parse": round(parse_s, 4), **plan.timing_s}
+    plan.timing_s["total"] = round(time.perf_counter() - t0, 4)
+    print(plan.table())
+    if plan.horizon_reason:
+        print(f"horizon {plan.horizon}: {plan.horizon_reason}")
+    if plan.model:
+        print("model: " + ", ".join(f"{v} {k}" for k, v in plan.model.items()))
+    print("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in plan.timing_s.items()))
+    if plan.message:
+        print(plan.message)
+    if args.json:
+        plan.to_json(args.json)
+        print(f"plan written to {args.json}")
+    return 0 if plan.objective is not None else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gtpmip", description=__doc__.splitlines()[0])
     parser.add_argument("--log", default="WARNING", help="logging level (DEBUG, INFO, WARNING)")
@@ -39,12 +64,29 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("domain")
     check.add_argument("problem")
     check.set_defaults(run=_check)
+    sol = sub.add_parser("solve", help="plan a domain/problem pair with one MICP (SCIP)")
+    sol.add_argument("domain")
+    sol.add_argument("problem")
+    sol.add_argument("--json", help="write the plan JSON here")
+    sol.add_argument("--time-limit", type=float, default=None, help="seconds for the whole solve")
+    sol.add_argument("--gap", type=float, default=None, help="stop at this relative gap")
+    sol.add_argument("--horizon", type=int, default=None, help="fix the horizon instead of searching it")
+    sol.add_argument("--extra-levels", type=int, default=0, help="also allow this many more steps")
+    sol.add_argument("--threads", type=int, default=1)
+    sol.add_argument("--max-levels", type=int, default=200)
+    sol.add_argument("--verbose", action="store_true", help="show SCIP's log")
+    sol.add_argument("--quiet", action="store_true", help="no progress lines")
+    sol.set_defaults(run=_solve)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log.upper(), format="%(message)s")
+    level = args.log.upper()
+    if args.command == "solve" and not args.quiet and level == "WARNING":
+        level = "INFO"  # progress: graph levels, horizons, incumbents
+    logging.basicConfig(level=level, format="%(message)s")
+    logging.getLogger("jax").setLevel(logging.WARNING)
     try:
         return args.run(args)
     except GtpmipError as err:
