@@ -57,3 +57,9 @@ def serve():
     p.separate(wh.pose, [b1, b2], 0.05)
     p.minimize(sum_squares(delta(wh.robot)))
     return p
+
+
+def two_boxes():
+    """A small two-box problem: both boxes onto one segment, the robot back home."""
+    segment_x2: list[list[Row]] = [[(2.0, (1.0, 0.0), 2.0), (0.0, (0.0, 1.0), 2.0)]]
+    return letter_task("two_boxes", [(1.0, 1.0), (-0.5, 1.5)], segment_x2, start=(0.0, 0.0), goal=(0.0, 0.0))
