@@ -1,7 +1,9 @@
 """The ``gtpmip`` command line.
 
 ``gtpmip check DOMAIN PROBLEM`` parses and grounds a domain/problem pair and
-prints what it holds.  Errors a user can cause print as one line with the
+prints what it holds.  ``gtpmip validate DOMAIN PROBLEM PLAN.json``
+re-executes a plan against the problem and prints VALID or its errors (exit
+0 valid, 1 invalid).  Errors a user can cause print as one line with the
 file, line and column, and exit with status 2; no traceback.
 """
 
@@ -56,6 +58,31 @@ def _solve(args: argparse.Namespace) -> int:
     return 0 if plan.objective is not None else 1
 
 
+def _validate(args: argparse.Namespace) -> int:
+    import json
+
+    import dsl
+    from dsl.errors import Location
+    from solve.validate import PlanFormatError, validate
+
+    problem = dsl.load(args.domain, args.problem)
+    try:
+        with open(args.plan, encoding="utf-8") as fh:
+            plan = json.load(fh)
+    except OSError as err:
+        raise PlanFormatError(f"{args.plan}: cannot read the plan: {err.strerror}") from err
+    except json.JSONDecodeError as err:
+        raise PlanFormatError(f"the plan is not JSON: {err.msg}", Location(args.plan, err.lineno, err.colno)) from err
+    result = validate(problem, plan)
+    if result.valid:
+        print(f"VALID (objective {result.objective:.9g})")
+        return 0
+    print(f"INVALID: {len(result.errors)} error(s)")
+    for line in result.errors:
+        print(f"  {line}")
+    return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gtpmip", description=__doc__.splitlines()[0])
     parser.add_argument("--log", default="WARNING", help="logging level (DEBUG, INFO, WARNING)")
@@ -64,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("domain")
     check.add_argument("problem")
     check.set_defaults(run=_check)
+    val = sub.add_parser("validate", help="re-execute a plan JSON against a domain/problem pair")
+    val.add_argument("domain")
+    val.add_argument("problem")
+    val.add_argument("plan", help="the plan JSON file")
+    val.set_defaults(run=_validate)
     sol = sub.add_parser("solve", help="plan a domain/problem pair with one MICP (SCIP)")
     sol.add_argument("domain")
     sol.add_argument("problem")
