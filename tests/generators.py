@@ -81,16 +81,18 @@ def random_hybrid(seed: int) -> Problem:
     p = d.problem(f"hybrid_{seed}")
     n_boxes = 1 if rng.random() < 0.6 else 2
     boxes = p.objects(Box, *[f"b{i + 1}" for i in range(n_boxes)])
-    start = _point(rng, 1.0)
-    p.init(handempty, robot == start)
+    start = np.array(_point(rng, 1.0))
+    p.init(handempty, robot == list(start))
+    spread = 2.0 if n_boxes == 1 else 1.2  # two boxes take 4 of the 6 steps: keep them close
     for b in boxes:
-        ang, r = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 2.0)
+        ang, r = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, spread)
         p.init(pose[b] == _round([start[0] + r * np.cos(ang), start[1] + r * np.sin(ang)]))
     p.goal(handempty, *[placed(b) for b in boxes])
     if rng.random() < 0.5:
-        p.goal(robot == _point(rng, 1.5))
+        p.goal(robot == _round(start + rng.uniform(-spread, spread, size=2)))
     n_regions = int(rng.integers(1, 4 if n_boxes == 1 else 3))
-    p.when(place, any_of(*[_region(rng, place.g) for _ in range(n_regions)]))
+    p.when(place, any_of(*[_region(rng, place.g, start + rng.uniform(-spread, spread, size=2))
+                           for _ in range(n_regions)]))
     if n_boxes > 1:
         p.separate(pose, boxes, round(float(rng.uniform(0.2, 0.6)), 2))
     p.minimize(sum_squares(delta(robot)))
@@ -105,9 +107,8 @@ def _point(rng: np.random.Generator, radius: float) -> list[float]:
     return _round(rng.uniform(-radius, radius, size=2))
 
 
-def _region(rng: np.random.Generator, g) -> list:
-    """An axis-aligned box or a line segment for the placement point ``g``, within 2.5 of the origin."""
-    centre = rng.uniform(-2.0, 2.0, size=2)
+def _region(rng: np.random.Generator, g, centre: np.ndarray) -> list:
+    """An axis-aligned box or a line segment around ``centre`` for the placement point ``g``."""
     if rng.random() < 0.5:
         half = rng.uniform(0.1, 0.6, size=2)
         return list(between(_round(centre - half), g, _round(centre + half)))
