@@ -1,13 +1,14 @@
 """Interval arithmetic on lowered expressions: ranges over a box, and box tightening.
 
-A convex quadratic is split once into squares of affine forms (from the
-eigen-decomposition of its PSD part, completing the square with the linear
-part that lies in its range)::
+A convex quadratic is split once into squares of affine forms (completing the
+square with the linear part that lies in the range of its PSD part)::
 
     g(x) = sum_k (V[k] @ x + m[k])**2 + n @ x + c + sum_j w_j * ||A_j x + c_j||
 
-so that its range over a box is computed term by term without the
-dependency problem of naive interval products: for the warehouse's disc
+(the squares from a Cholesky factorisation with diagonal pivoting, which keeps
+decoupled squares apart, see :func:`_square_rows`) so that its range over a
+box is computed term by term without the dependency problem of naive
+interval products: for the warehouse's disc
 guard ``(xr - xo)^2 + (yr - yo)^2 <= r^2`` the squares are exactly
 ``(xr - xo)^2`` and ``(yr - yo)^2`` and the bounds are tight.  The same
 split turns ``g <= 0`` into linear two-sided cuts ``|V[k] @ x + m[k]| <= sqrt(R_k)``
@@ -43,18 +44,14 @@ class IntervalForm:
         k = len(low.cols)
         Q = low.quad
         if k and np.any(Q):
-            lam, U = np.linalg.eigh(Q)
-            scale = max(1.0, float(np.abs(lam).max()))
-            if lam.min() < -1e-9 * scale:
+            scale = max(1.0, float(np.abs(Q).max()))
+            if np.linalg.eigvalsh(Q).min() < -1e-9 * scale:
                 return IntervalForm(low.cols, np.zeros((0, k)), np.zeros(0), low.lin.copy(), low.const,
                                     low.norms, True, Q)
-            keep = lam > 1e-12 * scale
-            lam, U = lam[keep], U[:, keep]
-            V = (U * np.sqrt(lam)).T  # (V x)^2 summed = x' Q x
-            # complete the square: a = a_range + n, a_range = 2 V' m
-            coef = U.T @ low.lin  # components of a along the eigenvectors kept
-            m = coef / (2 * np.sqrt(lam))
-            n = low.lin - U @ coef
+            V = _square_rows(Q, scale)
+            # complete the square: lin = 2 V' m + n with n outside the range of Q
+            m = np.linalg.lstsq(2.0 * V.T, low.lin, rcond=None)[0] if len(V) else np.zeros(0)
+            n = low.lin - 2.0 * V.T @ m
             c = low.const - float(m @ m)
         else:
             V, m, n, c = np.zeros((0, k)), np.zeros(0), low.lin.copy(), low.const
@@ -108,6 +105,29 @@ class IntervalForm:
                 for row, ck in zip(A, c0):
                     cuts.append((row, -ck - r, -ck + r))
         return cuts
+
+
+def _square_rows(Q: np.ndarray, scale: float) -> np.ndarray:
+    """Rows ``V`` with ``V.T @ V == Q`` for a PSD ``Q``: Cholesky with diagonal pivoting.
+
+    Why not the eigen-decomposition: a repeated eigenvalue (the disc guard
+    ``(xr - xg)^2 + (yr - yg)^2`` has one) lets ``eigh`` return any rotation of
+    its eigenvectors, mixing the two squares into ``(a (xr - xg) + b (yr - yg))^2``
+    terms whose interval ranges, and the linear cuts derived from them, are much
+    looser.  Pivoted Cholesky keeps the sparsity of a sum of decoupled squares
+    exactly (each pivot row is one of the original squares) and is deterministic.
+    """
+    S = np.array(Q, dtype=float)
+    rows = []
+    for _ in range(len(S)):
+        d = np.diag(S)
+        i = int(np.argmax(d))
+        if d[i] <= 1e-12 * scale:
+            break
+        row = S[:, i] / np.sqrt(d[i])
+        rows.append(row)
+        S = S - np.outer(row, row)
+    return np.asarray(rows, dtype=float).reshape(-1, len(S))
 
 
 def _affine_range(a: np.ndarray, c: float, l: np.ndarray, h: np.ndarray) -> tuple[float, float]:
