@@ -314,8 +314,9 @@ class _Checker:
 
     def step(self, s: ReadStep, x: np.ndarray, atoms: np.ndarray, claimed: np.ndarray) -> None:
         """Symbolic and continuous conditions on the re-executed state ``x``, and the plan's own
-        ``before``/``after`` against its previous state and the action's effects (each broken
-        equation is reported once, where it breaks, not at every later step it shifts)."""
+        states: ``before`` against the state the plan left (``claimed``), ``after`` against the
+        action's effects applied to that state.  Each broken equation is so reported once, where
+        it breaks, not at every later step it shifts."""
         task, a, where = self.task, s.action, s.where
         for i in a.pre_pos[~atoms[a.pre_pos]]:
             self.error(where, "precondition", f"{task.atom_name(i)} does not hold")
@@ -332,7 +333,7 @@ class _Checker:
         for union in a.conditioned:
             self.union(where, "conditioned", union, z)
         set_cols = {col for col, _ in a.effects}
-        expected = next_state(a, s.before, s.u)
+        expected = next_state(a, claimed, s.u)  # ``before`` only repeats the previous state: checked, not used
         for i in range(task.n_state):
             name = task.state_names[i]
             if not self.close(s.before[i], claimed[i]):
