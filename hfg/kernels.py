@@ -1,0 +1,230 @@
+"""One level of the Hybrid Funnel Graph as whole-array operations, written once for numpy and JAX.
+
+Every function takes the array module ``xp`` (``numpy`` or ``jax.numpy``)
+and a small ``ops`` object with the operations whose spelling differs
+between the two (``scatter_min``, ``scatter_max``, ``rows_or``, and
+``loop``: a Python loop for numpy, ``lax.fori_loop`` for JAX so that the
+propagation sweeps are compiled once, not unrolled).  :mod:`hfg.levels_numpy` calls them directly;
+:mod:`hfg.levels_jax` traces them under ``jax.jit``.  Writing the arithmetic
+once is what makes the two paths agree *exactly*: both perform the same
+IEEE operations in the same order.  Floating-point sums over a padded axis
+are spelled out term by term (:func:`usum`) instead of ``xp.sum``, whose
+reduction order differs between numpy (pairwise) and XLA; min, max and
+boolean reductions are exact in any order and use the library calls.
+
+The arrays are those of :mod:`hfg.pack`.  A level's *state* is ``P`` (atoms
+that may hold), ``N`` (atoms that may be false), ``M`` (atom mutex matrix)
+and the box ``lo, hi`` over the state entries.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .pack import LIN, NORM, SQ
+
+SWEEPS = 4  # bound-propagation sweeps per branch: enough for guard <-> region <-> state chains
+INF = np.inf
+
+
+def usum(x):
+    """Sum over the last axis in a fixed left-to-right order (identical in numpy and XLA)."""
+    acc = x[..., 0]
+    for i in range(1, x.shape[-1]):
+        acc = acc + x[..., i]
+    return acc
+
+
+def _terms(xp, a, lo, hi):
+    """Per-coefficient minima and maxima of ``a_l * x_l`` over ``x_l in [lo_l, hi_l]`` (0 where a_l = 0)."""
+    pos, neg = a > 0, a < 0
+    tmin = xp.where(pos, a * lo, xp.where(neg, a * hi, 0.0))
+    tmax = xp.where(pos, a * hi, xp.where(neg, a * lo, 0.0))
+    return tmin, tmax
+
+
+def _split_inf(xp, t):
+    """(finite part, sum of finite parts, number of infinite terms) over the last axis."""
+    inf = xp.isinf(t)
+    fin = xp.where(inf, 0.0, t)
+    return inf, fin, usum(fin), xp.sum(inf, axis=-1)
+
+
+def _empty(xp, lo, hi):
+    return (lo - hi) > 1e-9 * (1.0 + xp.maximum(xp.abs(lo), xp.abs(hi)))
+
+
+def _sweep(xp, bs, lo, hi):
+    """One propagation sweep over all branches.
+
+    Returns the implied bounds ``(nlo, nhi)`` on every local slot and, per
+    branch, whether some constraint's lower bound is already positive on the
+    current box (the branch is infeasible).
+    """
+    a, pconst, kind = bs["coef"], bs["pconst"], bs["pkind"]
+    tmin, tmax = _terms(xp, a, lo[:, None, None, :], hi[:, None, None, :])
+    imin, fmin, smin, kmin = _split_inf(xp, tmin)
+    imax, fmax, smax, kmax = _split_inf(xp, tmax)
+    s_lo = xp.where(kmin > 0, -INF, smin + pconst)  # range of each piece's affine value
+    s_hi = xp.where(kmax > 0, INF, smax + pconst)
+    is_lin, is_sq, is_norm = kind == LIN, kind == SQ, kind == NORM
+    sq_min = xp.where(s_lo > 0, s_lo * s_lo, xp.where(s_hi < 0, s_hi * s_hi, 0.0))
+    contrib = xp.where(is_lin, s_lo, xp.where(is_sq, sq_min, 0.0))  # (Nb, C, P); only LIN can be -inf
+    gsq = usum(xp.where(bs["pgrp"], sq_min[:, :, None, :], 0.0))  # (Nb, C, G)
+    gcontrib = bs["gw"] * xp.sqrt(gsq)
+    cinf, cfin, csum, kc = _split_inf(xp, contrib)
+    base = bs["cconst"] + csum + usum(gcontrib)  # lower bound of each constraint, finite part
+    bad = xp.any((kc == 0) & (base > 0), axis=-1)
+    # room left for each piece / norm group once every other term is at its minimum
+    room_p = xp.where((kc[..., None] - cinf) > 0, INF, -(base[..., None] - cfin))
+    room_g = xp.where(kc[..., None] > 0, INF, -(base[..., None] - gcontrib))
+    r_sq = xp.sqrt(xp.maximum(room_p, 0.0))
+    gw_pos = bs["gw"] > 0
+    r_g = xp.maximum(xp.where(gw_pos, room_g / xp.where(gw_pos, bs["gw"], 1.0), INF), 0.0)
+    r_norm = xp.max(xp.where(bs["pgrp"], r_g[..., None], -INF), axis=2)  # (Nb, C, P)
+    p_lo = xp.where(is_lin, -INF, xp.where(is_sq, -r_sq, xp.where(is_norm, -r_norm, -INF)))
+    p_hi = xp.where(is_lin, room_p, xp.where(is_sq, r_sq, xp.where(is_norm, r_norm, INF)))
+    # each piece's allowed interval, back onto its variables: a_l x_l in [p_lo - m - rest_max, p_hi - m - rest_min]
+    rest_max = xp.where((kmax[..., None] - imax) > 0, INF, smax[..., None] - fmax)
+    rest_min = xp.where((kmin[..., None] - imin) > 0, -INF, smin[..., None] - fmin)
+    low = (p_lo - pconst)[..., None] - rest_max
+    high = (p_hi - pconst)[..., None] - rest_min
+    safe = xp.where(a == 0, 1.0, a)
+    xlo = xp.where(a > 0, low / safe, xp.where(a < 0, high / safe, -INF))
+    xhi = xp.where(a > 0, high / safe, xp.where(a < 0, low / safe, INF))
+    return xp.max(xlo, axis=(1, 2)), xp.min(xhi, axis=(1, 2)), bad
+
+
+def tighten(xp, ops, bs, ext_lo, ext_hi):
+    """Feasibility and tightened boxes of every funnel of a branch set over the box ``ext_lo, ext_hi``.
+
+    Returns ``(flo, fhi, fok, gok)``: per funnel its tightened local box and
+    whether it can be met at all (every group has a feasible branch), and
+    per group whether it can be met.  Sound: a point of the box meeting a
+    funnel's constraints (within ``TOL``) lies in the funnel's returned box.
+    """
+    def sweep(_, carry):
+        lo, hi, ok = carry
+        nlo, nhi, bad = _sweep(xp, bs, lo, hi)
+        lo, hi = xp.maximum(lo, nlo), xp.minimum(hi, nhi)
+        return lo, hi, ok & ~bad & ~xp.any(_empty(xp, lo, hi), axis=-1)
+
+    # the last sweep's infeasibility test sees the box after SWEEPS - 1 tightenings, and the
+    # emptiness test the final box
+    lo, hi, ok = ops.loop(SWEEPS, sweep, (ext_lo[bs["bcol"]], ext_hi[bs["bcol"]], bs["bvalid"]))
+    lo, hi = xp.minimum(lo, hi), xp.maximum(lo, hi)  # an empty-within-rounding slot: keep both ends
+    gbr = bs["gbr"]
+    okg = ok[gbr]  # (Ng, R)
+    glo = xp.min(xp.where(okg[..., None], lo[gbr], INF), axis=1)
+    ghi = xp.max(xp.where(okg[..., None], hi[gbr], -INF), axis=1)
+    gok = xp.any(okg, axis=1)
+    neutral = (xp.arange(gbr.shape[0]) == gbr.shape[0] - 1)
+    glo = xp.where(neutral[:, None], -INF, glo)
+    ghi = xp.where(neutral[:, None], INF, ghi)
+    gok = gok | neutral
+    fgrp = bs["fgrp"]
+    flo = xp.maximum(xp.max(glo[fgrp], axis=1), ext_lo[bs["fcol"]])
+    fhi = xp.minimum(xp.min(ghi[fgrp], axis=1), ext_hi[bs["fcol"]])
+    fok = xp.all(gok[fgrp], axis=1)
+    return flo, fhi, fok, gok
+
+
+def restrict(xp, ops, bs, lo, hi):
+    """The box ``lo, hi`` over x tightened by a one-funnel branch set over x (the task's 'always')."""
+    flo, fhi, fok, gok = tighten(xp, ops, bs, lo, hi)
+    cols = bs["fcol"][0]
+    nlo = ops.scatter_max(lo, cols, flo[0])
+    nhi = ops.scatter_min(hi, cols, fhi[0])
+    ok = fok[0]
+    return xp.where(ok, nlo, lo), xp.where(ok, nhi, hi), ok, gok
+
+
+def restrict_level(xp, ops, pk, lo, hi):
+    """A level's box made consistent with the variable bounds and the 'always' constraints.
+
+    Returns ``(lo, hi, ok, group_ok)``: ``ok`` is False when no state of the
+    box can meet them (only possible at level 0: later boxes contain it).
+    """
+    lo, hi = xp.maximum(lo, pk["var_lo"]), xp.minimum(hi, pk["var_hi"])
+    empty = xp.any(_empty(xp, lo, hi))
+    if pk["always"] is None:
+        return lo, hi, ~empty, xp.ones(1, dtype=bool)
+    lo, hi, ok, gok = restrict(xp, ops, pk["always"], lo, hi)
+    return lo, hi, ok & ~empty, gok
+
+
+def goal_test(xp, ops, pk, lo, hi):
+    """Whether the goal constraints and every 'final' union can be met in the box."""
+    if pk["goal"] is None:
+        return xp.asarray(True)
+    return tighten(xp, ops, pk["goal"], lo, hi)[2][0]
+
+
+def prepare(xp, ops, pk, lo, hi):
+    """Level 0 (or a widened probe level): :func:`restrict_level` and :func:`goal_test` in one call."""
+    lo, hi, ok, gok = restrict_level(xp, ops, pk, lo, hi)
+    return dict(lo=lo, hi=hi, ok=ok, group_ok=gok, goal_ok=goal_test(xp, ops, pk, lo, hi))
+
+
+def pack_words(xp, mask):
+    """Bool (m_pad,) to uint32 words, bit i of word w = atom 32 w + i (as :func:`hfg.pack._words`)."""
+    bits = mask.reshape(-1, 32).astype(np.uint32) << xp.arange(32, dtype=np.uint32)
+    return xp.sum(bits, axis=1, dtype=np.uint32)  # distinct bits: the sum is the OR, exactly
+
+
+def applicable_symbolic(xp, pk, P, N, M):
+    """(a) Symbolic applicability of every funnel: preconditions possible (bit-mask words) and pairwise non-mutex."""
+    Pw, Nw = pack_words(xp, P), pack_words(xp, N)
+    pos_ok = xp.all((pk["pre_pos_w"] & ~Pw[None, :]) == 0, axis=1)
+    neg_ok = xp.all((pk["pre_neg_w"] & ~Nw[None, :]) == 0, axis=1)
+    pl = pk["pre_list"]
+    mutex = xp.zeros(pl.shape[0], dtype=bool)
+    for i in range(pl.shape[1]):
+        for j in range(i + 1, pl.shape[1]):
+            mutex = mutex | M[pl[:, i], pl[:, j]]
+    return pk["fvalid"] & pos_ok & neg_ok & ~mutex
+
+
+def step(xp, ops, pk, P, N, M, lo, hi):
+    """Level t -> level t+1 for all funnels at once.
+
+    (a) symbolic applicability, (b) continuous applicability and tightened
+    input boxes (guards and action-conditioned unions, by bound propagation
+    over the level box times the control box), (c) each funnel's output
+    image, their hull with the idle step's level box, then 'always' and the
+    variable bounds; the serial-plan atom mutexes of level t+1 and its goal
+    test.  Returns a dict (see the end).
+    """
+    sym = applicable_symbolic(xp, pk, P, N, M)
+    ext_lo = xp.concatenate([lo, pk["ctrl_lo"]])
+    ext_hi = xp.concatenate([hi, pk["ctrl_hi"]])
+    flo, fhi, fok, _ = tighten(xp, ops, pk["funnels"], ext_lo, ext_hi)
+    app = sym & fok
+
+    # (c) output images of the effects over the tightened input box (affine in z)
+    flo_s, fhi_s = xp.where(app[:, None], flo, 0.0), xp.where(app[:, None], fhi, 0.0)
+    tmin, tmax = _terms(xp, pk["ecoef"], flo_s[:, None, :], fhi_s[:, None, :])
+    out_lo = xp.where(pk["efree"], -INF, pk["econst"] + usum(tmin))
+    out_hi = xp.where(pk["efree"], INF, pk["econst"] + usum(tmax))
+    live = app[:, None] & pk["evalid"]
+    tgt = pk["etgt"].reshape(-1)
+    hlo = ops.scatter_min(lo, tgt, xp.where(live, out_lo, INF).reshape(-1))
+    hhi = ops.scatter_max(hi, tgt, xp.where(live, out_hi, -INF).reshape(-1))
+    tlo, thi, _, _ = restrict_level(xp, ops, pk, hlo, hhi)
+    lo2, hi2 = xp.minimum(lo, tlo), xp.maximum(hi, thi)  # idle keeps level t: levels only grow
+    goal_ok = goal_test(xp, ops, pk, lo2, hi2)
+
+    # atoms and serial-plan mutexes of level t+1
+    m = P.shape[0]
+    MP = xp.any(M[pk["pre_list"]], axis=1)  # (F, m): atoms mutex with some precondition
+    keep = P[None, :] & ~pk["dele"] & ~pk["pre_neg"] & ~MP
+    E = (pk["add"] | keep) & app[:, None]  # atoms that may hold right after each taken funnel
+    added = ops.rows_or(E[pk["pair_act"]], pk["pair_atom"], m)  # added[p, q]: some a adds p, q holds after
+    nonmutex = (P[:, None] & P[None, :] & ~M) | added | added.T  # idle, or one action produces both
+    P2 = P | xp.any(pk["add"] & app[:, None], axis=0)
+    N2 = N | xp.any(pk["dele"] & ~pk["add"] & app[:, None], axis=0)
+    dummy = xp.arange(m) == m - 1
+    P2, N2 = P2 | dummy, N2 | dummy
+    M2 = P2[:, None] & P2[None, :] & ~nonmutex & ~xp.eye(m, dtype=bool)
+    M2 = M2 & ~dummy[:, None] & ~dummy[None, :]
+    return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, goal_ok=goal_ok)

@@ -1,0 +1,352 @@
+"""Packing a ground task into the padded arrays that both level backends read.
+
+The graph's per-level work is the same for every funnel, so a task is packed
+once into dense arrays and each level is a handful of whole-array operations
+(:mod:`hfg.kernels`), run either by numpy (:mod:`hfg.levels_numpy`) or by one
+``jax.jit``-compiled call (:mod:`hfg.levels_jax`).  Packing lives here, in
+one place, so the two backends cannot drift apart.
+
+Layout (why it is shaped this way):
+
+- **Local slots.**  A funnel reads a few state entries and its own controls.
+  Each funnel gets ``L`` local slots, each naming a column of the *extended*
+  vector ``[x (n_pad), all actions' controls (nc_pad)]``; every constraint
+  and effect of the funnel is written densely over those slots, so no sparse
+  scatter is needed inside a constraint.
+- **Constraints as pieces.**  A constraint ``g(z) <= 0`` is its interval form
+  (:class:`hfg.intervals.IntervalForm`), ``c + n.z + sum_k (V_k.z + m_k)^2 +
+  sum_j w_j ||A_j z + c_j||``, stored as up to ``P`` affine *pieces* over the
+  slots, each of kind ``LIN`` (its value counts), ``SQ`` (its square counts)
+  or ``NORM`` (it is one row of norm group ``j``).  Equalities become two
+  inequalities (they are affine).  Every constant is relaxed by ``TOL``
+  (relative to its size) so that a state meeting a constraint within the
+  validator's tolerance is never pruned.  A constraint the pieces cannot
+  express soundly (a concave quadratic, a norm with a negative weight, a
+  nonlinear equality; none is accepted by the front ends) is dropped, which
+  only loosens the graph.
+- **Branches, groups, funnels.**  A funnel's input region is its guards and,
+  for each action-conditioned union, at least one region of the union.  A
+  *branch* is the guards plus one region; a *group* is one union (its
+  branches are OR-ed: the group's box is the hull of its feasible branches);
+  the funnel's box is the intersection of its groups' boxes.  A funnel with
+  no union has one group with one branch (its guards).  Groups and funnels
+  index their members through small padded tables, so reductions are
+  gathers plus min/max (exact, so both backends agree to the bit).
+- **Padding.**  Every dimension is rounded up to a power of two with a small
+  minimum (:func:`bucket`), and every table keeps one spare entry at its end
+  as a dummy (an atom that is always possible and never mutex, a state entry
+  fixed at 0, an invalid branch, a neutral group, an invalid funnel), so
+  padding never changes a result and tasks of similar size share one
+  compiled kernel.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dsl.expr import Lowered
+
+from .ground import GroundConstraint, GroundTask, UnionOfRegions
+from .intervals import IntervalForm
+
+log = logging.getLogger(__name__)
+
+TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at least absolute)
+LIN, SQ, NORM = 1, 2, 3
+
+# minimum bucket sizes: small tasks all share the same compiled shapes
+MIN = dict(F=8, L=4, C=4, P=2, G=1, R=4, U=1, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=8)
+
+
+def bucket(n: int, minimum: int = 1) -> int:
+    """The smallest power of two >= ``max(n, minimum)``."""
+    size = 1
+    while size < max(n, minimum):
+        size *= 2
+    return size
+
+
+# --------------------------------------------------------------------------- constraints as pieces
+
+
+@dataclass
+class Row:
+    """One relaxed constraint ``const + sum(piece contributions) <= 0`` over local slots."""
+
+    const: float
+    pieces: list[tuple[int, np.ndarray, float, int]]  # (kind, columns' coefficients, constant, norm group)
+    cols: np.ndarray  # the constraint's own columns (z or x indices) the coefficients refer to
+    weights: list[float]  # one per norm group
+
+
+class RowMaker:
+    """Constraints to :class:`Row` templates, cached: the funnels of one schema share their algebra."""
+
+    def __init__(self) -> None:
+        self._by_key: dict[tuple, list[tuple[float, list, list]]] = {}
+        self.dropped: list[str] = []
+
+    def rows(self, gc: GroundConstraint) -> list[Row]:
+        low = gc.lowered
+        key = (gc.sense, low.const, low.lin.tobytes(), low.quad.tobytes(), len(low.cols),
+               tuple((w, A.tobytes(), A.shape, c.tobytes()) for w, A, c in low.norms))
+        tmpl = self._by_key.get(key)
+        if tmpl is None:
+            tmpl = self._templates(gc)
+            self._by_key[key] = tmpl
+        return [Row(const, pieces, low.cols, weights) for const, pieces, weights in tmpl]
+
+    def _templates(self, gc: GroundConstraint) -> list[tuple[float, list, list]]:
+        low = gc.lowered
+        if gc.sense == "==":
+            if not low.is_affine:
+                self.dropped.append(gc.text)
+                log.warning("graph: ignoring the nonlinear equality '%s' (bounds stay sound, looser)", gc.text)
+                return []
+            neg = Lowered(low.cols, -low.const, -low.lin, -low.quad, ())
+            return [self._template(IntervalForm.of(low)), self._template(IntervalForm.of(neg))]
+        form = IntervalForm.of(low)
+        if form.concave or any(w < 0 for w, _, _ in form.norms):
+            self.dropped.append(gc.text)
+            log.warning("graph: ignoring the non-convex constraint '%s' (bounds stay sound, looser)", gc.text)
+            return []
+        return [self._template(form)]
+
+    @staticmethod
+    def _template(f: IntervalForm) -> tuple[float, list, list]:
+        pieces: list[tuple[int, np.ndarray, float, int]] = []
+        if np.any(f.n):
+            pieces.append((LIN, f.n.copy(), 0.0, 0))
+        for row, mk in zip(f.V, f.m):
+            pieces.append((SQ, row.copy(), float(mk), 0))
+        weights = []
+        for g, (w, A, c0) in enumerate(f.norms):
+            weights.append(float(w))
+            for r in range(len(A)):
+                pieces.append((NORM, A[r].copy(), float(c0[r]), g))
+        return f.c - TOL * max(1.0, abs(f.c)), pieces, weights
+
+
+@dataclass
+class FunnelSpec:
+    """A funnel before padding: its slots' extended columns and its groups of branches of rows."""
+
+    cols: list[int]
+    groups: list[list[list[Row]]]
+    slot: dict[int, int] = field(default_factory=dict)  # constraint column -> local slot
+
+
+def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np.ndarray]:
+    """Pad funnel specs into the arrays :func:`hfg.kernels.tighten` reads."""
+    n_br = sum(len(g) for s in specs for g in s.groups)
+    n_gr = sum(len(s.groups) for s in specs)
+    rows_per_branch = [len(b) for s in specs for g in s.groups for b in g]
+    pieces_per_row = [len(r.pieces) for s in specs for g in s.groups for b in g for r in b]
+    groups_per_row = [len(r.weights) for s in specs for g in s.groups for b in g for r in b]
+    L = bucket(max([len(s.cols) for s in specs] + [1]), MIN["L"])
+    C = bucket(max(rows_per_branch + [1]), MIN["C"])
+    P = bucket(max(pieces_per_row + [1]), MIN["P"])
+    G = bucket(max(groups_per_row + [1]), MIN["G"])
+    R = bucket(max([len(g) for s in specs for g in s.groups] + [1]), MIN["R"])
+    U = bucket(max([len(s.groups) for s in specs] + [1]), MIN["U"])
+    Nb = bucket(n_br + 1, MIN["Nb"])
+    Ng = bucket(n_gr + 1, MIN["Ng"])
+
+    fcol = np.full((F, L), dummy_col, dtype=np.int32)
+    bfun = np.full(Nb, F - 1, dtype=np.int32)
+    coef = np.zeros((Nb, C, P, L))
+    pconst = np.zeros((Nb, C, P))
+    pkind = np.zeros((Nb, C, P), dtype=np.int8)
+    pgrp = np.zeros((Nb, C, G, P), dtype=bool)
+    gw = np.zeros((Nb, C, G))
+    cconst = np.full((Nb, C), -1.0)
+    bvalid = np.zeros(Nb, dtype=bool)
+    gbr = np.full((Ng, R), Nb - 1, dtype=np.int32)
+    fgrp = np.full((F, U), Ng - 1, dtype=np.int32)
+
+    b = g_id = 0
+    for f, spec in enumerate(specs):
+        fcol[f, :len(spec.cols)] = spec.cols
+        for u, group in enumerate(spec.groups):
+            fgrp[f, u] = g_id
+            for r, branch in enumerate(group):
+                gbr[g_id, r] = b
+                bfun[b] = f
+                bvalid[b] = True
+                for c, row in enumerate(branch):
+                    cconst[b, c] = row.const
+                    slots = np.fromiter((spec.slot[int(k)] for k in row.cols), dtype=np.int64, count=len(row.cols))
+                    gw[b, c, :len(row.weights)] = row.weights
+                    for p, (kind, vec, const, grp) in enumerate(row.pieces):
+                        pkind[b, c, p] = kind
+                        pconst[b, c, p] = const
+                        coef[b, c, p, slots] = vec
+                        if kind == NORM:
+                            pgrp[b, c, grp, p] = True
+                b += 1
+            g_id += 1
+    return dict(fcol=fcol, bcol=fcol[bfun], coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw,
+                cconst=cconst, bvalid=bvalid, gbr=gbr, fgrp=fgrp)
+
+
+def _region_rows(rm: RowMaker, region) -> list[Row]:
+    return [row for c in region for row in rm.rows(c)]
+
+
+def _union_groups(rm: RowMaker, unions: list[UnionOfRegions], base: list[Row]) -> list[list[list[Row]]]:
+    return [[base + _region_rows(rm, reg) for reg in union] for union in unions]
+
+
+def _cols_of(constraints, extra=()) -> set[int]:
+    out = {int(c) for gc in constraints for c in gc.lowered.cols}
+    return out | {int(c) for c in extra}
+
+
+# --------------------------------------------------------------------------- the whole task
+
+
+@dataclass
+class Packed:
+    """A task's padded arrays: ``arrays`` go to the kernels, the rest stays on the host."""
+
+    arrays: dict
+    n: int
+    m: int
+    F: int  # real funnels (ground actions)
+    n_pad: int
+    m_pad: int
+    F_pad: int
+    ctrl_slot: np.ndarray  # (F_pad, Kc) local slot of each control of each funnel (-1 pad)
+    n_controls: np.ndarray  # (F_pad,)
+    pair_uniq: np.ndarray  # numpy path: atoms with adders, and where their (sorted) pairs start
+    pair_start: np.ndarray
+    dropped: list[str]
+
+    def shapes(self) -> dict[str, tuple]:
+        """Array shapes (what decides a JAX recompilation)."""
+        def walk(d, pre=""):
+            out = {}
+            for k, v in d.items():
+                if isinstance(v, dict):
+                    out.update(walk(v, pre + k + "."))
+                elif v is None:
+                    out[pre + k] = None
+                else:
+                    out[pre + k] = v.shape
+            return out
+        return walk(self.arrays)
+
+
+def _words(mask: np.ndarray) -> np.ndarray:
+    """Bool (rows, m_pad) to uint32 words: bit i of word w is column 32 w + i."""
+    return np.packbits(mask, axis=-1, bitorder="little").view("<u4").astype(np.uint32)
+
+
+def pack(task: GroundTask) -> Packed:
+    """Pack ``task`` (see the module docstring)."""
+    n, m, A = task.n_state, len(task.atoms), len(task.actions)
+    n_pad, m_pad, F = bucket(n + 1, MIN["n"]), bucket(m + 1, MIN["m"]), bucket(A + 1, MIN["F"])
+    nc_list = [a.n_controls for a in task.actions]
+    nc_pad = bucket(sum(nc_list) + 1, MIN["nc"])
+    ctrl_off = np.concatenate([[0], np.cumsum(nc_list)]).astype(np.int64)
+    dummy_state = n_pad - 1
+    rm = RowMaker()
+
+    # ---- funnels
+    specs = []
+    Kc = max(nc_list + [1])
+    ctrl_slot = np.full((F, Kc), -1, dtype=np.int64)
+    n_controls = np.zeros(F, dtype=np.int64)
+    for a in task.actions:
+        cons = list(a.guards) + [c for u in a.conditioned for reg in u for c in reg]
+        zcols = _cols_of(cons, [int(c) for _, e in a.effects for c in e.cols])
+        zcols |= {n + k for k in range(a.n_controls)}
+        state_cols = sorted(c for c in zcols if c < n)
+        ctrl_cols = sorted(c for c in zcols if c >= n)
+        order = state_cols + ctrl_cols
+        ext = state_cols + [n_pad + int(ctrl_off[a.index]) + (c - n) for c in ctrl_cols]
+        spec = FunnelSpec(ext, [], {c: i for i, c in enumerate(order)})
+        base = [row for g in a.guards for row in rm.rows(g)]
+        spec.groups = _union_groups(rm, a.conditioned, base) if a.conditioned else [[base]]
+        specs.append(spec)
+        n_controls[a.index] = a.n_controls
+        for k in range(a.n_controls):
+            ctrl_slot[a.index, k] = spec.slot[n + k]
+    funnels = _branch_set(specs, F, dummy_state)
+    L = funnels["fcol"].shape[1]
+
+    # ---- effects
+    E = bucket(max([len(a.effects) for a in task.actions] + [1]), MIN["E"])
+    etgt = np.full((F, E), dummy_state, dtype=np.int32)
+    ecoef = np.zeros((F, E, L))
+    econst = np.zeros((F, E))
+    evalid = np.zeros((F, E), dtype=bool)
+    efree = np.zeros((F, E), dtype=bool)
+    for a, spec in zip(task.actions, specs):
+        for e, (col, low) in enumerate(a.effects):
+            etgt[a.index, e] = col
+            evalid[a.index, e] = True
+            if not low.is_affine:  # the front ends refuse this; stay sound if it ever happens
+                efree[a.index, e] = True
+                continue
+            slots = [spec.slot[int(c)] for c in low.cols]
+            ecoef[a.index, e, slots] = low.lin
+            econst[a.index, e] = low.const
+
+    # ---- symbolic
+    def pad_mask(mask: np.ndarray) -> np.ndarray:
+        out = np.zeros((F, m_pad), dtype=bool)
+        out[:A, :m] = mask
+        return out
+
+    add, dele, pre_pos, pre_neg = (pad_mask(x) for x in (task.add_mask, task.del_mask, task.pre_pos_mask,
+                                                         task.pre_neg_mask))
+    Kp = bucket(max([len(a.pre_pos) for a in task.actions] + [1]), MIN["Kp"])
+    pre_list = np.full((F, Kp), m_pad - 1, dtype=np.int32)
+    for a in task.actions:
+        pre_list[a.index, :len(a.pre_pos)] = a.pre_pos
+    pairs = sorted((int(f), a.index) for a in task.actions for f in a.add)
+    n_pairs = bucket(len(pairs) + 1, MIN["pairs"])
+    pair_atom = np.full(n_pairs, m_pad - 1, dtype=np.int32)
+    pair_act = np.full(n_pairs, F - 1, dtype=np.int32)
+    if pairs:
+        pair_atom[:len(pairs)], pair_act[:len(pairs)] = np.asarray(pairs, dtype=np.int32).T
+    pair_uniq, pair_start = np.unique(pair_atom, return_index=True)
+    fvalid = np.zeros(F, dtype=bool)
+    fvalid[:A] = True
+
+    # ---- controls and state bounds
+    ctrl_lo, ctrl_hi = np.zeros(nc_pad), np.zeros(nc_pad)
+    for a in task.actions:
+        o = int(ctrl_off[a.index])
+        ctrl_lo[o:o + a.n_controls] = a.control_lower
+        ctrl_hi[o:o + a.n_controls] = a.control_upper
+    var_lo, var_hi = np.full(n_pad, -np.inf), np.full(n_pad, np.inf)
+    var_lo[:n], var_hi[:n] = task.state_lower, task.state_upper
+
+    # ---- task-level pseudo-funnels over x: 'always' (tightens every level) and the goal test
+    always_cons = [c for u in task.always for reg in u for c in reg]
+    acols = sorted(_cols_of(always_cons))
+    aspec = FunnelSpec(acols, _union_groups(rm, task.always, []), {c: i for i, c in enumerate(acols)})
+    goal_cons = list(task.goal_constraints) + [c for u in task.final for reg in u for c in reg]
+    gcols = sorted(_cols_of(goal_cons))
+    gspec = FunnelSpec(gcols, [], {c: i for i, c in enumerate(gcols)})
+    goal_rows = [row for c in task.goal_constraints for row in rm.rows(c)]
+    gspec.groups = ([[goal_rows]] if goal_rows else []) + _union_groups(rm, task.final, [])
+    # None when there is nothing to test: the kernels skip it at trace time (a smaller compilation)
+    always = _branch_set([aspec], 2, dummy_state) if aspec.groups else None
+    goal = _branch_set([gspec], 2, dummy_state) if gspec.groups else None
+
+    arrays = dict(
+        funnels=funnels, always=always, goal=goal,
+        etgt=etgt, ecoef=ecoef, econst=econst, evalid=evalid, efree=efree,
+        add=add, dele=dele, pre_neg=pre_neg, pre_pos_w=_words(pre_pos), pre_neg_w=_words(pre_neg),
+        pre_list=pre_list, pair_atom=pair_atom, pair_act=pair_act, fvalid=fvalid,
+        ctrl_lo=ctrl_lo, ctrl_hi=ctrl_hi, var_lo=var_lo, var_hi=var_hi,
+    )
+    if rm.dropped:
+        log.info("graph: %d constraint(s) not used for pruning: %s", len(rm.dropped), "; ".join(rm.dropped[:3]))
+    return Packed(arrays, n, m, A, n_pad, m_pad, F, ctrl_slot, n_controls, pair_uniq, pair_start, rm.dropped)
