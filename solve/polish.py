@@ -33,11 +33,12 @@ from typing import Any
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from dsl.errors import DslError, NonConvexError
 from dsl.expr import Lowered
 from dsl.ir import ProblemIR
-from hfg.ground import GroundConstraint, GroundTask, ground
+from hfg.ground import GroundTask, ground
 from hfg.intervals import IntervalForm
 
 from .plan import Plan
@@ -180,118 +181,207 @@ def _check_sequence(task: GroundTask, horizon: int, sequence: list[tuple[int, in
 # --------------------------------------------------------------------------- the convex program
 
 
-def _cvx(low: Lowered, z: cp.Expression) -> cp.Expression:
-    """A lowered expression over the cvxpy vector ``z``: quadratics as sums of squares, norms as cones."""
-    if len(low.cols) == 0:
-        return cp.Constant(low.const)
-    x = z[low.cols]
-    form = IntervalForm.of(low)
-    if form.concave:
-        raise NonConvexError("polish: an expression's quadratic part is not positive semidefinite")
-    e = form.c + form.n @ x
-    if len(form.m):
-        e = e + cp.sum_squares(form.V @ x + form.m)
-    for w, A, c in low.norms:
-        e = e + w * cp.norm(A @ x + c, 2)
-    return e
+@dataclass
+class _Convex:
+    """A convex function of the stacked variable vector ``w``:
+    ``sum_squares(V @ w + m) + lin @ w + c + sum(weight * ||A @ w + b||)``."""
+
+    V: np.ndarray
+    m: np.ndarray
+    lin: np.ndarray
+    c: float
+    norms: list[tuple[float, np.ndarray, np.ndarray]]
+
+    @property
+    def is_affine(self) -> bool:
+        return not len(self.m) and not self.norms
+
+    def expr(self, w: cp.Variable) -> cp.Expression:
+        e = self.c + self.lin @ w
+        if len(self.m):
+            e = e + cp.sum_squares(sp.csr_matrix(self.V) @ w + self.m)
+        for weight, A, b in self.norms:
+            e = e + weight * cp.norm(A @ w + b, 2)
+        return e
+
+    @staticmethod
+    def total(parts: list["_Convex"], size: int) -> "_Convex":
+        """The sum of several functions, its squares stacked into one block."""
+        V = np.vstack([p.V for p in parts]) if parts else np.zeros((0, size))
+        m = np.concatenate([p.m for p in parts]) if parts else np.zeros(0)
+        lin = sum((p.lin for p in parts), np.zeros(size))
+        return _Convex(V, m, lin, sum(p.c for p in parts), [n for p in parts for n in p.norms])
 
 
-def _con(c: GroundConstraint, z: cp.Expression) -> cp.Constraint:
-    e = _cvx(c.lowered, z)
-    return e <= 0 if c.sense == "<=" else e == 0
+@dataclass
+class _Block:
+    """Constraints on ``w``: affine rows ``A @ w == b`` and ``A @ w <= b``, and convex ``f(w) <= 0``."""
+
+    eq: list[tuple[np.ndarray, float]] = field(default_factory=list)
+    le: list[tuple[np.ndarray, float]] = field(default_factory=list)
+    cones: list[_Convex] = field(default_factory=list)
+
+    def add(self, sense: str, f: _Convex) -> None:
+        if f.is_affine:
+            (self.eq if sense == "==" else self.le).append((f.lin, -f.c))
+        elif sense == "<=":
+            self.cones.append(f)
+        else:
+            raise NonConvexError("polish: an equality constraint that is not affine")
+
+    def constraints(self, w: cp.Variable) -> list[cp.Constraint]:
+        out: list[cp.Constraint] = []
+        for rows, make in ((self.eq, lambda A, b: A @ w == b), (self.le, lambda A, b: A @ w <= b)):
+            if rows:
+                out.append(make(sp.csr_matrix(np.vstack([r for r, _ in rows])), np.array([b for _, b in rows])))
+        out.extend(f.expr(w) <= 0 for f in self.cones)
+        return out
 
 
 class _Program:
-    """The fixed part of the convex program of one sequence; :meth:`solve` adds the chosen disjuncts."""
+    """The convex program of one sequence over the stacked vector ``w = [x_0, ..., x_T, u of each step]``.
+
+    Every lowered expression becomes a linear map of ``w`` (through a *frame*: the matrix giving
+    the vector the expression is written over, ``z_t = [x_t, u_t]``, ``x_t``, or ``[x_t, delta_t]``),
+    so cvxpy sees a few big matrix atoms instead of hundreds of small ones: compiling is then
+    fast enough for the brute-force reference, which polishes thousands of sequences.
+    :meth:`solve` adds the chosen disjuncts to the fixed part.
+    """
 
     def __init__(self, task: GroundTask, horizon: int, sequence: list[tuple[int, int]]):
         self.task, self.horizon, self.sequence = task, horizon, sequence
+        self.acts = dict(sequence)
         self.solves = 0
         n, T = task.n_state, horizon
-        X = cp.Variable((T + 1, n)) if n else None
-        self.X = X
-        self.U: dict[int, cp.Variable] = {}
-        self.z: dict[int, cp.Expression] = {}
-        cons: list[cp.Constraint] = []
+        offset = (T + 1) * n
+        self.u_at: dict[int, np.ndarray] = {}
+        for t, a in sequence:
+            k = task.actions[a].n_controls
+            self.u_at[t] = np.arange(offset, offset + k)
+            offset += k
+        self.size = max(offset, 1)  # one unused entry keeps w non-empty for a purely symbolic task
+        self._forms: dict[int, IntervalForm] = {}
+        base = _Block()
         known = np.flatnonzero(~np.isnan(task.init_state))
-        if n and len(known):
-            cons.append(X[0, known] == task.init_state[known])
-        for bound, sense in ((task.state_lower, 1), (task.state_upper, -1)):
-            cols = np.flatnonzero(np.isfinite(bound))
-            if n and len(cols):
-                cons.append(sense * (X[:, cols] - bound[cols]) >= 0)
-        objective: cp.Expression = cp.Constant(0.0)
-        acts = dict(sequence)
+        for i in known:
+            base.eq.append((self._unit(i), float(task.init_state[i])))
+        for t in range(T + 1):
+            for i in np.flatnonzero(np.isfinite(task.state_lower)):
+                base.le.append((-self._unit(t * n + i), -float(task.state_lower[i])))
+            for i in np.flatnonzero(np.isfinite(task.state_upper)):
+                base.le.append((self._unit(t * n + i), float(task.state_upper[i])))
+        parts: list[_Convex] = []
         for t in range(T):
-            if t not in acts:
-                if n:
-                    cons.append(X[t + 1] == X[t])
+            a = task.actions[self.acts[t]] if t in self.acts else None
+            set_cols = {col for col, _ in a.effects} if a is not None else set()
+            for i in range(n):
+                if i not in set_cols:
+                    base.eq.append((self._unit((t + 1) * n + i) - self._unit(t * n + i), 0.0))
+            if a is None:
                 continue
-            a = task.actions[acts[t]]
-            if a.n_controls:
-                U = cp.Variable(a.n_controls)
-                self.U[t] = U
-                z = cp.hstack([X[t], U]) if n else U
-                for bound, sense in ((a.control_lower, 1), (a.control_upper, -1)):
-                    cols = np.flatnonzero(np.isfinite(bound))
-                    if len(cols):
-                        cons.append(sense * (U[cols] - bound[cols]) >= 0)
-            else:
-                z = self.x(t)
-            self.z[t] = z
-            cons.extend(_con(g, z) for g in a.guards)
+            z = self.frame_z(t)
+            for k, (lo, hi) in enumerate(zip(a.control_lower, a.control_upper)):
+                if np.isfinite(lo):
+                    base.le.append((-self._unit(self.u_at[t][k]), -float(lo)))
+                if np.isfinite(hi):
+                    base.le.append((self._unit(self.u_at[t][k]), float(hi)))
+            for g in a.guards:
+                base.add(g.sense, self.form(g.lowered, z))
             for union in a.conditioned:
                 if len(union) == 1:
-                    cons.extend(_con(c, z) for c in union[0])
-            set_cols = [col for col, _ in a.effects]
+                    for c in union[0]:
+                        base.add(c.sense, self.form(c.lowered, z))
             for col, eff in a.effects:
-                cons.append(X[t + 1, col] == _cvx(eff, z))
-            frame = np.setdiff1d(np.arange(n), set_cols)
-            if len(frame):
-                cons.append(X[t + 1, frame] == X[t, frame])
+                f = self.form(eff, z)
+                base.eq.append((self._unit((t + 1) * n + col) - f.lin, f.c))
             if a.cost is not None:
-                objective = objective + _cvx(a.cost, z)
-            if task.count_actions:
-                objective = objective + 1.0
+                parts.append(self.form(a.cost, z))
         for union in task.always:
             if len(union) == 1:
-                cons.extend(_con(c, self.x(t)) for t in range(T + 1) for c in union[0])
+                for t in range(T + 1):
+                    for c in union[0]:
+                        base.add(c.sense, self.form(c.lowered, self.frame_x(t)))
         for union in task.final:
             if len(union) == 1:
-                cons.extend(_con(c, self.x(T)) for c in union[0])
-        cons.extend(_con(c, self.x(T)) for c in task.goal_constraints)
-        if task.stage_cost is not None and n:
+                for c in union[0]:
+                    base.add(c.sense, self.form(c.lowered, self.frame_x(T)))
+        for c in task.goal_constraints:
+            base.add(c.sense, self.form(c.lowered, self.frame_x(T)))
+        if task.stage_cost is not None:
             for t in range(T):
-                objective = objective + _cvx(task.stage_cost, cp.hstack([X[t], X[t + 1] - X[t]]))
-        self.base = cons
-        self.objective = cp.Minimize(objective)
+                parts.append(self.form(task.stage_cost, np.vstack([self.frame_x(t),
+                                                                    self.frame_x(t + 1) - self.frame_x(t)])))
+        objective = _Convex.total(parts, self.size)
+        if task.count_actions:
+            objective.c += len(sequence)
+        self.w = cp.Variable(self.size)
+        self.base = base.constraints(self.w)
+        self.objective = cp.Minimize(objective.expr(self.w))
 
-    def x(self, t: int) -> cp.Expression | None:
-        """The state at level ``t`` (None for a problem without continuous state)."""
-        return self.X[t] if self.X is not None else None
+    # ---- frames: matrices mapping w to the vector an expression is written over
+    def _unit(self, i: int) -> np.ndarray:
+        e = np.zeros(self.size)
+        e[i] = 1.0
+        return e
 
-    def disjunct(self, key: tuple, option: Any) -> list[cp.Constraint]:
+    def _select(self, idx: np.ndarray) -> np.ndarray:
+        F = np.zeros((len(idx), self.size))
+        F[np.arange(len(idx)), idx] = 1.0
+        return F
+
+    def frame_x(self, t: int) -> np.ndarray:
+        n = self.task.n_state
+        return self._select(t * n + np.arange(n))
+
+    def frame_z(self, t: int) -> np.ndarray:
+        n = self.task.n_state
+        return self._select(np.concatenate([t * n + np.arange(n), self.u_at[t]]).astype(np.int64))
+
+    def form(self, low: Lowered, frame: np.ndarray) -> _Convex:
+        """``low`` (over the frame's vector) as a function of ``w``, quadratics split into squares."""
+        f = self._forms.get(id(low))
+        if f is None:
+            f = self._forms[id(low)] = IntervalForm.of(low)
+        if f.concave:
+            raise NonConvexError("polish: an expression's quadratic part is not positive semidefinite")
+        Fc = frame[low.cols]
+        return _Convex(f.V @ Fc, f.m, f.n @ Fc, float(f.c), [(w, A @ Fc, c) for w, A, c in low.norms])
+
+    # ---- disjuncts and solving
+    def disjunct(self, key: tuple, option: Any) -> _Block:
         """The constraints that make ``option`` of the disjunction ``key`` hold."""
-        task, X = self.task, self.X
+        task, T, block = self.task, self.horizon, _Block()
         kind = key[0]
+        if kind == "separation":
+            _, s, i, j = key
+            cols, dist = task.separations[s]
+            dim, sign = option
+            n = task.n_state
+            diff = self._unit(T * n + cols[i][dim]) - self._unit(T * n + cols[j][dim])
+            block.le.append((-sign * diff, -float(dist)))
+            return block
         if kind == "conditioned":
             _, t, k = key
-            return [_con(c, self.z[t]) for c in task.actions[dict(self.sequence)[t]].conditioned[k][option]]
-        if kind == "always":
+            region, frame = task.actions[self.acts[t]].conditioned[k][option], self.frame_z(t)
+        elif kind == "always":
             _, t, k = key
-            return [_con(c, self.x(t)) for c in task.always[k][option]]
-        if kind == "final":
-            return [_con(c, self.x(self.horizon)) for c in task.final[key[1]][option]]
-        _, s, i, j = key
-        cols, dist = task.separations[s]
-        dim, sign = option
-        return [sign * (X[self.horizon, cols[i][dim]] - X[self.horizon, cols[j][dim]]) >= dist]
+            region, frame = task.always[k][option], self.frame_x(t)
+        else:
+            region, frame = task.final[key[1]][option], self.frame_x(T)
+        for c in region:
+            block.add(c.sense, self.form(c.lowered, frame))
+        return block
 
     def solve(self, chosen: Choices) -> PolishResult:
         """Solve with the disjuncts ``chosen`` imposed and every other disjunction dropped."""
-        task, T = self.task, self.horizon
-        extra = [c for key, option in chosen.items() for c in self.disjunct(key, option)]
-        problem = cp.Problem(self.objective, self.base + extra)
+        task, T, n = self.task, self.horizon, self.task.n_state
+        extra = _Block()
+        for key, option in chosen.items():
+            d = self.disjunct(key, option)
+            extra.eq += d.eq
+            extra.le += d.le
+            extra.cones += d.cones
+        problem = cp.Problem(self.objective, self.base + extra.constraints(self.w))
         self.solves += 1
         try:
             problem.solve(solver=cp.CLARABEL)
@@ -306,10 +396,10 @@ class _Program:
             log.warning("polish: CLARABEL reports an inaccurate optimum for %s", task.problem.name)
         elif problem.status != cp.OPTIMAL:
             raise PolishError(f"polish: CLARABEL ended with status '{problem.status}' on {task.problem.name}")
-        controls = {t: np.zeros(0) for t, _ in self.sequence}
-        controls.update({t: np.asarray(U.value, dtype=float).ravel() for t, U in self.U.items()})
+        w = np.asarray(self.w.value, dtype=float)
+        controls = {t: w[idx] for t, idx in self.u_at.items()}
         known = ~np.isnan(task.init_state)
-        x0 = np.where(known, task.init_state, self.X.value[0]) if self.X is not None else np.zeros(0)
+        x0 = np.where(known, task.init_state, w[:n])
         steps = [(t, task.actions[a], controls[t]) for t, a in self.sequence]
         states = simulate(x0, T, steps)
         return PolishResult("optimal", objective_value(task, states, steps), states, controls, dict(chosen))

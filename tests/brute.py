@@ -7,8 +7,6 @@ continuous part solved exactly by :func:`solve.polish.polish`.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 
 from hfg.ground import GroundTask
@@ -73,25 +71,20 @@ def brute_force(task: GroundTask, horizon: int) -> tuple[float | None, list[tupl
     return best, best_seq
 
 
-def shortest_symbolic(task: GroundTask, max_len: int) -> list[int] | None:
-    """A shortest plan (action indices) of a purely symbolic task by breadth-first search, or None."""
-    start = task.init_atoms.tobytes()
-    parent: dict[bytes, tuple[bytes, int] | None] = {start: None}
-    queue = deque([(task.init_atoms, 0)])
-    while queue:
-        atoms, depth = queue.popleft()
-        if _goal(task, atoms):
-            plan, key = [], atoms.tobytes()
-            while parent[key] is not None:
-                key, a = parent[key]
-                plan.append(a)
-            return plan[::-1]
-        if depth == max_len:
-            continue
-        for a in _applicable(task, atoms):
-            nxt = _apply(task, atoms, a)
-            key = nxt.tobytes()
-            if key not in parent:
-                parent[key] = (atoms.tobytes(), int(a))
-                queue.append((nxt, depth + 1))
+def shortest_symbolic(task: GroundTask, max_len: int) -> int | None:
+    """The length of a shortest plan of a purely symbolic task (breadth-first search), or None
+    when there is none of length <= ``max_len``."""
+    seen = {task.init_atoms.tobytes()}
+    frontier = [task.init_atoms]
+    for depth in range(max_len + 1):
+        if any(_goal(task, atoms) for atoms in frontier):
+            return depth
+        grown = []
+        for atoms in frontier:
+            for a in _applicable(task, atoms):
+                nxt = _apply(task, atoms, a)
+                if nxt.tobytes() not in seen:
+                    seen.add(nxt.tobytes())
+                    grown.append(nxt)
+        frontier = grown
     return None

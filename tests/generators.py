@@ -15,9 +15,11 @@ horizons up to 6 (``tests.brute``) finishes in about a second.
   Objective: ``sum_squares(delta(robot))``.
 - :func:`random_symbolic`: pure STRIPS over 4-7 nullary fluents and 3-6
   actions with random preconditions (positive and negative), adds and
-  deletes; the goal is usually taken from a random walk of length <= 6 (so a
-  plan of length <= 6 exists) and sometimes drawn at random (possibly
-  unsolvable).  Objective: the number of actions.
+  deletes, the first few passing a token along a chain of atoms so that some
+  plans are long.  The goal is usually a state at the largest breadth-first
+  depth within 6 steps (all its atoms, or some of the changed ones: a plan of
+  length <= 6 exists; shortest lengths 0-6 occur) and sometimes drawn at
+  random (possibly unsolvable).  Objective: the number of actions.
 """
 
 from __future__ import annotations
@@ -129,47 +131,70 @@ def random_symbolic(seed: int) -> Problem:
     d = Domain(f"strips_{seed}")
     n_atoms = int(rng.integers(4, 8))
     preds = [d.predicate(f"p{i}") for i in range(n_atoms)]
-    specs = []
-    for k in range(int(rng.integers(3, 7))):
-        atoms = rng.permutation(n_atoms)
-        n_pos, n_neg = int(rng.integers(0, 3)), int(rng.integers(0, 2))
-        pos, neg = atoms[:n_pos], atoms[n_pos:n_pos + n_neg]
-        rest = rng.permutation(n_atoms)
-        n_add, n_del = int(rng.integers(1, 3)), int(rng.integers(0, 3))
-        add, dele = rest[:n_add], rest[n_add:n_add + n_del]
-        specs.append((pos, neg, add, dele))
-        _strips_action(d, f"a{k}", [preds[i] for i in pos], [preds[i] for i in neg],
-                       [preds[i] for i in add], [preds[i] for i in dele])
+    specs: list[tuple[frozenset, frozenset, frozenset, frozenset]] = []
+    # the first actions pass a token along a chain of atoms (a_k needs c_k, deletes it, adds
+    # c_{k+1}), so that some plans are long; every action has random side conditions and effects
+    chain = [int(i) for i in rng.permutation(n_atoms)]
+    n_actions = int(rng.integers(3, 7))
+    n_chain = min(n_actions, n_atoms - 1, int(rng.integers(1, 7)))
+    for k in range(n_actions):
+        others = [int(i) for i in rng.permutation(n_atoms)]
+        pos, neg, add, dele = set(others[:int(rng.integers(0, 2))]), set(), set(), set()
+        if rng.random() < 0.4:
+            neg.add(others[-1])
+        add.update(others[2:2 + int(rng.integers(1, 3))])
+        dele.update(others[4:4 + int(rng.integers(0, 2))])
+        if k < n_chain:
+            pos.add(chain[k])
+            dele.add(chain[k])
+            add.add(chain[k + 1])
+        neg -= pos
+        dele -= add
+        specs.append((frozenset(pos), frozenset(neg), frozenset(add), frozenset(dele)))
+        _strips_action(d, f"a{k}", [preds[i] for i in sorted(pos)], [preds[i] for i in sorted(neg)],
+                       [preds[i] for i in sorted(add)], [preds[i] for i in sorted(dele)])
 
-    init = {int(i) for i in np.flatnonzero(rng.random(n_atoms) < 0.4)}
+    # the first action is applicable initially; the other atoms are random
+    init = frozenset((set(int(i) for i in np.flatnonzero(rng.random(n_atoms) < 0.3)) | specs[0][0]) - specs[0][1])
     p = d.problem(f"strips_{seed}")
     p.init(*[preds[i] for i in sorted(init)])
-    if rng.random() < 0.2:  # a random goal: possibly unsolvable
-        goal_true = {int(i) for i in rng.choice(n_atoms, size=int(rng.integers(1, 3)), replace=False)}
-        goal_false: set[int] = set()
-    else:
-        state = set(init)
-        for _ in range(int(rng.integers(1, 7))):
-            usable = [s for s in specs if set(s[0]) <= state and not set(s[1]) & state]
-            if not usable:
-                break
-            pos, neg, add, dele = usable[int(rng.integers(len(usable)))]
-            state = (state - set(int(i) for i in dele)) | set(int(i) for i in add)
-        changed_true = sorted(state - init) or sorted(state)
-        changed_false = sorted(init - state)
-        goal_true = set(changed_true[:int(rng.integers(1, 3))]) if changed_true else set()
-        goal_false = set(changed_false[:int(rng.integers(0, 2))])
-        if not goal_true and not goal_false:
-            goal_false = set(range(n_atoms)) - state
+    depth = _depths(init, specs, 6)
+    deep = [s for s, k in depth.items() if k == max(depth.values())]
+    if rng.random() < 0.15 or len(depth) == 1:  # a random goal: possibly unsolvable
+        goal = rng.choice(n_atoms, size=int(rng.integers(1, 4)), replace=False)
+        goal_true, goal_false = {int(i) for i in goal}, set()
+    else:  # a state at the largest depth within 6 steps, given in full or in part
+        target = deep[int(rng.integers(len(deep)))]
+        changed = sorted(target ^ init)
+        keep = range(n_atoms) if rng.random() < 0.7 else changed[:max(1, len(changed) // 2)]
+        goal_true = {i for i in keep if i in target}
+        goal_false = {i for i in keep if i not in target}
     p.goal(*[preds[i] for i in sorted(goal_true)], *[~preds[i] for i in sorted(goal_false)])
     return p
+
+
+def _depths(init: frozenset, specs, limit: int) -> dict[frozenset, int]:
+    """Breadth-first depth of every state reachable from ``init`` in at most ``limit`` steps."""
+    depth = {init: 0}
+    frontier = [init]
+    for k in range(1, limit + 1):
+        nxt = []
+        for state in frontier:
+            for pos, neg, add, dele in specs:
+                if pos <= state and not neg & state:
+                    new = (state - dele) | add
+                    if new not in depth:
+                        depth[new] = k
+                        nxt.append(new)
+        frontier = nxt
+    return depth
 
 
 def _strips_action(d: Domain, name: str, pos, neg, add, dele) -> None:
     """Declare one nullary STRIPS action (the DSL names an action after its function)."""
     def body(a):
         a.requires(*pos, *[~q for q in neg])
-        a.causes(*add, *[~q for q in dele if q not in add])
+        a.causes(*add, *[~q for q in dele])
 
     body.__name__ = name
     d.action(body)
