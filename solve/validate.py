@@ -58,10 +58,6 @@ class Validation:
     kinds: list[str] = field(default_factory=list)
     states: np.ndarray | None = field(default=None, repr=False)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The ``validation`` field of the Plan JSON."""
-        return {"valid": self.valid, "errors": list(self.errors)}
-
 
 @dataclass
 class ReadStep:
@@ -159,26 +155,32 @@ def _read_step(task: GroundTask, k: int, s: Any, errors: list[str]) -> ReadStep 
     try:
         if not isinstance(s["params"], dict):
             raise PlanFormatError("params is not a JSON object")
-        u = params_vector(action, s["params"], "params")
+        u = _finite(params_vector(action, s["params"], "params"), "params")
     except (DslError, TypeError, ValueError) as err:
         errors.append(f"{where}: format {err}")
         return None
-    before = _state(task, s["before"], f"{where}: before", errors, prefix=where)
-    after = _state(task, s["after"], f"{where}: after", errors, prefix=where)
+    before = _state(task, s["before"], "before", errors, where)
+    after = _state(task, s["after"], "after", errors, where)
     if before is None or after is None:
         return None
     return ReadStep(int(s["t"]), action, u, before, after)
 
 
-def _state(task: GroundTask, d: Any, what: str, errors: list[str], prefix: str = "plan") -> np.ndarray | None:
+def _state(task: GroundTask, d: Any, what: str, errors: list[str], where: str = "plan") -> np.ndarray | None:
     try:
         if not isinstance(d, dict):
             raise PlanFormatError(f"{what} is not a JSON object")
-        return state_vector(task, d, what)
+        return _finite(state_vector(task, d, what), what)
     except (DslError, TypeError, ValueError) as err:
-        msg = str(err)
-        errors.append(f"{prefix}: format {msg[len(prefix) + 2:] if msg.startswith(prefix + ': ') else msg}")
+        errors.append(f"{where}: format {err}")
         return None
+
+
+def _finite(v: np.ndarray, what: str) -> np.ndarray:
+    """Refuse NaN and infinities: every comparison with NaN is false, so it would pass every check."""
+    if not np.all(np.isfinite(v)):
+        raise PlanFormatError(f"{what}: a value is not a finite number")
+    return v
 
 
 def _is_int(v: Any) -> bool:
@@ -275,6 +277,7 @@ class _Checker:
         self.drifted = False
 
     def error(self, where: str, kind: str, what: str) -> None:
+        assert kind in KINDS, kind
         self.errors.append(f"{where}: {kind} {what}")
         self.kinds.append(kind)
 

@@ -266,6 +266,8 @@ def test_always_and_final_task_constraints():
     (lambda p: p["steps"][0]["params"].update(v=[1.0]), "'v' has 1 value(s), expected 2"),
     (lambda p: p["steps"][0]["params"].update(v="fast"), "format"),
     (lambda p: p["steps"][0]["before"].pop("robot"), "before: the value of 'robot' is missing"),
+    (lambda p: p["steps"][1]["after"].update(robot=[float("nan"), 0.0]), "after: a value is not a finite number"),
+    (lambda p: p["steps"][0]["params"].update(v=[float("inf"), 0.0]), "params: a value is not a finite"),
     (lambda p: p["steps"][0].update(t="zero"), "t 'zero' is not an integer"),
     (lambda p: p["steps"][2].update(t=1), "not in strictly increasing t"),
     (lambda p: p["steps"][-1].update(t=99), "outside [0, horizon"),
