@@ -72,7 +72,8 @@ def _validate(args: argparse.Namespace) -> int:
     except OSError as err:
         raise PlanFormatError(f"{args.plan}: cannot read the plan: {err.strerror}") from err
     except json.JSONDecodeError as err:
-        raise PlanFormatError(f"the plan is not JSON: {err.msg}", Location(args.plan, err.lineno, err.colno)) from err
+        where = Location(args.plan, err.lineno, err.colno)
+        raise PlanFormatError(f"the plan is not JSON: {err.msg}", where) from err
     result = validate(problem, plan)
     if result.valid:
         print(f"VALID (objective {result.objective:.9g})")

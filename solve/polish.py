@@ -112,7 +112,9 @@ def polish(task: GroundTask, horizon: int, sequence: list[tuple[int, int]], choi
     def branch(depth: int, chosen: Choices) -> None:
         nonlocal bound
         res = program.solve(chosen)
-        if res.status != "optimal" or res.objective >= bound - 1e-9 * max(1.0, abs(bound)):
+        if res.status != "optimal":
+            return
+        if np.isfinite(bound) and res.objective >= bound - 1e-9 * max(1.0, abs(bound)):
             return
         if depth == len(free):
             best[:] = [res]
