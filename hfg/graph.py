@@ -31,6 +31,7 @@ import numpy as np
 
 from .ground import GroundTask
 from .intervals import IntervalForm
+from .kernels import STATE
 from .pack import TOL, Packed, pack
 
 log = logging.getLogger(__name__)
@@ -104,7 +105,7 @@ def _make_engine(packed: Packed, backend: str):
 
 
 def _same(a: dict, b: dict) -> bool:
-    return all(np.array_equal(a[k], b[k]) for k in ("P", "N", "M", "lo", "hi"))
+    return all(np.array_equal(a[k], b[k]) for k in STATE)
 
 
 def _same_discrete(a: dict, b: dict) -> bool:
@@ -156,8 +157,18 @@ class HybridFunnelGraph:
             log.info("graph: %s", self.unsolvable_reason)
             return
         host.update(lo=prep["lo"], hi=prep["hi"], goal_ok=prep["goal_ok"])
-        state = self._engine.state(host["P"], host["N"], host["M"], host["lo"], host["hi"])
-        self._advance(host, state, max_levels, search=True)
+        host["Blo"], host["Bhi"] = self._initial_conditioned(host)
+        self._advance(host, self._engine.state(*[host[k] for k in STATE]), max_levels, search=True)
+
+    def _initial_conditioned(self, host: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Level 0's atom-conditioned boxes: the level box where the atom holds initially, else empty."""
+        cd = self.packed.arrays["cond"]
+        rq, rj = cd["rq"], cd["rj"]
+        holds = host["P"][rq]
+        Blo = np.where(holds, host["lo"][rj], np.inf)
+        Bhi = np.where(holds, host["hi"][rj], -np.inf)
+        Blo[-1], Bhi[-1] = -np.inf, np.inf
+        return Blo, Bhi
 
     def _advance(self, host: dict, state, until: int, search: bool) -> None:
         """Store levels ``len(levels)`` .. ``until`` (fewer when the goal, a fixed point or a proof stops it)."""
@@ -165,7 +176,7 @@ class HybridFunnelGraph:
             t = len(self.levels)
             out, nxt_state = self._engine.step(state)
             self.levels.append(self._level(t, host, out))
-            nxt = {k: out[k] for k in ("P", "N", "M", "lo", "hi", "goal_ok")}
+            nxt = {k: out[k] for k in STATE + ("goal_ok", "glo", "ghi")}
             self._pending = (nxt, nxt_state)
             if search and self._goal_met(host):
                 self.first_goal_level = t
@@ -251,7 +262,7 @@ class HybridFunnelGraph:
         if bool(host["goal_ok"]):
             return None
         n = task.n_state
-        lo, hi = host["lo"][:n], host["hi"][:n]
+        lo, hi = host.get("glo", host["lo"])[:n], host.get("ghi", host["hi"])[:n]
         for gc in task.goal_constraints:
             vmin, vmax = IntervalForm.of(gc.lowered).range(lo, hi)
             slack = TOL * max(1.0, abs(gc.lowered.const))
@@ -283,11 +294,14 @@ class HybridFunnelGraph:
         """
         cur = dict(host)
         for _ in range(PROBE_ITERATIONS):
-            out, _ = self._engine.step(self._engine.state(cur["P"], cur["N"], cur["M"], cur["lo"], cur["hi"]))
-            lo = np.where(out["lo"] < cur["lo"], -np.inf, out["lo"])
-            hi = np.where(out["hi"] > cur["hi"], np.inf, out["hi"])
-            prep = self._engine.prepare(lo, hi)
-            new = dict(P=out["P"], N=out["N"], M=out["M"], lo=prep["lo"], hi=prep["hi"], goal_ok=prep["goal_ok"])
+            out, _ = self._engine.step(self._engine.state(*[cur[k] for k in STATE]))
+            new = dict(P=out["P"], N=out["N"], M=out["M"])
+            for key in ("lo", "Blo"):
+                new[key] = np.where(out[key] < cur[key], -np.inf, out[key])
+            for key in ("hi", "Bhi"):
+                new[key] = np.where(out[key] > cur[key], np.inf, out[key])
+            prep = self._engine.prepare(new["lo"], new["hi"])
+            new.update(lo=prep["lo"], hi=prep["hi"], goal_ok=out["goal_ok"] | prep["goal_ok"])
             if _same(new, cur):
                 return None if self._goal_met(new) else self._diagnose(new)
             cur = new

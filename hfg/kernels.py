@@ -13,8 +13,10 @@ reduction order differs between numpy (pairwise) and XLA; min, max and
 boolean reductions are exact in any order and use the library calls.
 
 The arrays are those of :mod:`hfg.pack`.  A level's *state* is ``P`` (atoms
-that may hold), ``N`` (atoms that may be false), ``M`` (atom mutex matrix)
-and the box ``lo, hi`` over the state entries.
+that may hold), ``N`` (atoms that may be false), ``M`` (atom mutex matrix),
+the box ``lo, hi`` over the state entries, and the atom-conditioned boxes
+``Blo, Bhi``: for each relevant pair (atom q, entry j), bounds on ``x_j``
+over the states of the level in which q holds.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from .pack import LIN, NORM, SQ
 
+STATE = ("P", "N", "M", "lo", "hi", "Blo", "Bhi")  # a level's state, in :func:`step`'s argument order
 SWEEPS = 4  # bound-propagation sweeps per branch: enough for guard <-> region <-> state chains
 INF = np.inf
 
@@ -95,14 +98,21 @@ def _sweep(xp, bs, lo, hi):
     return xp.max(xlo, axis=(1, 2)), xp.min(xhi, axis=(1, 2)), bad
 
 
-def tighten(xp, ops, bs, ext_lo, ext_hi):
-    """Feasibility and tightened boxes of every funnel of a branch set over the box ``ext_lo, ext_hi``.
+def tighten(xp, ops, bs, flo0, fhi0):
+    """Feasibility and tightened boxes of every funnel of a branch set, from its slots' boxes ``flo0, fhi0``.
 
     Returns ``(flo, fhi, fok, gok)``: per funnel its tightened local box and
     whether it can be met at all (every group has a feasible branch), and
     per group whether it can be met.  Sound: a point of the box meeting a
     funnel's constraints (within ``TOL``) lies in the funnel's returned box.
+    An empty input slot (an atom-conditioned box of an atom that cannot
+    hold) makes the funnel infeasible; it is replaced by 0 before any
+    arithmetic so that no NaN arises.
     """
+    void = xp.any(_empty(xp, flo0, fhi0), axis=-1)
+    flo0 = xp.where(void[:, None], 0.0, flo0)
+    fhi0 = xp.where(void[:, None], 0.0, fhi0)
+
     def sweep(_, carry):
         lo, hi, ok = carry
         nlo, nhi, bad = _sweep(xp, bs, lo, hi)
@@ -111,7 +121,8 @@ def tighten(xp, ops, bs, ext_lo, ext_hi):
 
     # the last sweep's infeasibility test sees the box after SWEEPS - 1 tightenings, and the
     # emptiness test the final box
-    lo, hi, ok = ops.loop(SWEEPS, sweep, (ext_lo[bs["bcol"]], ext_hi[bs["bcol"]], bs["bvalid"]))
+    bfun = bs["bfun"]
+    lo, hi, ok = ops.loop(SWEEPS, sweep, (flo0[bfun], fhi0[bfun], bs["bvalid"] & ~void[bfun]))
     lo, hi = xp.minimum(lo, hi), xp.maximum(lo, hi)  # an empty-within-rounding slot: keep both ends
     gbr = bs["gbr"]
     okg = ok[gbr]  # (Ng, R)
@@ -123,16 +134,16 @@ def tighten(xp, ops, bs, ext_lo, ext_hi):
     ghi = xp.where(neutral[:, None], INF, ghi)
     gok = gok | neutral
     fgrp = bs["fgrp"]
-    flo = xp.maximum(xp.max(glo[fgrp], axis=1), ext_lo[bs["fcol"]])
-    fhi = xp.minimum(xp.min(ghi[fgrp], axis=1), ext_hi[bs["fcol"]])
-    fok = xp.all(gok[fgrp], axis=1)
+    flo = xp.maximum(xp.max(glo[fgrp], axis=1), flo0)
+    fhi = xp.minimum(xp.min(ghi[fgrp], axis=1), fhi0)
+    fok = xp.all(gok[fgrp], axis=1) & ~void
     return flo, fhi, fok, gok
 
 
 def restrict(xp, ops, bs, lo, hi):
     """The box ``lo, hi`` over x tightened by a one-funnel branch set over x (the task's 'always')."""
-    flo, fhi, fok, gok = tighten(xp, ops, bs, lo, hi)
     cols = bs["fcol"][0]
+    flo, fhi, fok, gok = tighten(xp, ops, bs, lo[bs["fcol"]], hi[bs["fcol"]])
     nlo = ops.scatter_max(lo, cols, flo[0])
     nhi = ops.scatter_min(hi, cols, fhi[0])
     ok = fok[0]
@@ -157,7 +168,8 @@ def goal_test(xp, ops, pk, lo, hi):
     """Whether the goal constraints and every 'final' union can be met in the box."""
     if pk["goal"] is None:
         return xp.asarray(True)
-    return tighten(xp, ops, pk["goal"], lo, hi)[2][0]
+    bs = pk["goal"]
+    return tighten(xp, ops, bs, lo[bs["fcol"]], hi[bs["fcol"]])[2][0]
 
 
 def prepare(xp, ops, pk, lo, hi):
@@ -185,20 +197,26 @@ def applicable_symbolic(xp, pk, P, N, M):
     return pk["fvalid"] & pos_ok & neg_ok & ~mutex
 
 
-def step(xp, ops, pk, P, N, M, lo, hi):
+def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     """Level t -> level t+1 for all funnels at once.
 
     (a) symbolic applicability, (b) continuous applicability and tightened
-    input boxes (guards and action-conditioned unions, by bound propagation
-    over the level box times the control box), (c) each funnel's output
-    image, their hull with the idle step's level box, then 'always' and the
-    variable bounds; the serial-plan atom mutexes of level t+1 and its goal
-    test.  Returns a dict (see the end).
+    input boxes (the level box intersected with the atom-conditioned boxes
+    of the funnel's preconditions, then bound propagation through its guards
+    and action-conditioned unions, controls included), (c) each funnel's
+    output image, their hull with the idle step's level box, then 'always'
+    and the variable bounds; the serial-plan atom mutexes of level t+1, its
+    atom-conditioned boxes and its goal test.  Returns a dict (see the end).
     """
+    cd = pk["cond"]
     sym = applicable_symbolic(xp, pk, P, N, M)
+    bs = pk["funnels"]
     ext_lo = xp.concatenate([lo, pk["ctrl_lo"]])
     ext_hi = xp.concatenate([hi, pk["ctrl_hi"]])
-    flo, fhi, fok, _ = tighten(xp, ops, pk["funnels"], ext_lo, ext_hi)
+    fin = cd["fin"]  # (F, L, Kp): the conditioned boxes that bound each state slot
+    flo0 = xp.maximum(ext_lo[bs["fcol"]], xp.max(Blo[fin], axis=-1))
+    fhi0 = xp.minimum(ext_hi[bs["fcol"]], xp.min(Bhi[fin], axis=-1))
+    flo, fhi, fok, _ = tighten(xp, ops, bs, flo0, fhi0)
     app = sym & fok
 
     # (c) output images of the effects over the tightened input box (affine in z)
@@ -212,7 +230,6 @@ def step(xp, ops, pk, P, N, M, lo, hi):
     hhi = ops.scatter_max(hi, tgt, xp.where(live, out_hi, -INF).reshape(-1))
     tlo, thi, _, _ = restrict_level(xp, ops, pk, hlo, hhi)
     lo2, hi2 = xp.minimum(lo, tlo), xp.maximum(hi, thi)  # idle keeps level t: levels only grow
-    goal_ok = goal_test(xp, ops, pk, lo2, hi2)
 
     # atoms and serial-plan mutexes of level t+1
     m = P.shape[0]
@@ -221,10 +238,46 @@ def step(xp, ops, pk, P, N, M, lo, hi):
     E = (pk["add"] | keep) & app[:, None]  # atoms that may hold right after each taken funnel
     added = ops.rows_or(E[pk["pair_act"]], pk["pair_atom"], m)  # added[p, q]: some a adds p, q holds after
     nonmutex = (P[:, None] & P[None, :] & ~M) | added | added.T  # idle, or one action produces both
-    P2 = P | xp.any(pk["add"] & app[:, None], axis=0)
+    adds_app = pk["add"] & app[:, None]
+    P2 = P | xp.any(adds_app, axis=0)
     N2 = N | xp.any(pk["dele"] & ~pk["add"] & app[:, None], axis=0)
     dummy = xp.arange(m) == m - 1
     P2, N2 = P2 | dummy, N2 | dummy
     M2 = P2[:, None] & P2[None, :] & ~nonmutex & ~xp.eye(m, dtype=bool)
     M2 = M2 & ~dummy[:, None] & ~dummy[None, :]
-    return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, goal_ok=goal_ok)
+
+    # atom-conditioned boxes of level t+1: B[(q, j)] grows by
+    #  - the image of x_j under each taken funnel that writes x_j and after which q may hold,
+    #  - the tightened input slot of x_j of each taken funnel that adds q and reads x_j,
+    #  - the whole level box of x_j when a taken funnel adds q without reading or writing x_j;
+    # a funnel that keeps q and leaves x_j alone leaves x_j in B[(q, j)] (the idle term).
+    rq, rj = cd["rq"], cd["rj"]
+    w_r, w_a, w_e = cd["w_r"], cd["w_a"], cd["w_e"]
+    live_w = E[w_a, rq[w_r]] & pk["evalid"][w_a, w_e]
+    Blo2 = ops.scatter_min(Blo, w_r, xp.where(live_w, out_lo[w_a, w_e], INF))
+    Bhi2 = ops.scatter_max(Bhi, w_r, xp.where(live_w, out_hi[w_a, w_e], -INF))
+    f_r, f_a, f_l = cd["f_r"], cd["f_a"], cd["f_l"]
+    live_f = app[f_a]
+    Blo2 = ops.scatter_min(Blo2, f_r, xp.where(live_f, flo[f_a, f_l], INF))
+    Bhi2 = ops.scatter_max(Bhi2, f_r, xp.where(live_f, fhi[f_a, f_l], -INF))
+    n_adders = xp.sum(adds_app, axis=0)  # (m,) taken funnels adding each atom
+    n_cover = ops.scatter_add(xp.zeros(Blo.shape[0], dtype=n_adders.dtype), cd["c_r"],
+                              app[cd["c_a"]].astype(n_adders.dtype))
+    blind = n_adders[rq] > n_cover
+    Blo2 = xp.where(blind, xp.minimum(Blo2, lo[rj]), Blo2)
+    Bhi2 = xp.where(blind, xp.maximum(Bhi2, hi[rj]), Bhi2)
+    Blo2, Bhi2 = xp.maximum(Blo2, lo2[rj]), xp.minimum(Bhi2, hi2[rj])
+    last = xp.arange(Blo.shape[0]) == Blo.shape[0] - 1  # the dummy pair: no information
+    Blo2, Bhi2 = xp.where(last, -INF, Blo2), xp.where(last, INF, Bhi2)
+
+    glo, ghi = goal_box(xp, ops, pk, lo2, hi2, Blo2, Bhi2)
+    goal_ok = goal_test(xp, ops, pk, glo, ghi)
+    return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, Blo=Blo2, Bhi=Bhi2,
+                goal_ok=goal_ok, glo=glo, ghi=ghi)
+
+
+def goal_box(xp, ops, pk, lo, hi, Blo, Bhi):
+    """The level box narrowed to the states where every goal atom holds (their conditioned boxes)."""
+    g = pk["cond"]["goal"]
+    rj = pk["cond"]["rj"][g]
+    return ops.scatter_max(lo, rj, Blo[g]), ops.scatter_min(hi, rj, Bhi[g])

@@ -36,6 +36,10 @@ class JaxOps:
         return target.at[idx].max(vals)
 
     @staticmethod
+    def scatter_add(target, idx, vals):
+        return target.at[idx].add(vals)
+
+    @staticmethod
     def loop(n, body, carry):
         return jax.lax.fori_loop(0, n, body, carry)
 
@@ -44,14 +48,14 @@ class JaxOps:
         return jax.ops.segment_max(rows.astype(jnp.uint8), idx, num_segments=m, indices_are_sorted=True) > 0
 
 
-def _step(pk, P, N, M, lo, hi):
+def _step(pk, *state):
     COMPILES["step"] += 1  # runs at trace time only
-    return kernels.step(jnp, JaxOps, pk, P, N, M, lo, hi)
+    return kernels.step(jnp, JaxOps, pk, *state)
 
 
 _step_jit = jax.jit(_step)
 
-_HOST_KEYS = ("app", "flo", "fhi", "P", "N", "M", "lo", "hi", "goal_ok")
+_HOST_KEYS = ("app", "flo", "fhi", "goal_ok", "glo", "ghi") + kernels.STATE
 
 
 class JaxEngine:
@@ -63,8 +67,8 @@ class JaxEngine:
         self.pk = jax.device_put(packed.arrays)
         self._numpy = NumpyEngine(packed)
 
-    def state(self, P, N, M, lo, hi):
-        return tuple(jnp.asarray(x) for x in (P, N, M, lo, hi))
+    def state(self, *arrays):
+        return tuple(jnp.asarray(x) for x in arrays)
 
     def prepare(self, lo, hi) -> dict:
         """Level 0 and the widening probe: rare, so the numpy path runs it (same kernel, same result)
@@ -74,4 +78,4 @@ class JaxEngine:
     def step(self, state) -> tuple[dict, tuple]:
         out = _step_jit(self.pk, *state)
         host = {k: np.asarray(out[k]) for k in _HOST_KEYS}
-        return host, (out["P"], out["N"], out["M"], out["lo"], out["hi"])
+        return host, tuple(out[k] for k in kernels.STATE)

@@ -32,6 +32,12 @@ class NumpyOps:
         return out
 
     @staticmethod
+    def scatter_add(target, idx, vals):
+        out = target.copy()
+        np.add.at(out, idx, vals)
+        return out
+
+    @staticmethod
     def loop(n, body, carry):
         for i in range(n):
             carry = body(i, carry)
@@ -52,8 +58,8 @@ class NumpyEngine:
         self.pk = packed.arrays
         self.ops = NumpyOps(packed)
 
-    def state(self, P, N, M, lo, hi):
-        return (P, N, M, lo, hi)
+    def state(self, *arrays):
+        return arrays
 
     def prepare(self, lo, hi) -> dict:
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
@@ -62,4 +68,4 @@ class NumpyEngine:
     def step(self, state) -> tuple[dict, tuple]:
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             out = kernels.step(np, self.ops, self.pk, *state)
-        return out, (out["P"], out["N"], out["M"], out["lo"], out["hi"])
+        return out, tuple(out[k] for k in kernels.STATE)

@@ -58,7 +58,7 @@ TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at l
 LIN, SQ, NORM = 1, 2, 3
 
 # minimum bucket sizes: small tasks all share the same compiled shapes
-MIN = dict(F=8, L=4, C=4, P=2, G=1, R=4, U=1, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=8)
+MIN = dict(F=8, L=4, C=4, P=2, G=1, R=4, U=1, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
 
 
 def bucket(n: int, minimum: int = 1) -> int:
@@ -188,7 +188,7 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                             pgrp[b, c, grp, p] = True
                 b += 1
             g_id += 1
-    return dict(fcol=fcol, bcol=fcol[bfun], coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw,
+    return dict(fcol=fcol, bfun=bfun, coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw,
                 cconst=cconst, bvalid=bvalid, gbr=gbr, fgrp=fgrp)
 
 
@@ -238,6 +238,11 @@ class Packed:
                     out[pre + k] = v.shape
             return out
         return walk(self.arrays)
+
+
+def Kp_of(task: GroundTask) -> int:
+    """Padded number of positive preconditions per action."""
+    return bucket(max([len(a.pre_pos) for a in task.actions] + [1]), MIN["Kp"])
 
 
 def _words(mask: np.ndarray) -> np.ndarray:
@@ -296,6 +301,62 @@ def pack(task: GroundTask) -> Packed:
             ecoef[a.index, e, slots] = low.lin
             econst[a.index, e] = low.const
 
+    # ---- atom-conditioned boxes: B[(q, j)] bounds x_j over the states of the level where q holds
+    pair_id: dict[tuple[int, int], int] = {}
+    fin = []  # (action, slot, k-th precondition, pair)
+    for a, spec in zip(task.actions, specs):
+        for l, col in enumerate(spec.cols):
+            if col >= n_pad:
+                continue  # a control slot
+            for k, q in enumerate(a.pre_pos):
+                fin.append((a.index, l, k, pair_id.setdefault((int(q), int(col)), len(pair_id))))
+    R = bucket(len(pair_id) + 1, MIN["pairs"])
+    rq = np.full(R, m_pad - 1, dtype=np.int32)
+    rj = np.full(R, dummy_state, dtype=np.int32)
+    for (q, j), r in pair_id.items():
+        rq[r], rj[r] = q, j
+    fin_pair = np.full((F, L, Kp_of(task)), R - 1, dtype=np.int32)
+    for a, l, k, r in fin:
+        fin_pair[a, l, k] = r
+    writes = {}  # state col -> [(action, effect index)]
+    reads = {}  # (action, state col) -> slot
+    for a, spec in zip(task.actions, specs):
+        for e, (col, _) in enumerate(a.effects):
+            writes.setdefault(int(col), []).append((a.index, e))
+        for l, col in enumerate(spec.cols):
+            if col < n_pad:
+                reads[(a.index, int(col))] = l
+    adders: dict[int, list[int]] = {}
+    for a in task.actions:
+        for q in a.add:
+            adders.setdefault(int(q), []).append(a.index)
+    w_trip, f_trip, c_pair = [], [], []
+    for (q, j), r in sorted(pair_id.items(), key=lambda kv: kv[1]):
+        writers = writes.get(j, [])
+        w_trip.extend((r, a, e) for a, e in writers)
+        writer_set = {a for a, _ in writers}
+        for a in adders.get(q, []):
+            if a in writer_set:
+                c_pair.append((r, a))
+            elif (a, j) in reads:
+                f_trip.append((r, a, reads[(a, j)]))
+                c_pair.append((r, a))
+
+    def table(rows, width, pad):
+        size = bucket(len(rows) + 1, MIN["pairs"])
+        out = np.tile(np.asarray(pad, dtype=np.int32), (size, 1))
+        if rows:
+            out[:len(rows)] = np.asarray(rows, dtype=np.int32).reshape(-1, width)
+        return out.T.copy()
+
+    w_r, w_a, w_e = table(w_trip, 3, (R - 1, F - 1, 0))
+    f_r, f_a, f_l = table(f_trip, 3, (R - 1, F - 1, 0))
+    c_r, c_a = table(c_pair, 2, (R - 1, F - 1))
+    goal_pairs = np.asarray([r for (q, j), r in pair_id.items() if q in set(int(g) for g in task.goal_pos)]
+                            + [R - 1], dtype=np.int32)
+    cond = dict(rq=rq, rj=rj, fin=fin_pair, w_r=w_r, w_a=w_a, w_e=w_e, f_r=f_r, f_a=f_a, f_l=f_l,
+                c_r=c_r, c_a=c_a, goal=np.resize(goal_pairs, bucket(len(goal_pairs), MIN["pairs"])))
+
     # ---- symbolic
     def pad_mask(mask: np.ndarray) -> np.ndarray:
         out = np.zeros((F, m_pad), dtype=bool)
@@ -304,7 +365,7 @@ def pack(task: GroundTask) -> Packed:
 
     add, dele, pre_pos, pre_neg = (pad_mask(x) for x in (task.add_mask, task.del_mask, task.pre_pos_mask,
                                                          task.pre_neg_mask))
-    Kp = bucket(max([len(a.pre_pos) for a in task.actions] + [1]), MIN["Kp"])
+    Kp = Kp_of(task)
     pre_list = np.full((F, Kp), m_pad - 1, dtype=np.int32)
     for a in task.actions:
         pre_list[a.index, :len(a.pre_pos)] = a.pre_pos
@@ -341,7 +402,7 @@ def pack(task: GroundTask) -> Packed:
     goal = _branch_set([gspec], 2, dummy_state) if gspec.groups else None
 
     arrays = dict(
-        funnels=funnels, always=always, goal=goal,
+        funnels=funnels, always=always, goal=goal, cond=cond,
         etgt=etgt, ecoef=ecoef, econst=econst, evalid=evalid, efree=efree,
         add=add, dele=dele, pre_neg=pre_neg, pre_pos_w=_words(pre_pos), pre_neg_w=_words(pre_neg),
         pre_list=pre_list, pair_atom=pair_atom, pair_act=pair_act, fvalid=fvalid,
