@@ -147,10 +147,8 @@ class Encoding:
                 if (c.sense == "<=" and v > 1e-6) or (c.sense == "==" and abs(v) > 1e-6):
                     self.model.addCons(on == 0)
                 return
-            e = self._affine(low, zs)
-            self.model.addConsIndicator(e <= 0, on)
-            if c.sense == "==":
-                self.model.addConsIndicator(-e <= 0, on)
+            lo, hi = _form(low).range(*box)
+            self._switch_linear(self._affine(low, zs), lo, hi, c.sense, on)
             return
         _, big = _form(low).range(*box)
         if not np.isfinite(big):
@@ -158,6 +156,24 @@ class Encoding:
             raise EncodingError(f"{where}: the constraint '{c.text}' cannot be switched off: "
                                 f"{', '.join(unbounded) or 'its range'} is unbounded at this step")
         self.model.addCons(self._convex(low, zs) <= max(big, 0.0) * (1 - on))
+
+    def _switch_linear(self, e, lo: float, hi: float, sense: str, on) -> None:
+        """``e <= 0`` (or ``e == 0``) when ``on`` is 1, for an affine ``e`` with range ``[lo, hi]`` on the box.
+
+        Big-M from the range where it is finite (a tighter LP than an indicator), else an indicator.
+        """
+        m = self.model
+        if np.isfinite(hi):
+            if hi > 0:
+                m.addCons(e <= hi * (1 - on))
+        else:
+            m.addConsIndicator(e <= 0, on)
+        if sense == "==":
+            if np.isfinite(lo):
+                if lo < 0:
+                    m.addCons(-e <= -lo * (1 - on))
+            else:
+                m.addConsIndicator(-e <= 0, on)
 
     def _name(self, k: int) -> str:
         n = self.task.n_state
@@ -245,9 +261,9 @@ class Encoding:
             for a, qa in qt.items():
                 zs, lo, hi = self._z(t, a)
                 for col, eff in task.actions[a].effects:
-                    e = x_next[col] - self._affine(eff, zs)
-                    m.addConsIndicator(e <= 0, qa)
-                    m.addConsIndicator(-e <= 0, qa)
+                    e_lo, e_hi = _form(eff).range(lo, hi)
+                    diff = x_next[col] - self._affine(eff, zs)
+                    self._switch_linear(diff, nxt.lower[col] - e_hi, nxt.upper[col] - e_lo, "==", qa)
             for i in range(n):
                 if not setters[i]:
                     continue

@@ -35,9 +35,13 @@ from hfg.ground import GroundTask, ground
 
 from .encode import Encoding
 from .plan import Plan, build_plan
-from .validate import validate
+from .validate import objective_value, validate
 
 log = logging.getLogger("gtpmip")
+
+
+FEASTOL = 1e-8
+POLISH_TOL = 1e-5  # relative agreement of the MICP and the cvxpy re-optimisation
 
 
 class SolverError(GtpmipError):
@@ -68,6 +72,8 @@ class _Progress(Eventhdlr):
 
     def eventexec(self, event):
         m = self.model
+        if m.getPrimalbound() >= 1e19:
+            return
         log.info("  incumbent %.6g  bound %.6g  gap %.3g%%  (%.1f s)", m.getPrimalbound(), m.getDualbound(),
                  100 * m.getGap(), m.getSolvingTime())
 
@@ -80,6 +86,7 @@ class _Run:
     bound: float | None
     seconds: float
     encode_seconds: float
+    size: dict[str, int]
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
@@ -91,7 +98,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     log.info("horizon %d (%s objective): %d binaries, %d continuous, %d constraints", T, objective,
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
-        return _Run(enc, "infeasible", None, None, 0.0, t1 - t0)
+        return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict())
     m = enc.model
     if opts.verbose:
         m.hideOutput(False)
@@ -99,6 +106,11 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     if opts.gap is not None:
         m.setParam("limits/gap", opts.gap)
+    # guards are met to 1e-8 so that a plan's cost is that of a truly feasible plan (polish agrees to 1e-5)
+    m.setParam("numerics/feastol", FEASTOL)
+    # SCIP 10's probing presolve declares some feasible models of this shape infeasible (the serve
+    # task at horizon 9: a feasible MIP start is accepted, yet the search ends 'infeasible'); off.
+    m.setParam("propagating/probing/maxprerounds", 0)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     m.includeEventhdlr(_Progress(), "gtpmip_progress", "logs incumbents")
@@ -114,7 +126,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         status = "infeasible"
     obj = m.getObjVal() if has_sol else None
     bound = m.getDualbound() if has_sol or status == "time_limit" else None
-    return _Run(enc, status, obj, bound, seconds, t1 - t0)
+    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict())
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
@@ -211,7 +223,7 @@ def _add_runs(timing: dict[str, float], runs: list) -> dict[str, float]:
 def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Options, ir) -> Plan:
     _add_runs(timing, [run])
     T = run.enc.T
-    size = run.enc.size().as_dict()
+    size = run.size
     base = dict(domain=ir.domain.name, problem=ir.name)
     if run.objective is None:
         msg = run.enc.infeasible_reason or f"the MICP at horizon {T} is {run.status}"
@@ -220,26 +232,38 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
                     horizon_reason=reason)
     states, steps = run.enc.read()
     states, horizon = _trim(states, steps, run.enc._idle_is_free())
-    plan = build_plan(task, states, steps, status=run.status, objective=run.objective, bound=run.bound,
+    # the reported cost is that of the returned trajectory (SCIP's value can differ in the 7th digit)
+    objective = objective_value(task, states, [(t, task.actions[a], u) for t, a, u in steps])
+    plan = build_plan(task, states, steps, status=run.status, objective=objective, bound=run.bound,
                       horizon=horizon, model=size, horizon_reason=reason)
     check = validate(ir, plan)
     plan.validation = {"valid": check.valid, "errors": list(check.errors)}
     if not check.valid:
         raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
-    if check.objective is not None:
-        plan.objective = check.objective
     if opts.polish and run.status == "optimal" and steps:
-        from .polish import polish_plan
-
-        pol = polish_plan(task, plan)
-        if pol.status == "optimal":
-            diff = abs(pol.objective - plan.objective) / max(1.0, abs(plan.objective))
-            plan.checks["polish_objective"] = pol.objective
-            plan.checks["polish_relative_difference"] = diff
-            if diff > 1e-5:
-                log.warning("cvxpy re-optimisation of the continuous part differs by %.3g (relative)", diff)
+        _cross_check(task, plan)
     plan.timing_s = _total(timing, t_start)
     return plan
+
+
+def _cross_check(task: GroundTask, plan: Plan) -> None:
+    """Re-optimise the continuous part of the plan's action sequence with cvxpy and compare.
+
+    A polish *below* the MICP's objective would mean the MICP's continuous part is wrong or not
+    optimal: that is warned about.  A polish slightly *above* is expected where guards are tangent
+    (the MICP meets them to SCIP's feasibility tolerance, and the optimum moves like its square root).
+    """
+    from .polish import polish_plan
+
+    pol = polish_plan(task, plan)
+    if pol.status != "optimal":
+        plan.checks["polish_status"] = pol.status
+        return
+    diff = (pol.objective - plan.objective) / max(1.0, abs(plan.objective))
+    plan.checks["polish_objective"] = pol.objective
+    plan.checks["polish_relative_difference"] = diff
+    if diff < -POLISH_TOL:
+        log.warning("cvxpy finds the plan's action sequence %.3g (relative) cheaper than the MICP did", -diff)
 
 
 def _has_costs(task: GroundTask) -> bool:

@@ -1,0 +1,135 @@
+"""The MICP: optimal objectives against brute force, horizons, statuses, the paper's serve task, blocks."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+import dsl
+from examples.warehouse.tasks import serve, two_boxes
+from hfg.ground import ground
+from solve import solve
+from solve.cli import main
+from solve.plan import Plan
+from solve.validate import validate
+
+from .brute import brute_force, shortest_symbolic
+from .conftest import shared_path
+from .generators import random_hybrid, random_symbolic
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(b))
+
+
+def _polish_agrees(plan) -> None:
+    """cvxpy's re-optimisation of the plan's sequence is never cheaper than the MICP (beyond 1e-5), and
+    at most slightly dearer: the MICP meets tangent guards only to SCIP's tolerance (sqrt sensitivity)."""
+    diff = plan.checks["polish_relative_difference"]
+    assert -1e-5 <= diff <= 1e-3, diff
+
+
+@pytest.mark.parametrize("seed", range(100))
+def test_hybrid_optimum_equals_brute_force(seed):
+    problem = random_hybrid(seed)
+    plan = solve(problem, max_levels=8)
+    task = ground(problem.ir)
+    if plan.objective is None:
+        best, _ = brute_force(task, 6)
+        assert best is None, f"brute force found {best} but the solver said: {plan.message}"
+        return
+    assert plan.valid and plan.status == "optimal"
+    best, seq = brute_force(task, plan.horizon)
+    assert best is not None
+    assert _rel(plan.objective, best) <= 1e-5, (plan.table(), best, seq)
+    _polish_agrees(plan)
+    if plan.horizon > 1:  # the horizon is the smallest feasible one
+        assert brute_force(task, plan.horizon - 1)[0] is None
+
+
+@pytest.mark.parametrize("seed", range(50))
+def test_symbolic_optimum_equals_breadth_first_search(seed):
+    problem = random_symbolic(seed)
+    task = ground(problem.ir)
+    expected = shortest_symbolic(task, 12)
+    plan = solve(problem, max_levels=12)
+    if expected is None:
+        assert plan.objective is None and plan.status == "infeasible"
+        return
+    assert plan.valid and plan.status == "optimal"
+    assert len(plan.steps) == expected == plan.objective
+
+
+def test_serve_task_of_the_paper():
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    assert plan.status == "optimal" and plan.valid
+    assert [s.action for s in plan.steps][:1] == ["move"]
+    assert plan.final_state["xb1"] == pytest.approx(2.0, abs=1e-6)
+    _polish_agrees(plan)
+
+
+def test_dsl_serve_matches_hpd_serve():
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    hpd = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    mine = serve().solve()
+    assert mine.objective == pytest.approx(hpd.objective, rel=1e-6)
+    assert mine.horizon == hpd.horizon
+
+
+def test_two_box_warehouse_problem():
+    plan = two_boxes().solve()
+    assert plan.status == "optimal" and plan.valid and plan.gap is not None and plan.gap <= 1e-6
+    picks = [s for s in plan.steps if s.action == "pick"]
+    assert len(picks) == 2
+    _polish_agrees(plan)
+
+
+def _optimal_lengths():
+    path = shared_path("benchmarks", "optimal.csv")
+    with open(path) as fh:
+        return {row["instance"]: int(row["optimal_length"]) for row in csv.DictReader(fh)}
+
+
+BLOCKS = [f"blocks/probBLOCKS-{n}-{k}.pddl" for n in (4, 5, 6) for k in (0, 1, 2)]
+
+
+@pytest.mark.parametrize("instance", BLOCKS)
+def test_blocks_plans_have_the_optimal_length(instance):
+    optimal = _optimal_lengths()[instance]
+    domain = shared_path("benchmarks", "pddl", "blocks", "domain.pddl")
+    problem = shared_path("benchmarks", "pddl", *instance.split("/"))
+    plan = solve(dsl.load(str(domain), str(problem)), time_limit=120)
+    assert plan.valid and plan.status == "optimal"
+    assert len(plan.steps) == optimal
+
+
+def test_fixed_horizon_and_infeasible_status():
+    problem = random_hybrid(3)
+    best = solve(problem)
+    assert best.objective is not None
+    short = solve(problem, horizon=best.horizon - 1)
+    assert short.status == "infeasible" and short.objective is None
+    longer = solve(problem, horizon=best.horizon + 2)
+    assert longer.objective <= best.objective + 1e-6
+
+
+def test_hpdjl_example_is_infeasible_with_a_reason():
+    d = shared_path("hpd", "hpdjl-example", "domain.hpd")
+    plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    assert plan.status == "infeasible" and plan.objective is None
+    assert "6xr" in plan.message or "6*xr" in plan.message or "xr" in plan.message
+
+
+def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    p = str(d).replace("domain", "problem")
+    out = tmp_path / "plan.json"
+    assert main(["solve", str(d), p, "--json", str(out), "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "optimal" in text and "horizon" in text
+    plan = Plan.from_dict(json.loads(out.read_text()))
+    assert validate(dsl.load(str(d), p), plan).valid
+    assert main(["validate", str(d), p, str(out)]) == 0
