@@ -59,15 +59,14 @@ class Level:
     actions: np.ndarray
     atoms_false: np.ndarray
     goal_possible: bool
-    mutex_bits: np.ndarray = field(repr=False)
+    mutex_words: np.ndarray = field(repr=False)  # (n_atoms, words): bit q of row p = (p, q) mutex
     ctrl_lo: np.ndarray = field(repr=False)  # (len(actions), max controls)
     ctrl_hi: np.ndarray = field(repr=False)
     n_ctrl: np.ndarray = field(repr=False)
 
     def mutex_matrix(self) -> np.ndarray:
         """The symmetric bool matrix (n_atoms, n_atoms) of atom mutexes."""
-        m = len(self.atoms)
-        return np.unpackbits(self.mutex_bits, count=m * m).reshape(m, m).astype(bool)
+        return _unpack(self.mutex_words, len(self.atoms))
 
     @cached_property
     def atom_mutex(self) -> np.ndarray:
@@ -87,9 +86,15 @@ class Level:
         return (np.array_equal(self.atoms, other.atoms) and np.array_equal(self.atoms_false, other.atoms_false)
                 and np.array_equal(self.lower, other.lower) and np.array_equal(self.upper, other.upper)
                 and np.array_equal(self.actions, other.actions)
-                and np.array_equal(self.mutex_bits, other.mutex_bits)
+                and np.array_equal(self.mutex_words, other.mutex_words)
                 and np.array_equal(self.ctrl_lo, other.ctrl_lo) and np.array_equal(self.ctrl_hi, other.ctrl_hi)
                 and self.goal_possible == other.goal_possible)
+
+
+def _unpack(words: np.ndarray, m: int) -> np.ndarray:
+    """Packed mutex rows (uint32 words, bit i of word w = column 32 w + i) to a bool matrix."""
+    bits = np.unpackbits(np.ascontiguousarray(words).view(np.uint8), axis=1, bitorder="little")
+    return bits[:, :m].astype(bool)
 
 
 def _make_engine(packed: Packed, backend: str):
@@ -143,8 +148,8 @@ class HybridFunnelGraph:
         P[-1] = True
         N = ~P
         N[-1] = True
-        M = np.zeros((pk.m_pad, pk.m_pad), dtype=bool)
-        return dict(P=P, N=N, M=M), lo, hi
+        M = np.zeros((pk.m_pad, pk.m_pad // 32), dtype=np.uint32)
+        return dict(P=P, N=N, M=M, goal_mutex=np.bool_(False)), lo, hi
 
     def _build(self, max_levels: int) -> None:
         host, lo, hi = self._initial()
@@ -176,7 +181,7 @@ class HybridFunnelGraph:
             t = len(self.levels)
             out, nxt_state = self._engine.step(state)
             self.levels.append(self._level(t, host, out))
-            nxt = {k: out[k] for k in STATE + ("goal_ok", "glo", "ghi")}
+            nxt = {k: out[k] for k in STATE + ("goal_ok", "goal_mutex", "glo", "ghi")}
             self._pending = (nxt, nxt_state)
             if search and self._goal_met(host):
                 self.first_goal_level = t
@@ -228,9 +233,8 @@ class HybridFunnelGraph:
             clo = np.take_along_axis(out["flo"][acts], idx, axis=1)
             chi = np.take_along_axis(out["fhi"][acts], idx, axis=1)
             clo, chi = np.where(slots >= 0, clo, 0.0), np.where(slots >= 0, chi, 0.0)
-        M = host["M"][:m, :m]
         return Level(t, host["P"][:m].copy(), host["lo"][:n].copy(), host["hi"][:n].copy(), acts,
-                     host["N"][:m].copy(), bool(self._goal_met(host)), np.packbits(M, axis=None),
+                     host["N"][:m].copy(), bool(self._goal_met(host)), host["M"][:m].copy(),
                      clo, chi, pk.n_controls[acts])
 
     # ------------------------------------------------------------------ goal test and reasons
@@ -239,15 +243,13 @@ class HybridFunnelGraph:
         gp, gn = task.goal_pos, task.goal_neg
         if not (host["P"][gp].all() and host["N"][gn].all()):
             return False
-        if len(gp) > 1 and host["M"][np.ix_(gp, gp)].any():
-            return False
-        return bool(host["goal_ok"])
+        return bool(host["goal_ok"]) and not bool(host["goal_mutex"])
 
     def _diagnose(self, host: dict) -> str | None:
         """Why the goal cannot hold at this level (None when it can)."""
         task = self.task
         name = task.atom_name
-        P, N, M = host["P"], host["N"], host["M"]
+        P, N = host["P"], host["N"]
         missing = [name(int(i)) for i in task.goal_pos if not P[i]]
         if missing:
             return f"the goal atom{'s' if len(missing) > 1 else ''} {', '.join(missing)} never hold{'' if len(missing) > 1 else 's'}"
@@ -255,6 +257,7 @@ class HybridFunnelGraph:
         if never_false:
             return f"the goal (not {never_false[0]}) never holds: the atom is never deleted"
         gp = [int(i) for i in task.goal_pos]
+        M = _unpack(host["M"], len(P)) if len(gp) > 1 else None
         for a in range(len(gp)):
             for b in range(a + 1, len(gp)):
                 if M[gp[a], gp[b]]:
@@ -295,7 +298,7 @@ class HybridFunnelGraph:
         cur = dict(host)
         for _ in range(PROBE_ITERATIONS):
             out, _ = self._engine.step(self._engine.state(*[cur[k] for k in STATE]))
-            new = dict(P=out["P"], N=out["N"], M=out["M"])
+            new = dict(P=out["P"], N=out["N"], M=out["M"], goal_mutex=out["goal_mutex"])
             for key in ("lo", "Blo"):
                 new[key] = np.where(out[key] < cur[key], -np.inf, out[key])
             for key in ("hi", "Bhi"):
@@ -342,7 +345,7 @@ class HybridFunnelGraph:
         for lv in self.levels:
             finite = np.isfinite(lv.lower) & np.isfinite(lv.upper)
             width = (lv.upper - lv.lower)[finite]
-            pairs = int(np.unpackbits(lv.mutex_bits).sum()) // 2
+            pairs = int(np.unpackbits(lv.mutex_words.view(np.uint8)).sum()) // 2
             out.append(f"| {lv.t:3d} | {int(lv.atoms.sum()):5d} | {len(lv.actions):7d} | {pairs:11d} | "
                        f"{int(finite.sum()):6d} / {len(finite):<5d} | "
                        f"{(width.max() if len(width) else 0.0):12.4g} |")

@@ -2,7 +2,7 @@
 
 Every function takes the array module ``xp`` (``numpy`` or ``jax.numpy``)
 and a small ``ops`` object with the operations whose spelling differs
-between the two (``scatter_min``, ``scatter_max``, ``rows_or``, and
+between the two (``scatter_min/max/add/set``, ``or_reduce``, and
 ``loop``: a Python loop for numpy, ``lax.fori_loop`` for JAX so that the
 propagation sweeps are compiled once, not unrolled).  :mod:`hfg.levels_numpy` calls them directly;
 :mod:`hfg.levels_jax` traces them under ``jax.jit``.  Writing the arithmetic
@@ -122,7 +122,10 @@ def tighten(xp, ops, bs, flo0, fhi0):
     # the last sweep's infeasibility test sees the box after SWEEPS - 1 tightenings, and the
     # emptiness test the final box
     bfun = bs["bfun"]
-    lo, hi, ok = ops.loop(SWEEPS, sweep, (flo0[bfun], fhi0[bfun], bs["bvalid"] & ~void[bfun]))
+    lo, hi = xp.maximum(flo0[bfun], bs["blo"]), xp.minimum(fhi0[bfun], bs["bhi"])  # single-slot rows
+    ok0 = bs["bvalid"] & ~void[bfun] & ~xp.any(_empty(xp, lo, hi), axis=-1)
+    lo, hi = xp.where(ok0[:, None], lo, 0.0), xp.where(ok0[:, None], hi, 0.0)
+    lo, hi, ok = ops.loop(SWEEPS, sweep, (lo, hi, ok0))
     lo, hi = xp.minimum(lo, hi), xp.maximum(lo, hi)  # an empty-within-rounding slot: keep both ends
     gbr = bs["gbr"]
     okg = ok[gbr]  # (Ng, R)
@@ -178,10 +181,45 @@ def prepare(xp, ops, pk, lo, hi):
     return dict(lo=lo, hi=hi, ok=ok, group_ok=gok, goal_ok=goal_test(xp, ops, pk, lo, hi))
 
 
+def _halving(xp, op, x):
+    """Reduce axis 1 (a power of two) by halving: plain elementwise ops, which XLA streams far
+    faster on CPU than a reduction over a middle axis (the result is exact: min/max)."""
+    while x.shape[1] > 1:
+        h = x.shape[1] // 2
+        x = op(x[:, :h], x[:, h:])
+    return x[:, 0]
+
+
 def pack_words(xp, mask):
-    """Bool (m_pad,) to uint32 words, bit i of word w = atom 32 w + i (as :func:`hfg.pack._words`)."""
-    bits = mask.reshape(-1, 32).astype(np.uint32) << xp.arange(32, dtype=np.uint32)
-    return xp.sum(bits, axis=1, dtype=np.uint32)  # distinct bits: the sum is the OR, exactly
+    """Bool (..., m_pad) to uint32 words, bit i of word w = atom 32 w + i (as :func:`hfg.pack._words`)."""
+    bits = mask.reshape(mask.shape[:-1] + (-1, 32)).astype(np.uint32) << xp.arange(32, dtype=np.uint32)
+    return xp.sum(bits, axis=-1, dtype=np.uint32)  # distinct bits: the sum is the OR, exactly
+
+
+def bit(xp, words, row, col):
+    """Bit ``col`` of row ``row`` of a packed bit matrix (index arrays broadcast)."""
+    return ((words[row, col >> 5] >> (col & 31).astype(np.uint32)) & np.uint32(1)) == 1
+
+
+_DELTA = [(16, 0x0000FFFF), (8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333), (1, 0x55555555)]
+
+
+def transpose_bits(xp, A):
+    """The transpose of a square packed bit matrix (m, m/32): 32x32 blocks by delta swaps.
+
+    Why not unpack, transpose and pack: transposing an (m, m) bool array is
+    a cache-hostile strided copy (30 ms at m = 2048 in numpy and XLA alike);
+    this touches m^2/32 words a few times, in order.
+    """
+    m, W = A.shape
+    B = A.reshape(W, 32, W).transpose(0, 2, 1)  # (block row, block col, row in block): word = 32 bits
+    for j, mask in _DELTA:
+        mask = np.uint32(mask)
+        C = B.reshape(W, W, 32 // (2 * j), 2, j)
+        x, y = C[:, :, :, 0, :], C[:, :, :, 1, :]
+        t = ((x >> np.uint32(j)) ^ y) & mask
+        B = xp.stack([x ^ (t << np.uint32(j)), y ^ t], axis=3).reshape(W, W, 32)
+    return B.transpose(1, 2, 0).reshape(m, W)
 
 
 def applicable_symbolic(xp, pk, P, N, M):
@@ -193,7 +231,7 @@ def applicable_symbolic(xp, pk, P, N, M):
     mutex = xp.zeros(pl.shape[0], dtype=bool)
     for i in range(pl.shape[1]):
         for j in range(i + 1, pl.shape[1]):
-            mutex = mutex | M[pl[:, i], pl[:, j]]
+            mutex = mutex | bit(xp, M, pl[:, i], pl[:, j])
     return pk["fvalid"] & pos_ok & neg_ok & ~mutex
 
 
@@ -206,7 +244,8 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     and action-conditioned unions, controls included), (c) each funnel's
     output image, their hull with the idle step's level box, then 'always'
     and the variable bounds; the serial-plan atom mutexes of level t+1, its
-    atom-conditioned boxes and its goal test.  Returns a dict (see the end).
+    atom-conditioned boxes and its goal test.  ``M`` is the mutex matrix as
+    packed rows (m, m/32) of uint32.  Returns a dict (see the end).
     """
     cd = pk["cond"]
     sym = applicable_symbolic(xp, pk, P, N, M)
@@ -231,20 +270,27 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     tlo, thi, _, _ = restrict_level(xp, ops, pk, hlo, hhi)
     lo2, hi2 = xp.minimum(lo, tlo), xp.maximum(hi, thi)  # idle keeps level t: levels only grow
 
-    # atoms and serial-plan mutexes of level t+1
+    # atoms and serial-plan mutexes of level t+1, on packed rows
     m = P.shape[0]
-    MP = xp.any(M[pk["pre_list"]], axis=1)  # (F, m): atoms mutex with some precondition
-    keep = P[None, :] & ~pk["dele"] & ~pk["pre_neg"] & ~MP
-    E = (pk["add"] | keep) & app[:, None]  # atoms that may hold right after each taken funnel
-    added = ops.rows_or(E[pk["pair_act"]], pk["pair_atom"], m)  # added[p, q]: some a adds p, q holds after
-    nonmutex = (P[:, None] & P[None, :] & ~M) | added | added.T  # idle, or one action produces both
-    adds_app = pk["add"] & app[:, None]
-    P2 = P | xp.any(adds_app, axis=0)
-    N2 = N | xp.any(pk["dele"] & ~pk["add"] & app[:, None], axis=0)
+    Pw = pack_words(xp, P)
+    pl = pk["pre_list"]
+    MP = M[pl[:, 0]]  # (F, W): atoms mutex with some precondition
+    for i in range(1, pl.shape[1]):
+        MP = MP | M[pl[:, i]]
+    keep = Pw[None, :] & ~pk["del_w"] & ~pk["pre_neg_w"] & ~MP
+    E = xp.where(app[:, None], pk["add_w"] | keep, np.uint32(0))  # atoms that may hold after each funnel
+    added = xp.zeros_like(M)  # added[p, q]: some taken funnel adds p, and q may hold after it
+    for c in pk["add_cls"]:
+        added = ops.scatter_set(added, c["p"], ops.or_reduce(E[c["a"]], 1))
+    idle = xp.where(P[:, None], Pw[None, :] & ~M, np.uint32(0))
+    nonmutex = idle | added | transpose_bits(xp, added)  # idle, or one action produces both
+    adding = app[pk["pair_act"]]  # per (atom, adder) pair: the adder is taken
     dummy = xp.arange(m) == m - 1
-    P2, N2 = P2 | dummy, N2 | dummy
-    M2 = P2[:, None] & P2[None, :] & ~nonmutex & ~xp.eye(m, dtype=bool)
-    M2 = M2 & ~dummy[:, None] & ~dummy[None, :]
+    P2 = ops.scatter_max(P, pk["pair_atom"], adding) | dummy
+    N2 = ops.scatter_max(N, pk["del_atom"], app[pk["del_act"]]) | dummy
+    P2w = pack_words(xp, P2)
+    M2 = xp.where(P2[:, None], P2w[None, :] & ~nonmutex, np.uint32(0)) & pk["live_bits"]
+    goal_mutex = xp.any((M2[pk["goal_atoms"]] & pk["goal_w"][None, :]) != 0)
 
     # atom-conditioned boxes of level t+1: B[(q, j)] grows by
     #  - the image of x_j under each taken funnel that writes x_j and after which q may hold,
@@ -252,17 +298,32 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     #  - the whole level box of x_j when a taken funnel adds q without reading or writing x_j;
     # a funnel that keeps q and leaves x_j alone leaves x_j in B[(q, j)] (the idle term).
     rq, rj = cd["rq"], cd["rj"]
-    w_r, w_a, w_e = cd["w_r"], cd["w_a"], cd["w_e"]
-    live_w = E[w_a, rq[w_r]] & pk["evalid"][w_a, w_e]
-    Blo2 = ops.scatter_min(Blo, w_r, xp.where(live_w, out_lo[w_a, w_e], INF))
-    Bhi2 = ops.scatter_max(Bhi, w_r, xp.where(live_w, out_hi[w_a, w_e], -INF))
+    Blo2, Bhi2 = Blo, Bhi
+    for w in cd["w"]:  # per state entry: its writers (n, K) against its pairs (n, Q)
+        wa, q = w["a"], rq[w["r"]]
+        ok = pk["evalid"][wa, w["e"]][:, None, :] & bit(xp, E, wa[:, None, :], q[:, :, None])  # (n, Q, K)
+        img_lo, img_hi = out_lo[wa, w["e"]][:, None, :], out_hi[wa, w["e"]][:, None, :]
+        Blo2 = ops.scatter_min(Blo2, w["r"].reshape(-1), xp.min(xp.where(ok, img_lo, INF), axis=2).reshape(-1))
+        Bhi2 = ops.scatter_max(Bhi2, w["r"].reshape(-1), xp.max(xp.where(ok, img_hi, -INF), axis=2).reshape(-1))
+    shifts = xp.arange(32, dtype=np.uint32)
+    for w in cd["wd"]:  # the same, over every atom's bit, then the pairs' atoms picked out
+        wa, q = w["a"], rq[w["r"]]
+        n = wa.shape[0]
+        bits = ((E[wa][..., None] >> shifts) & np.uint32(1)) == 1  # (n, K, W, 32)
+        ok = bits & pk["evalid"][wa, w["e"]][..., None, None]
+        img_lo, img_hi = out_lo[wa, w["e"]][..., None, None], out_hi[wa, w["e"]][..., None, None]
+        best_lo = _halving(xp, xp.minimum, xp.where(ok, img_lo, INF)).reshape(n, m)
+        best_hi = _halving(xp, xp.maximum, xp.where(ok, img_hi, -INF)).reshape(n, m)
+        best_lo = xp.take_along_axis(best_lo, q, axis=1)
+        best_hi = xp.take_along_axis(best_hi, q, axis=1)
+        Blo2 = ops.scatter_min(Blo2, w["r"].reshape(-1), best_lo.reshape(-1))
+        Bhi2 = ops.scatter_max(Bhi2, w["r"].reshape(-1), best_hi.reshape(-1))
     f_r, f_a, f_l = cd["f_r"], cd["f_a"], cd["f_l"]
     live_f = app[f_a]
     Blo2 = ops.scatter_min(Blo2, f_r, xp.where(live_f, flo[f_a, f_l], INF))
     Bhi2 = ops.scatter_max(Bhi2, f_r, xp.where(live_f, fhi[f_a, f_l], -INF))
-    n_adders = xp.sum(adds_app, axis=0)  # (m,) taken funnels adding each atom
-    n_cover = ops.scatter_add(xp.zeros(Blo.shape[0], dtype=n_adders.dtype), cd["c_r"],
-                              app[cd["c_a"]].astype(n_adders.dtype))
+    n_adders = ops.scatter_add(xp.zeros(m, dtype=np.int32), pk["pair_atom"], adding.astype(np.int32))
+    n_cover = ops.scatter_add(xp.zeros(Blo.shape[0], dtype=np.int32), cd["c_r"], app[cd["c_a"]].astype(np.int32))
     blind = n_adders[rq] > n_cover
     Blo2 = xp.where(blind, xp.minimum(Blo2, lo[rj]), Blo2)
     Bhi2 = xp.where(blind, xp.maximum(Bhi2, hi[rj]), Bhi2)
@@ -273,7 +334,7 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     glo, ghi = goal_box(xp, ops, pk, lo2, hi2, Blo2, Bhi2)
     goal_ok = goal_test(xp, ops, pk, glo, ghi)
     return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, Blo=Blo2, Bhi=Bhi2,
-                goal_ok=goal_ok, glo=glo, ghi=ghi)
+                goal_ok=goal_ok, goal_mutex=goal_mutex, glo=glo, ghi=ghi)
 
 
 def goal_box(xp, ops, pk, lo, hi, Blo, Bhi):

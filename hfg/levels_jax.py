@@ -2,7 +2,7 @@
 
 Float64 is switched on (``jax_enable_x64``) when this module is imported so
 that JAX performs exactly the numpy path's IEEE operations; the two give
-identical levels.  The compiled functions are module-level, so every task
+identical levels.  The compiled function is module-level, so every task
 whose padded shapes (:mod:`hfg.pack` buckets) match reuses one compilation;
 ``COMPILES`` counts traces, which is what the tests use to check that a
 growing graph does not recompile per level.  A level's state stays on the
@@ -25,7 +25,7 @@ COMPILES = {"step": 0}
 
 
 class JaxOps:
-    """Scatter-min/max with ``.at[]``; rows OR-ed per atom with a sorted ``segment_max``; ``fori_loop``."""
+    """Scatters with ``.at[]``, OR-reduction with ``lax.reduce``, ``fori_loop`` (compiled once, not unrolled)."""
 
     @staticmethod
     def scatter_min(target, idx, vals):
@@ -36,16 +36,20 @@ class JaxOps:
         return target.at[idx].max(vals)
 
     @staticmethod
+    def scatter_set(target, idx, vals):
+        return target.at[idx].set(vals)
+
+    @staticmethod
     def scatter_add(target, idx, vals):
         return target.at[idx].add(vals)
 
     @staticmethod
-    def loop(n, body, carry):
-        return jax.lax.fori_loop(0, n, body, carry)
+    def or_reduce(x, axis):
+        return jax.lax.reduce(x, np.uint32(0), jax.lax.bitwise_or, (axis,))
 
     @staticmethod
-    def rows_or(rows, idx, m):
-        return jax.ops.segment_max(rows.astype(jnp.uint8), idx, num_segments=m, indices_are_sorted=True) > 0
+    def loop(n, body, carry):
+        return jax.lax.fori_loop(0, n, body, carry)
 
 
 def _step(pk, *state):
@@ -55,11 +59,11 @@ def _step(pk, *state):
 
 _step_jit = jax.jit(_step)
 
-_HOST_KEYS = ("app", "flo", "fhi", "goal_ok", "glo", "ghi") + kernels.STATE
+_HOST_KEYS = ("app", "flo", "fhi", "goal_ok", "goal_mutex", "glo", "ghi") + kernels.STATE
 
 
 class JaxEngine:
-    """Runs a packed task's levels with the compiled kernels; states are tuples of device arrays."""
+    """Runs a packed task's levels with the compiled kernel; states are tuples of device arrays."""
 
     name = "jax"
 

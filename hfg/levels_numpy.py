@@ -2,7 +2,7 @@
 
 Kept as the reference the JAX path is tested against (identical levels, to
 the bit) and for comparison timings.  The only numpy-specific code is the
-scatter/segment operations and the loop of :class:`NumpyOps`.
+handful of scatter/reduce operations and the loop of :class:`NumpyOps`.
 """
 
 from __future__ import annotations
@@ -14,10 +14,7 @@ from .pack import Packed
 
 
 class NumpyOps:
-    """Scatter-min/max with ``ufunc.at``; rows OR-ed per atom with ``reduceat`` on the sorted pairs; a Python loop."""
-
-    def __init__(self, packed: Packed):
-        self.uniq, self.start = packed.pair_uniq, packed.pair_start
+    """Scatters with ``ufunc.at`` and fancy assignment, OR-reduction of words, a Python loop."""
 
     @staticmethod
     def scatter_min(target, idx, vals):
@@ -32,21 +29,26 @@ class NumpyOps:
         return out
 
     @staticmethod
+    def scatter_set(target, idx, vals):
+        out = target.copy()
+        out[idx] = vals
+        return out
+
+    @staticmethod
     def scatter_add(target, idx, vals):
         out = target.copy()
         np.add.at(out, idx, vals)
         return out
 
     @staticmethod
+    def or_reduce(x, axis):
+        return np.bitwise_or.reduce(x, axis=axis)
+
+    @staticmethod
     def loop(n, body, carry):
         for i in range(n):
             carry = body(i, carry)
         return carry
-
-    def rows_or(self, rows, idx, m):
-        out = np.zeros((m, rows.shape[1]), dtype=bool)
-        out[self.uniq] = np.logical_or.reduceat(rows, self.start, axis=0)
-        return out
 
 
 class NumpyEngine:
@@ -56,7 +58,7 @@ class NumpyEngine:
 
     def __init__(self, packed: Packed):
         self.pk = packed.arrays
-        self.ops = NumpyOps(packed)
+        self.ops = NumpyOps()
 
     def state(self, *arrays):
         return arrays

@@ -58,7 +58,7 @@ TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at l
 LIN, SQ, NORM = 1, 2, 3
 
 # minimum bucket sizes: small tasks all share the same compiled shapes
-MIN = dict(F=8, L=4, C=4, P=2, G=1, R=4, U=1, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
+MIN = dict(F=8, L=4, C=1, P=2, G=1, R=4, U=2, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
 
 
 def bucket(n: int, minimum: int = 1) -> int:
@@ -139,13 +139,43 @@ class FunnelSpec:
     slot: dict[int, int] = field(default_factory=dict)  # constraint column -> local slot
 
 
+def _as_bound(row: Row) -> tuple[int, bool, float] | None:
+    """A row that only bounds one column, ``c + a x_k <= 0``: (its position in row.cols, upper?, bound)."""
+    if len(row.pieces) != 1 or row.weights:
+        return None
+    kind, vec, const, _ = row.pieces[0]
+    nz = np.flatnonzero(vec)
+    if kind != LIN or len(nz) != 1:
+        return None
+    k = int(nz[0])
+    return k, bool(vec[k] > 0), -(row.const + const) / float(vec[k])
+
+
 def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np.ndarray]:
-    """Pad funnel specs into the arrays :func:`hfg.kernels.tighten` reads."""
+    """Pad funnel specs into the arrays :func:`hfg.kernels.tighten` reads.
+
+    Rows that only bound one slot (a letter segment's ``3 <= xg <= 3``, a
+    workspace box) become the branch's constant slot bounds ``blo, bhi``,
+    applied once, instead of rows that every sweep would re-propagate: most
+    regions are such boxes, and the padded row count sets the kernel's cost.
+    """
+    split = {}
+    for s in specs:
+        for g in s.groups:
+            for b in g:
+                bounds, rows = [], []
+                for row in b:
+                    bd = _as_bound(row)
+                    if bd is None:
+                        rows.append(row)
+                    else:
+                        bounds.append((s.slot[int(row.cols[bd[0]])],) + bd[1:])
+                split[id(b)] = (bounds, rows)
     n_br = sum(len(g) for s in specs for g in s.groups)
     n_gr = sum(len(s.groups) for s in specs)
-    rows_per_branch = [len(b) for s in specs for g in s.groups for b in g]
-    pieces_per_row = [len(r.pieces) for s in specs for g in s.groups for b in g for r in b]
-    groups_per_row = [len(r.weights) for s in specs for g in s.groups for b in g for r in b]
+    rows_per_branch = [len(r) for _, r in split.values()]
+    pieces_per_row = [len(row.pieces) for _, r in split.values() for row in r]
+    groups_per_row = [len(row.weights) for _, r in split.values() for row in r]
     L = bucket(max([len(s.cols) for s in specs] + [1]), MIN["L"])
     C = bucket(max(rows_per_branch + [1]), MIN["C"])
     P = bucket(max(pieces_per_row + [1]), MIN["P"])
@@ -157,6 +187,8 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
 
     fcol = np.full((F, L), dummy_col, dtype=np.int32)
     bfun = np.full(Nb, F - 1, dtype=np.int32)
+    blo = np.full((Nb, L), -np.inf)
+    bhi = np.full((Nb, L), np.inf)
     coef = np.zeros((Nb, C, P, L))
     pconst = np.zeros((Nb, C, P))
     pkind = np.zeros((Nb, C, P), dtype=np.int8)
@@ -176,7 +208,13 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                 gbr[g_id, r] = b
                 bfun[b] = f
                 bvalid[b] = True
-                for c, row in enumerate(branch):
+                bounds, rows = split[id(branch)]
+                for slot, upper, value in bounds:
+                    if upper:
+                        bhi[b, slot] = min(bhi[b, slot], value)
+                    else:
+                        blo[b, slot] = max(blo[b, slot], value)
+                for c, row in enumerate(rows):
                     cconst[b, c] = row.const
                     slots = np.fromiter((spec.slot[int(k)] for k in row.cols), dtype=np.int64, count=len(row.cols))
                     gw[b, c, :len(row.weights)] = row.weights
@@ -188,8 +226,8 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                             pgrp[b, c, grp, p] = True
                 b += 1
             g_id += 1
-    return dict(fcol=fcol, bfun=bfun, coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw,
-                cconst=cconst, bvalid=bvalid, gbr=gbr, fgrp=fgrp)
+    return dict(fcol=fcol, bfun=bfun, blo=blo, bhi=bhi, coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp,
+                gw=gw, cconst=cconst, bvalid=bvalid, gbr=gbr, fgrp=fgrp)
 
 
 def _region_rows(rm: RowMaker, region) -> list[Row]:
@@ -221,8 +259,6 @@ class Packed:
     F_pad: int
     ctrl_slot: np.ndarray  # (F_pad, Kc) local slot of each control of each funnel (-1 pad)
     n_controls: np.ndarray  # (F_pad,)
-    pair_uniq: np.ndarray  # numpy path: atoms with adders, and where their (sorted) pairs start
-    pair_start: np.ndarray
     dropped: list[str]
 
     def shapes(self) -> dict[str, tuple]:
@@ -232,6 +268,9 @@ class Packed:
             for k, v in d.items():
                 if isinstance(v, dict):
                     out.update(walk(v, pre + k + "."))
+                elif isinstance(v, list):
+                    for i, d in enumerate(v):
+                        out.update(walk(d, f"{pre}{k}{i}."))
                 elif v is None:
                     out[pre + k] = None
                 else:
@@ -318,29 +357,32 @@ def pack(task: GroundTask) -> Packed:
     fin_pair = np.full((F, L, Kp_of(task)), R - 1, dtype=np.int32)
     for a, l, k, r in fin:
         fin_pair[a, l, k] = r
-    writes = {}  # state col -> [(action, effect index)]
-    reads = {}  # (action, state col) -> slot
+    writes: dict[int, list[tuple[int, int]]] = {}  # state col -> [(action, effect index)]
+    readers: dict[int, dict[int, int]] = {}  # state col -> {action: slot}
     for a, spec in zip(task.actions, specs):
         for e, (col, _) in enumerate(a.effects):
             writes.setdefault(int(col), []).append((a.index, e))
         for l, col in enumerate(spec.cols):
             if col < n_pad:
-                reads[(a.index, int(col))] = l
-    adders: dict[int, list[int]] = {}
+                readers.setdefault(int(col), {})[a.index] = l
+    adders: dict[int, set[int]] = {}
     for a in task.actions:
         for q in a.add:
-            adders.setdefault(int(q), []).append(a.index)
-    w_trip, f_trip, c_pair = [], [], []
+            adders.setdefault(int(q), set()).add(a.index)
+    f_trip, c_pair = [], []
+    pairs_of_col: dict[int, list[int]] = {}
+    touch: dict[int, tuple[set[int], set[int]]] = {}
     for (q, j), r in sorted(pair_id.items(), key=lambda kv: kv[1]):
-        writers = writes.get(j, [])
-        w_trip.extend((r, a, e) for a, e in writers)
-        writer_set = {a for a, _ in writers}
-        for a in adders.get(q, []):
-            if a in writer_set:
-                c_pair.append((r, a))
-            elif (a, j) in reads:
-                f_trip.append((r, a, reads[(a, j)]))
-                c_pair.append((r, a))
+        pairs_of_col.setdefault(j, []).append(r)
+        add_q = adders.get(q, set())
+        if j not in touch:
+            ws = {a for a, _ in writes.get(j, [])}
+            touch[j] = (ws, ws | set(readers.get(j, {})))
+        writer_set, touching = touch[j]
+        for a in sorted(add_q & touching if len(touching) < len(add_q) else (b for b in add_q if b in touching)):
+            c_pair.append((r, a))
+            if a not in writer_set:
+                f_trip.append((r, a, readers[j][a]))
 
     def table(rows, width, pad):
         size = bucket(len(rows) + 1, MIN["pairs"])
@@ -349,22 +391,43 @@ def pack(task: GroundTask) -> Packed:
             out[:len(rows)] = np.asarray(rows, dtype=np.int32).reshape(-1, width)
         return out.T.copy()
 
-    w_r, w_a, w_e = table(w_trip, 3, (R - 1, F - 1, 0))
+    # Writers of each state entry, against the pairs of that entry: dense tables, one per size
+    # class, so that a robot written by every move is not padded onto each box's entries.
+    classes: dict[tuple[int, int], list[int]] = {}
+    for j, prs in pairs_of_col.items():
+        if writes.get(j):
+            classes.setdefault((bucket(len(writes[j]), 4), bucket(len(prs), 1)), []).append(j)
+    wcls, wdense = [], []
+    for (K, Q), cols in sorted(classes.items()):
+        rows = bucket(len(cols), 1)
+        w_a = np.full((rows, K), F - 1, dtype=np.int32)
+        w_e = np.zeros((rows, K), dtype=np.int32)
+        w_r = np.full((rows, Q), R - 1, dtype=np.int32)
+        for i, j in enumerate(cols):
+            w_a[i, :len(writes[j])] = [a for a, _ in writes[j]]
+            w_e[i, :len(writes[j])] = [e for _, e in writes[j]]
+            w_r[i, :len(pairs_of_col[j])] = pairs_of_col[j]
+        # many pairs per entry (a robot's position under every 'holding'): test all atoms' bits
+        # at once (elementwise, fused) instead of gathering one bit per pair and writer
+        (wdense if 8 * Q >= m_pad else wcls).append(dict(a=w_a, e=w_e, r=w_r))
     f_r, f_a, f_l = table(f_trip, 3, (R - 1, F - 1, 0))
     c_r, c_a = table(c_pair, 2, (R - 1, F - 1))
-    goal_pairs = np.asarray([r for (q, j), r in pair_id.items() if q in set(int(g) for g in task.goal_pos)]
-                            + [R - 1], dtype=np.int32)
-    cond = dict(rq=rq, rj=rj, fin=fin_pair, w_r=w_r, w_a=w_a, w_e=w_e, f_r=f_r, f_a=f_a, f_l=f_l,
+    goal_set = {int(g) for g in task.goal_pos}
+    goal_pairs = np.asarray([r for (q, j), r in pair_id.items() if q in goal_set] + [R - 1], dtype=np.int32)
+    cond = dict(rq=rq, rj=rj, fin=fin_pair, w=wcls, wd=wdense, f_r=f_r, f_a=f_a, f_l=f_l,
                 c_r=c_r, c_a=c_a, goal=np.resize(goal_pairs, bucket(len(goal_pairs), MIN["pairs"])))
 
     # ---- symbolic
-    def pad_mask(mask: np.ndarray) -> np.ndarray:
-        out = np.zeros((F, m_pad), dtype=bool)
-        out[:A, :m] = mask
-        return out
+    def pad_words(mask: np.ndarray) -> np.ndarray:
+        """(A, m) bool to (F, m_pad / 32) words, without building the padded bool matrix."""
+        out = np.zeros((F, m_pad // 8), dtype=np.uint8)
+        if A and m:
+            packed = np.packbits(mask, axis=-1, bitorder="little")
+            out[:A, :packed.shape[1]] = packed
+        return out.view("<u4").astype(np.uint32)
 
-    add, dele, pre_pos, pre_neg = (pad_mask(x) for x in (task.add_mask, task.del_mask, task.pre_pos_mask,
-                                                         task.pre_neg_mask))
+    add_w, del_w, pre_pos_w, pre_neg_w = (pad_words(x) for x in (task.add_mask, task.del_mask,
+                                                                 task.pre_pos_mask, task.pre_neg_mask))
     Kp = Kp_of(task)
     pre_list = np.full((F, Kp), m_pad - 1, dtype=np.int32)
     for a in task.actions:
@@ -375,7 +438,36 @@ def pack(task: GroundTask) -> Packed:
     pair_act = np.full(n_pairs, F - 1, dtype=np.int32)
     if pairs:
         pair_atom[:len(pairs)], pair_act[:len(pairs)] = np.asarray(pairs, dtype=np.int32).T
-    pair_uniq, pair_start = np.unique(pair_atom, return_index=True)
+    dels = sorted((int(f), a.index) for a in task.actions for f in a.delete if f not in set(a.add.tolist()))
+    n_dels = bucket(len(dels) + 1, MIN["pairs"])
+    del_atom = np.full(n_dels, m_pad - 1, dtype=np.int32)
+    del_act = np.full(n_dels, F - 1, dtype=np.int32)
+    if dels:
+        del_atom[:len(dels)], del_act[:len(dels)] = np.asarray(dels, dtype=np.int32).T
+    # the adders of each atom, dense per size class (for OR-ing the rows of the mutex update)
+    by_count: dict[int, list[int]] = {}
+    for q, acts in adders.items():
+        by_count.setdefault(bucket(len(acts), 1), []).append(q)
+    add_cls = []
+    for K, qs in sorted(by_count.items()):
+        rows = bucket(len(qs), 4)
+        c_p = np.full(rows, m_pad - 1, dtype=np.int32)
+        c_a = np.full((rows, K), F - 1, dtype=np.int32)
+        for i, q in enumerate(sorted(qs)):
+            c_p[i] = q
+            c_a[i, :len(adders[q])] = sorted(adders[q])
+        add_cls.append(dict(p=c_p, a=c_a))
+    # bits a mutex row may have: not itself, not the dummy atom; the dummy row has none
+    W = m_pad // 32
+    live_bits = np.full((m_pad, W), 0xFFFFFFFF, dtype=np.uint32)
+    rows_ = np.arange(m_pad)
+    live_bits[rows_, rows_ // 32] &= ~(np.uint32(1) << (rows_ % 32).astype(np.uint32))
+    live_bits[:, W - 1] &= np.uint32(0x7FFFFFFF)
+    live_bits[m_pad - 1] = 0
+    goal_atoms = np.full(bucket(len(task.goal_pos) + 1, 8), m_pad - 1, dtype=np.int32)
+    goal_atoms[:len(task.goal_pos)] = task.goal_pos
+    goal_mask = np.zeros(m_pad, dtype=bool)
+    goal_mask[task.goal_pos] = True
     fvalid = np.zeros(F, dtype=bool)
     fvalid[:A] = True
 
@@ -404,10 +496,12 @@ def pack(task: GroundTask) -> Packed:
     arrays = dict(
         funnels=funnels, always=always, goal=goal, cond=cond,
         etgt=etgt, ecoef=ecoef, econst=econst, evalid=evalid, efree=efree,
-        add=add, dele=dele, pre_neg=pre_neg, pre_pos_w=_words(pre_pos), pre_neg_w=_words(pre_neg),
-        pre_list=pre_list, pair_atom=pair_atom, pair_act=pair_act, fvalid=fvalid,
+        add_w=add_w, del_w=del_w, pre_neg_w=pre_neg_w, pre_pos_w=pre_pos_w,
+        add_cls=add_cls, live_bits=live_bits, goal_atoms=goal_atoms, goal_w=_words(goal_mask[None])[0],
+        pre_list=pre_list, pair_atom=pair_atom, pair_act=pair_act, del_atom=del_atom, del_act=del_act,
+        fvalid=fvalid,
         ctrl_lo=ctrl_lo, ctrl_hi=ctrl_hi, var_lo=var_lo, var_hi=var_hi,
     )
     if rm.dropped:
         log.info("graph: %d constraint(s) not used for pruning: %s", len(rm.dropped), "; ".join(rm.dropped[:3]))
-    return Packed(arrays, n, m, A, n_pad, m_pad, F, ctrl_slot, n_controls, pair_uniq, pair_start, rm.dropped)
+    return Packed(arrays, n, m, A, n_pad, m_pad, F, ctrl_slot, n_controls, rm.dropped)

@@ -329,7 +329,7 @@ def test_sound_on_random_hybrid_problems(chunk):
     total = 0
     for seed in range(chunk * 50, chunk * 50 + 50):
         task = ground(hybrid_problem(seed).ir)
-        graph = build_graph(task, max_levels=6, backend="jax" if seed % 2 else "numpy")
+        graph = build_graph(task, max_levels=6, backend="numpy")  # the JAX path: identical (tested below)
         trajs = trajectories(task, np.random.default_rng(seed), 40, 6)
         total += check_sound(task, graph, trajs)
         for t in range(1, 7):  # levels only grow
@@ -351,7 +351,7 @@ def test_sound_on_mixed_problems():
     total = 0
     for seed in range(60):
         task = ground(mixed_problem(seed).ir)
-        graph = build_graph(task, max_levels=6, backend="numpy" if seed % 2 else "jax")
+        graph = build_graph(task, max_levels=6, backend="numpy")
         total += check_sound(task, graph, trajectories(task, np.random.default_rng(seed), 30, 6))
     assert total > 2000
 
@@ -398,13 +398,16 @@ def test_jax_equals_numpy_on_paper_tasks(name):
 
 
 def test_jax_equals_numpy_on_random_problems():
-    for seed in range(40):
-        for p in (hybrid_problem(seed), random_symbolic(seed), norm_problem(seed), mixed_problem(seed)):
-            task = ground(p.ir)
-            a, b = build_graph(task, max_levels=8, backend="jax"), build_graph(task, max_levels=8, backend="numpy")
-            _same_graph(a, b)
-            for t in range(len(a.levels), len(a.levels) + 2):  # on-demand levels too
-                assert a.level(t).same_as(b.level(t))
+    """All 200 hybrid problems of the soundness test and 40 of each other family (a few compilations:
+    problems of similar size share padded shapes)."""
+    problems = [hybrid_problem(s) for s in range(200)]
+    problems += [gen(s) for s in range(40) for gen in (random_symbolic, norm_problem, mixed_problem)]
+    for p in problems:
+        task = ground(p.ir)
+        a, b = build_graph(task, max_levels=8, backend="jax"), build_graph(task, max_levels=8, backend="numpy")
+        _same_graph(a, b)
+        for t in range(len(a.levels), len(a.levels) + 2):  # on-demand levels too
+            assert a.level(t).same_as(b.level(t))
 
 
 def test_growing_graph_compiles_once():
@@ -442,7 +445,7 @@ def test_blocks_goal_level_at_most_optimal():
         inst = row["instance"]
         if not inst.startswith("blocks/") or int(inst.split("-")[1]) > 7:
             continue
-        graph = build_graph(_blocks(inst.split("/")[1]))
+        graph = build_graph(_blocks(inst.split("/")[1]), backend="numpy")
         assert graph.first_goal_level is not None
         assert 0 < graph.first_goal_level <= int(row["optimal_length"]), inst
         checked += 1
