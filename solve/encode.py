@@ -156,6 +156,25 @@ class Encoding:
             raise EncodingError(f"{where}: the constraint '{c.text}' cannot be switched off: "
                                 f"{', '.join(unbounded) or 'its range'} is unbounded at this step")
         self.model.addCons(self._convex(low, zs) <= max(big, 0.0) * (1 - on))
+        self._implied_cuts(low, zs, box, on)
+
+    def _implied_cuts(self, low: Lowered, zs: list, box, on) -> None:
+        """Linear consequences of a switched convex guard (``|xr - xb| <= r`` from a disc), switched too.
+
+        The conic big-M alone gives SCIP a weak relaxation; these cuts are implied by the guard on the
+        graph's box (``IntervalForm.linear_cuts``), so they remove no feasible point.
+        """
+        cuts = _form(low).linear_cuts(*box)
+        if not cuts:
+            return
+        cols = low.cols
+        for a, lb, ub in cuts:
+            e = quicksum(float(c) * zs[k] for k, c in zip(cols, a) if c)
+            lo, hi = _form_affine_range(a, cols, box)
+            if np.isfinite(ub) and hi > ub + 1e-9:
+                self.model.addCons(e <= ub + (hi - ub) * (1 - on))
+            if np.isfinite(lb) and lo < lb - 1e-9:
+                self.model.addCons(e >= lb - (lb - lo) * (1 - on))
 
     def _switch_linear(self, e, lo: float, hi: float, sense: str, on) -> None:
         """``e <= 0`` (or ``e == 0``) when ``on`` is 1, for an affine ``e`` with range ``[lo, hi]`` on the box.
@@ -433,6 +452,14 @@ class Encoding:
                 if _is_var(v):
                     m.setSolVal(sol, v, float(states[t, i]))
         return bool(m.addSol(sol))
+
+
+def _form_affine_range(a: np.ndarray, cols: np.ndarray, box) -> tuple[float, float]:
+    lo, hi = box[0][cols], box[1][cols]
+    with np.errstate(invalid="ignore"):
+        low = np.where(a > 0, a * lo, np.where(a < 0, a * hi, 0.0)).sum()
+        high = np.where(a > 0, a * hi, np.where(a < 0, a * lo, 0.0)).sum()
+    return float(low), float(high)
 
 
 def _fin(v: float) -> float | None:

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
+from pyscipopt import SCIP_EVENTTYPE, SCIP_PARAMSETTING, Eventhdlr
 
 from dsl.errors import GtpmipError
 from dsl.ir import ProblemIR
@@ -40,7 +40,15 @@ from .validate import objective_value, validate
 log = logging.getLogger("gtpmip")
 
 
-FEASTOL = 1e-8
+SCIP_SETTINGS = {
+    # guards met to 1e-8, so a plan's cost is that of a feasible plan (the validator allows 1e-6)
+    "numerics/feastol": 1e-8,
+    # Relax bounds that the nonlinear handler tightens by an absolute 1e-9, not a relative one: where
+    # an optimum is a single point (the serve task at its smallest horizon: the last place is exactly
+    # where the reach disc touches the velocity bound), relative relaxation near 0 cut it off and SCIP
+    # reported 'infeasible', or 'optimal' at 3.966 where a plan of 3.654 exists.
+    "constraints/nonlinear/varboundrelax": "a",
+}
 POLISH_TOL = 1e-5  # relative agreement of the MICP and the cvxpy re-optimisation
 
 
@@ -106,11 +114,10 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     if opts.gap is not None:
         m.setParam("limits/gap", opts.gap)
-    # guards are met to 1e-8 so that a plan's cost is that of a truly feasible plan (polish agrees to 1e-5)
-    m.setParam("numerics/feastol", FEASTOL)
-    # SCIP 10's probing presolve declares some feasible models of this shape infeasible (the serve
-    # task at horizon 9: a feasible MIP start is accepted, yet the search ends 'infeasible'); off.
-    m.setParam("propagating/probing/maxprerounds", 0)
+    for param, value in SCIP_SETTINGS.items():
+        m.setParam(param, value)
+    m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
+    m.setSeparating(SCIP_PARAMSETTING.FAST)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     m.includeEventhdlr(_Progress(), "gtpmip_progress", "logs incumbents")

@@ -34,7 +34,7 @@ def _polish_agrees(plan) -> None:
 @pytest.mark.parametrize("seed", range(100))
 def test_hybrid_optimum_equals_brute_force(seed):
     problem = random_hybrid(seed)
-    plan = solve(problem, max_levels=8)
+    plan = solve(problem, max_levels=8, backend="numpy")  # small graphs: no JAX compile per problem
     task = ground(problem.ir)
     if plan.objective is None:
         best, _ = brute_force(task, 6)
@@ -54,7 +54,7 @@ def test_symbolic_optimum_equals_breadth_first_search(seed):
     problem = random_symbolic(seed)
     task = ground(problem.ir)
     expected = shortest_symbolic(task, 12)
-    plan = solve(problem, max_levels=12)
+    plan = solve(problem, max_levels=12, backend="numpy")
     if expected is None:
         assert plan.objective is None and plan.status == "infeasible"
         return
@@ -75,7 +75,8 @@ def test_dsl_serve_matches_hpd_serve():
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
     hpd = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
     mine = serve().solve()
-    assert mine.objective == pytest.approx(hpd.objective, rel=1e-6)
+    # the same IR; SCIP meets the tangent reach guards to 1e-8, which moves the optimum like sqrt(1e-8)
+    assert mine.objective == pytest.approx(hpd.objective, rel=1e-4)
     assert mine.horizon == hpd.horizon
 
 
