@@ -1,36 +1,45 @@
-"""Build a warehouse letter task from the Python DSL and plan it.
+"""Build a warehouse task from the Python DSL, plan it with one MICP, and write the plan.
 
-    python examples/warehouse/run.py --task 3
+    python examples/warehouse/run.py --task two_boxes
+    python examples/warehouse/run.py --task serve --json plan.json
 
-Until the MICP solver lands this grounds the task and prints what it holds
-(objects, atoms, grounded actions, continuous variables, constraints).
+Task 3 (the letter I, nine boxes, free order and placement) needs the
+scaling work of the next milestone; with today's encoder it stops at its
+time limit without a plan.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
-from examples.warehouse.tasks import serve, task3  # noqa: E402
-from hfg.ground import ground  # noqa: E402
+import solve  # noqa: E402,F401  (adds problem.solve())
+from examples.warehouse.tasks import serve, task3, two_boxes  # noqa: E402
 
-TASKS = {"3": task3, "serve": serve}
+TASKS = {"two_boxes": two_boxes, "serve": serve, "3": task3}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="3", choices=sorted(TASKS))
+    parser.add_argument("--task", default="two_boxes", choices=sorted(TASKS))
+    parser.add_argument("--time-limit", type=float, default=120.0)
+    parser.add_argument("--json", default=None, help="write the plan JSON here")
     args = parser.parse_args(argv)
-    t0 = time.perf_counter()
-    problem = TASKS[args.task]()
-    task = ground(problem.ir)
-    print(task.describe())
-    print(f"  time                 build and ground {time.perf_counter() - t0:.3f} s")
-    return 0
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("jax").setLevel(logging.WARNING)
+    plan = TASKS[args.task]().solve(time_limit=args.time_limit)
+    print(plan.table())
+    print(f"horizon {plan.horizon}: {plan.horizon_reason}")
+    print("time: " + ", ".join(f"{k} {v:.3f} s" for k, v in plan.timing_s.items()))
+    print(plan.message or f"validated: {plan.valid}")
+    if args.json:
+        plan.to_json(args.json)
+        print(f"plan written to {args.json}")
+    return 0 if plan.objective is not None else 1
 
 
 if __name__ == "__main__":
