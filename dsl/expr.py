@@ -277,14 +277,7 @@ class Expr:
         lin = np.zeros(k)
         for s, c in self.lin.items():
             lin[at[s]] += c
-        quad = np.zeros((k, k))
-        for (a, b), c in self.quad.items():
-            i, j = at[a], at[b]
-            if i == j:
-                quad[i, i] += c
-            else:
-                quad[i, j] += c / 2
-                quad[j, i] += c / 2
+        quad = _quad_matrix(self.quad, at, k)
         norms = []
         for w, args in self.norms:
             A = np.zeros((len(args), k))
@@ -326,6 +319,19 @@ def _term(c: float, name: str) -> str:
     if c == -1.0:
         return f"-{name}"
     return f"{_fmt(c)}*{name}"
+
+
+def _quad_matrix(quad: dict, at: dict, k: int) -> np.ndarray:
+    """The symmetric matrix ``Q`` with ``x' Q x`` equal to the quadratic terms (positions from ``at``)."""
+    Q = np.zeros((k, k))
+    for (a, b), c in quad.items():
+        i, j = at[a], at[b]
+        if i == j:
+            Q[i, i] += c
+        else:
+            Q[i, j] += c / 2
+            Q[j, i] += c / 2
+    return Q
 
 
 def _drop_zeros(d: dict) -> dict:
@@ -556,14 +562,7 @@ def convexity_violation(e: Expr) -> str | None:
         return None
     syms = sorted({s for p in e.quad for s in p}, key=Sym.sort_key)
     at = {s: i for i, s in enumerate(syms)}
-    Q = np.zeros((len(syms), len(syms)))
-    for (a, b), c in e.quad.items():
-        i, j = at[a], at[b]
-        if i == j:
-            Q[i, i] += c
-        else:
-            Q[i, j] += c / 2
-            Q[j, i] += c / 2
+    Q = _quad_matrix(e.quad, at, len(syms))
     scale = max(1.0, float(np.abs(Q).max()))
     if np.linalg.eigvalsh(Q).min() >= -1e-9 * scale:
         return None

@@ -341,18 +341,14 @@ class Encoding:
         task, T = self.task, self.T
         lvl = self.graph.level(T)
         box = (lvl.lower.astype(float), lvl.upper.astype(float))
-        for f in task.goal_pos:
-            v = self.p[T][f]
-            if _is_var(v):
-                self.model.addCons(v == 1)
-            elif v == 0.0:
-                self.infeasible_reason = self.infeasible_reason or f"goal atom {task.atoms[f]} cannot hold at {T}"
-        for f in task.goal_neg:
-            v = self.p[T][f]
-            if _is_var(v):
-                self.model.addCons(v == 0)
-            elif v == 1.0:
-                self.infeasible_reason = self.infeasible_reason or f"goal (not {task.atoms[f]}) cannot hold at {T}"
+        for ids, want, fmt in ((task.goal_pos, 1.0, "goal atom {}"), (task.goal_neg, 0.0, "goal (not {})")):
+            for f in ids:
+                v = self.p[T][f]
+                if _is_var(v):
+                    self.model.addCons(v == want)
+                elif v != want:
+                    self.infeasible_reason = self.infeasible_reason or (
+                        fmt.format(task.atoms[f]) + f" cannot hold at level {T}")
         for c in task.goal_constraints:
             self._add(c, self.x[T], "goal")
         for union in task.final:
