@@ -128,7 +128,9 @@ class HybridFunnelGraph:
         self.unsolvable_reason: str | None = None
         self.leveled_off_at: int | None = None
         self.seconds = 0.0
+        t0 = time.perf_counter()
         self.packed = pack(task)
+        self.pack_seconds = time.perf_counter() - t0  # part of ``seconds``: arrays made once per task
         self._engine = _make_engine(self.packed, backend)
         self._pending: tuple[dict, object] | None = None  # host and engine state of the next level
         self._prev_app: np.ndarray | None = None
@@ -365,7 +367,8 @@ class HybridFunnelGraph:
         index = {(s.name, s.args): i for i, s in enumerate(task.state_syms) if s.size == 1}
         for (name, args), i in index.items():
             if name.startswith("x") and ("y" + name[1:], args) in index:
-                label = (name[1:] or "x") + (f"({','.join(map(str, args))})" if args else "")
+                label = ",".join(map(str, args)) if args and name == "x" else \
+                    (name[1:] or "x") + (f"({','.join(map(str, args))})" if args else "")
                 pts.append((label, i, index[("y" + name[1:], args)]))
         if not pts and task.n_state == 2:
             pts.append((f"{task.state_names[0]}, {task.state_names[1]}", 0, 1))

@@ -58,33 +58,35 @@ def _empty(xp, lo, hi):
 
 
 def _sweep(xp, bs, lo, hi):
-    """One propagation sweep over all branches.
+    """One propagation sweep over every constraint row of a branch set.
 
-    Returns the implied bounds ``(nlo, nhi)`` on every local slot and, per
-    branch, whether some constraint's lower bound is already positive on the
+    ``lo, hi`` are the branches' boxes (Nb, L); each row reads its branch's
+    box.  Returns, per row, the bounds it implies on its branch's slots
+    ``(Nr, L)`` and whether its lower bound is already positive on the
     current box (the branch is infeasible).
     """
-    a, pconst, kind = bs["coef"], bs["pconst"], bs["pkind"]
-    tmin, tmax = _terms(xp, a, lo[:, None, None, :], hi[:, None, None, :])
+    a, pconst, kind = bs["coef"], bs["pconst"], bs["pkind"]  # (Nr, P, L), (Nr, P), (Nr, P)
+    rb = bs["rbr"]
+    tmin, tmax = _terms(xp, a, lo[rb][:, None, :], hi[rb][:, None, :])
     imin, fmin, smin, kmin = _split_inf(xp, tmin)
     imax, fmax, smax, kmax = _split_inf(xp, tmax)
     s_lo = xp.where(kmin > 0, -INF, smin + pconst)  # range of each piece's affine value
     s_hi = xp.where(kmax > 0, INF, smax + pconst)
     is_lin, is_sq, is_norm = kind == LIN, kind == SQ, kind == NORM
     sq_min = xp.where(s_lo > 0, s_lo * s_lo, xp.where(s_hi < 0, s_hi * s_hi, 0.0))
-    contrib = xp.where(is_lin, s_lo, xp.where(is_sq, sq_min, 0.0))  # (Nb, C, P); only LIN can be -inf
-    gsq = usum(xp.where(bs["pgrp"], sq_min[:, :, None, :], 0.0))  # (Nb, C, G)
+    contrib = xp.where(is_lin, s_lo, xp.where(is_sq, sq_min, 0.0))  # (Nr, P); only LIN can be -inf
+    gsq = usum(xp.where(bs["pgrp"], sq_min[:, None, :], 0.0))  # (Nr, G)
     gcontrib = bs["gw"] * xp.sqrt(gsq)
     cinf, cfin, csum, kc = _split_inf(xp, contrib)
-    base = bs["cconst"] + csum + usum(gcontrib)  # lower bound of each constraint, finite part
-    bad = xp.any((kc == 0) & (base > 0), axis=-1)
+    base = bs["cconst"] + csum + usum(gcontrib)  # lower bound of each row, finite part
+    bad = (kc == 0) & (base > 0)
     # room left for each piece / norm group once every other term is at its minimum
-    room_p = xp.where((kc[..., None] - cinf) > 0, INF, -(base[..., None] - cfin))
-    room_g = xp.where(kc[..., None] > 0, INF, -(base[..., None] - gcontrib))
+    room_p = xp.where((kc[:, None] - cinf) > 0, INF, -(base[:, None] - cfin))
+    room_g = xp.where(kc[:, None] > 0, INF, -(base[:, None] - gcontrib))
     r_sq = xp.sqrt(xp.maximum(room_p, 0.0))
     gw_pos = bs["gw"] > 0
     r_g = xp.maximum(xp.where(gw_pos, room_g / xp.where(gw_pos, bs["gw"], 1.0), INF), 0.0)
-    r_norm = xp.max(xp.where(bs["pgrp"], r_g[..., None], -INF), axis=2)  # (Nb, C, P)
+    r_norm = xp.max(xp.where(bs["pgrp"], r_g[..., None], -INF), axis=1)  # (Nr, P)
     p_lo = xp.where(is_lin, -INF, xp.where(is_sq, -r_sq, xp.where(is_norm, -r_norm, -INF)))
     p_hi = xp.where(is_lin, room_p, xp.where(is_sq, r_sq, xp.where(is_norm, r_norm, INF)))
     # each piece's allowed interval, back onto its variables: a_l x_l in [p_lo - m - rest_max, p_hi - m - rest_min]
@@ -95,7 +97,7 @@ def _sweep(xp, bs, lo, hi):
     safe = xp.where(a == 0, 1.0, a)
     xlo = xp.where(a > 0, low / safe, xp.where(a < 0, high / safe, -INF))
     xhi = xp.where(a > 0, high / safe, xp.where(a < 0, low / safe, INF))
-    return xp.max(xlo, axis=(1, 2)), xp.min(xhi, axis=(1, 2)), bad
+    return xp.max(xlo, axis=1), xp.min(xhi, axis=1), bad
 
 
 def tighten(xp, ops, bs, flo0, fhi0):
@@ -115,7 +117,11 @@ def tighten(xp, ops, bs, flo0, fhi0):
 
     def sweep(_, carry):
         lo, hi, ok = carry
-        nlo, nhi, bad = _sweep(xp, bs, lo, hi)
+        rlo, rhi, rbad = _sweep(xp, bs, lo, hi)
+        shape = lo.shape
+        nlo = ops.scatter_max(xp.full(shape[0] * shape[1], -INF), bs["ridx"], rlo.reshape(-1)).reshape(shape)
+        nhi = ops.scatter_min(xp.full(shape[0] * shape[1], INF), bs["ridx"], rhi.reshape(-1)).reshape(shape)
+        bad = ops.scatter_max(xp.zeros(shape[0], dtype=np.int8), bs["rbr"], rbad.astype(np.int8)) > 0
         lo, hi = xp.maximum(lo, nlo), xp.minimum(hi, nhi)
         return lo, hi, ok & ~bad & ~xp.any(_empty(xp, lo, hi), axis=-1)
 

@@ -58,7 +58,7 @@ TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at l
 LIN, SQ, NORM = 1, 2, 3
 
 # minimum bucket sizes: small tasks all share the same compiled shapes
-MIN = dict(F=8, L=4, C=1, P=2, G=1, R=4, U=2, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
+MIN = dict(F=8, L=4, Nr=16, P=2, G=1, R=4, U=2, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
 
 
 def bucket(n: int, minimum: int = 1) -> int:
@@ -80,24 +80,34 @@ class Row:
     pieces: list[tuple[int, np.ndarray, float, int]]  # (kind, columns' coefficients, constant, norm group)
     cols: np.ndarray  # the constraint's own columns (z or x indices) the coefficients refer to
     weights: list[float]  # one per norm group
+    bound: tuple[int, bool, float] | None = None  # see :func:`_as_bound`, computed once per template
 
 
 class RowMaker:
     """Constraints to :class:`Row` templates, cached: the funnels of one schema share their algebra."""
 
     def __init__(self) -> None:
-        self._by_key: dict[tuple, list[tuple[float, list, list]]] = {}
+        self._by_key: dict[tuple, list[Row]] = {}
+        self._by_id: dict[int, tuple[GroundConstraint, list[Row]]] = {}
         self.dropped: list[str] = []
 
     def rows(self, gc: GroundConstraint) -> list[Row]:
+        hit = self._by_id.get(id(gc))  # a guard repeats in every branch of its funnel
+        if hit is not None and hit[0] is gc:
+            return hit[1]
         low = gc.lowered
         key = (gc.sense, low.const, low.lin.tobytes(), low.quad.tobytes(), len(low.cols),
                tuple((w, A.tobytes(), A.shape, c.tobytes()) for w, A, c in low.norms))
         tmpl = self._by_key.get(key)
         if tmpl is None:
-            tmpl = self._templates(gc)
+            tmpl = [Row(const, pieces, np.zeros(0, dtype=np.int64), weights) for const, pieces, weights
+                    in self._templates(gc)]
+            for row in tmpl:
+                row.bound = _as_bound(row)
             self._by_key[key] = tmpl
-        return [Row(const, pieces, low.cols, weights) for const, pieces, weights in tmpl]
+        rows = [Row(t.const, t.pieces, low.cols, t.weights, t.bound) for t in tmpl]
+        self._by_id[id(gc)] = (gc, rows)
+        return rows
 
     def _templates(self, gc: GroundConstraint) -> list[tuple[float, list, list]]:
         low = gc.lowered
@@ -165,7 +175,7 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
             for b in g:
                 bounds, rows = [], []
                 for row in b:
-                    bd = _as_bound(row)
+                    bd = row.bound
                     if bd is None:
                         rows.append(row)
                     else:
@@ -173,33 +183,34 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                 split[id(b)] = (bounds, rows)
     n_br = sum(len(g) for s in specs for g in s.groups)
     n_gr = sum(len(s.groups) for s in specs)
-    rows_per_branch = [len(r) for _, r in split.values()]
+    n_rows = sum(len(r) for _, r in split.values())
     pieces_per_row = [len(row.pieces) for _, r in split.values() for row in r]
     groups_per_row = [len(row.weights) for _, r in split.values() for row in r]
     L = bucket(max([len(s.cols) for s in specs] + [1]), MIN["L"])
-    C = bucket(max(rows_per_branch + [1]), MIN["C"])
     P = bucket(max(pieces_per_row + [1]), MIN["P"])
     G = bucket(max(groups_per_row + [1]), MIN["G"])
     R = bucket(max([len(g) for s in specs for g in s.groups] + [1]), MIN["R"])
     U = bucket(max([len(s.groups) for s in specs] + [1]), MIN["U"])
     Nb = bucket(n_br + 1, MIN["Nb"])
     Ng = bucket(n_gr + 1, MIN["Ng"])
+    Nr = bucket(n_rows + 1, MIN["Nr"])
 
     fcol = np.full((F, L), dummy_col, dtype=np.int32)
     bfun = np.full(Nb, F - 1, dtype=np.int32)
     blo = np.full((Nb, L), -np.inf)
     bhi = np.full((Nb, L), np.inf)
-    coef = np.zeros((Nb, C, P, L))
-    pconst = np.zeros((Nb, C, P))
-    pkind = np.zeros((Nb, C, P), dtype=np.int8)
-    pgrp = np.zeros((Nb, C, G, P), dtype=bool)
-    gw = np.zeros((Nb, C, G))
-    cconst = np.full((Nb, C), -1.0)
     bvalid = np.zeros(Nb, dtype=bool)
     gbr = np.full((Ng, R), Nb - 1, dtype=np.int32)
     fgrp = np.full((F, U), Ng - 1, dtype=np.int32)
+    rbr = np.full(Nr, Nb - 1, dtype=np.int32)  # the rows, flat: each names its branch
+    coef = np.zeros((Nr, P, L))
+    pconst = np.zeros((Nr, P))
+    pkind = np.zeros((Nr, P), dtype=np.int8)
+    pgrp = np.zeros((Nr, G, P), dtype=bool)
+    gw = np.zeros((Nr, G))
+    cconst = np.full(Nr, -1.0)
 
-    b = g_id = 0
+    b = g_id = c = 0
     for f, spec in enumerate(specs):
         fcol[f, :len(spec.cols)] = spec.cols
         for u, group in enumerate(spec.groups):
@@ -214,20 +225,23 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                         bhi[b, slot] = min(bhi[b, slot], value)
                     else:
                         blo[b, slot] = max(blo[b, slot], value)
-                for c, row in enumerate(rows):
-                    cconst[b, c] = row.const
+                for row in rows:
+                    rbr[c] = b
+                    cconst[c] = row.const
                     slots = np.fromiter((spec.slot[int(k)] for k in row.cols), dtype=np.int64, count=len(row.cols))
-                    gw[b, c, :len(row.weights)] = row.weights
+                    gw[c, :len(row.weights)] = row.weights
                     for p, (kind, vec, const, grp) in enumerate(row.pieces):
-                        pkind[b, c, p] = kind
-                        pconst[b, c, p] = const
-                        coef[b, c, p, slots] = vec
+                        pkind[c, p] = kind
+                        pconst[c, p] = const
+                        coef[c, p, slots] = vec
                         if kind == NORM:
-                            pgrp[b, c, grp, p] = True
+                            pgrp[c, grp, p] = True
+                    c += 1
                 b += 1
             g_id += 1
-    return dict(fcol=fcol, bfun=bfun, blo=blo, bhi=bhi, coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp,
-                gw=gw, cconst=cconst, bvalid=bvalid, gbr=gbr, fgrp=fgrp)
+    ridx = (rbr[:, None] * L + np.arange(L)[None, :]).reshape(-1).astype(np.int32)
+    return dict(fcol=fcol, bfun=bfun, blo=blo, bhi=bhi, bvalid=bvalid, gbr=gbr, fgrp=fgrp, rbr=rbr, ridx=ridx,
+                coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw, cconst=cconst)
 
 
 def _region_rows(rm: RowMaker, region) -> list[Row]:
