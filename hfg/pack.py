@@ -211,6 +211,7 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
     cconst = np.full(Nr, -1.0)
 
     b = g_id = c = 0
+    r_of, c_of, w_idx, w_val, k_idx, k_val, e_idx, e_val, g_idx = [], [], [], [], [], [], [], [], []
     for f, spec in enumerate(specs):
         fcol[f, :len(spec.cols)] = spec.cols
         for u, group in enumerate(spec.groups):
@@ -226,19 +227,36 @@ def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np
                     else:
                         blo[b, slot] = max(blo[b, slot], value)
                 for row in rows:
-                    rbr[c] = b
-                    cconst[c] = row.const
-                    slots = np.fromiter((spec.slot[int(k)] for k in row.cols), dtype=np.int64, count=len(row.cols))
-                    gw[c, :len(row.weights)] = row.weights
+                    r_of.append(b)
+                    c_of.append(row.const)
+                    slots = [spec.slot[k] for k in row.cols.tolist()]
+                    for g, w in enumerate(row.weights):
+                        w_idx.append((c, g))
+                        w_val.append(w)
                     for p, (kind, vec, const, grp) in enumerate(row.pieces):
-                        pkind[c, p] = kind
-                        pconst[c, p] = const
-                        coef[c, p, slots] = vec
+                        k_idx.append((c, p))
+                        k_val.append((kind, const))
+                        for s_, v in zip(slots, vec.tolist()):
+                            if v:
+                                e_idx.append((c, p, s_))
+                                e_val.append(v)
                         if kind == NORM:
-                            pgrp[c, grp, p] = True
+                            g_idx.append((c, grp, p))
                     c += 1
                 b += 1
             g_id += 1
+    # one vectorised assignment per array (per-element numpy writes dominate packing otherwise)
+    rbr[:len(r_of)] = r_of
+    cconst[:len(c_of)] = c_of
+    for idx, vals, arr in ((w_idx, w_val, gw), (e_idx, e_val, coef)):
+        if idx:
+            arr[tuple(np.asarray(idx).T)] = vals
+    if k_idx:
+        ki = tuple(np.asarray(k_idx).T)
+        kv = np.asarray(k_val)
+        pkind[ki], pconst[ki] = kv[:, 0], kv[:, 1]
+    if g_idx:
+        pgrp[tuple(np.asarray(g_idx).T)] = True
     ridx = (rbr[:, None] * L + np.arange(L)[None, :]).reshape(-1).astype(np.int32)
     return dict(fcol=fcol, bfun=bfun, blo=blo, bhi=bhi, bvalid=bvalid, gbr=gbr, fgrp=fgrp, rbr=rbr, ridx=ridx,
                 coef=coef, pconst=pconst, pkind=pkind, pgrp=pgrp, gw=gw, cconst=cconst)
@@ -253,8 +271,10 @@ def _union_groups(rm: RowMaker, unions: list[UnionOfRegions], base: list[Row]) -
 
 
 def _cols_of(constraints, extra=()) -> set[int]:
-    out = {int(c) for gc in constraints for c in gc.lowered.cols}
-    return out | {int(c) for c in extra}
+    out = set(extra)
+    for gc in constraints:
+        out.update(gc.lowered.cols.tolist())
+    return out
 
 
 # --------------------------------------------------------------------------- the whole task
@@ -320,7 +340,7 @@ def pack(task: GroundTask) -> Packed:
     n_controls = np.zeros(F, dtype=np.int64)
     for a in task.actions:
         cons = list(a.guards) + [c for u in a.conditioned for reg in u for c in reg]
-        zcols = _cols_of(cons, [int(c) for _, e in a.effects for c in e.cols])
+        zcols = _cols_of(cons, [c for _, e in a.effects for c in e.cols.tolist()])
         zcols |= {n + k for k in range(a.n_controls)}
         state_cols = sorted(c for c in zcols if c < n)
         ctrl_cols = sorted(c for c in zcols if c >= n)
@@ -343,16 +363,20 @@ def pack(task: GroundTask) -> Packed:
     econst = np.zeros((F, E))
     evalid = np.zeros((F, E), dtype=bool)
     efree = np.zeros((F, E), dtype=bool)
+    e_idx, e_val = [], []
     for a, spec in zip(task.actions, specs):
         for e, (col, low) in enumerate(a.effects):
             etgt[a.index, e] = col
             evalid[a.index, e] = True
-            if not low.is_affine:  # the front ends refuse this; stay sound if it ever happens
+            if low.norms or np.any(low.quad):  # the front ends refuse this; stay sound if it ever happens
                 efree[a.index, e] = True
                 continue
-            slots = [spec.slot[int(c)] for c in low.cols]
-            ecoef[a.index, e, slots] = low.lin
+            for c, v in zip(low.cols.tolist(), low.lin.tolist()):
+                e_idx.append((a.index, e, spec.slot[c]))
+                e_val.append(v)
             econst[a.index, e] = low.const
+    if e_idx:
+        ecoef[tuple(np.asarray(e_idx).T)] = e_val
 
     # ---- atom-conditioned boxes: B[(q, j)] bounds x_j over the states of the level where q holds
     pair_id: dict[tuple[int, int], int] = {}

@@ -205,7 +205,7 @@ def _candidates(task: GroundTask, a, x, rng, targets) -> list[np.ndarray]:
         return [np.zeros(0)]
     lo, hi = a.control_lower, a.control_upper
     out = []
-    robot = [i for i, s in enumerate(task.state_names) if s.startswith("robot")][:2]
+    robot = [i for i, s in enumerate(task.state_names) if s.startswith("robot") or s in ("xr", "yr")][:2]
     if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)):
         out.append(rng.uniform(lo, hi))
         out.append(np.where(rng.random(nu) < 0.5, lo, hi))
@@ -243,6 +243,8 @@ def _targets(task: GroundTask, x: np.ndarray, rng) -> list[np.ndarray]:
     for i, s in enumerate(names):
         if s.endswith("[0]") and not s.startswith("robot") and i + 1 < len(names):
             pts.append(x[[i, i + 1]])
+        elif s.startswith("x") and s != "xr" and ("y" + s[1:]) in names:  # HPD objects: xb3, yb3
+            pts.append(x[[i, names.index("y" + s[1:])]])
     pts.append(rng.uniform(-2.5, 2.5, 2))
     k = int(rng.integers(len(pts)))
     return [pts[k], pts[-1]]
@@ -361,6 +363,14 @@ def test_sound_on_random_symbolic_problems():
         task = ground(random_symbolic(seed).ir)
         graph = build_graph(task, max_levels=8, backend="numpy")
         check_sound(task, graph, trajectories(task, np.random.default_rng(seed), 30, 8))
+
+
+@pytest.mark.parametrize("name", ["task3", "serve"])
+def test_sound_on_paper_tasks(name):
+    d = shared_path("hpd", "paper", name)
+    task = ground(dsl.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
+    graph = build_graph(task, backend="numpy")
+    assert check_sound(task, graph, trajectories(task, np.random.default_rng(1), 40, 10)) > 100
 
 
 def test_pick_place_bounds_are_finite_and_tight():
