@@ -58,7 +58,7 @@ TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at l
 LIN, SQ, NORM = 1, 2, 3
 
 # minimum bucket sizes: small tasks all share the same compiled shapes
-MIN = dict(F=8, L=4, Nr=16, P=2, G=1, R=4, U=2, Nb=16, Ng=8, E=2, m=32, n=8, nc=16, Kp=2, pairs=32)
+MIN = dict(F=8, L=4, Nr=32, P=2, G=1, R=4, U=2, Nb=16, Ng=8, E=4, m=32, n=8, nc=16, Kp=2, pairs=32)
 
 
 def bucket(n: int, minimum: int = 1) -> int:
@@ -434,10 +434,10 @@ def pack(task: GroundTask) -> Packed:
     classes: dict[tuple[int, int], list[int]] = {}
     for j, prs in pairs_of_col.items():
         if writes.get(j):
-            classes.setdefault((bucket(len(writes[j]), 4), bucket(len(prs), 1)), []).append(j)
+            classes.setdefault((bucket(len(writes[j]), 8), bucket(len(prs), 4)), []).append(j)
     wcls, wdense = [], []
     for (K, Q), cols in sorted(classes.items()):
-        rows = bucket(len(cols), 1)
+        rows = bucket(len(cols), 8)
         w_a = np.full((rows, K), F - 1, dtype=np.int32)
         w_e = np.zeros((rows, K), dtype=np.int32)
         w_r = np.full((rows, Q), R - 1, dtype=np.int32)
@@ -447,7 +447,7 @@ def pack(task: GroundTask) -> Packed:
             w_r[i, :len(pairs_of_col[j])] = pairs_of_col[j]
         # many pairs per entry (a robot's position under every 'holding'): test all atoms' bits
         # at once (elementwise, fused) instead of gathering one bit per pair and writer
-        (wdense if 8 * Q >= m_pad else wcls).append(dict(a=w_a, e=w_e, r=w_r))
+        (wdense if 8 * Q >= m_pad and Q >= 64 else wcls).append(dict(a=w_a, e=w_e, r=w_r))
     f_r, f_a, f_l = table(f_trip, 3, (R - 1, F - 1, 0))
     c_r, c_a = table(c_pair, 2, (R - 1, F - 1))
     goal_set = {int(g) for g in task.goal_pos}
@@ -485,10 +485,10 @@ def pack(task: GroundTask) -> Packed:
     # the adders of each atom, dense per size class (for OR-ing the rows of the mutex update)
     by_count: dict[int, list[int]] = {}
     for q, acts in adders.items():
-        by_count.setdefault(bucket(len(acts), 1), []).append(q)
+        by_count.setdefault(bucket(len(acts), 8), []).append(q)
     add_cls = []
     for K, qs in sorted(by_count.items()):
-        rows = bucket(len(qs), 4)
+        rows = bucket(len(qs), 8)
         c_p = np.full(rows, m_pad - 1, dtype=np.int32)
         c_a = np.full((rows, K), F - 1, dtype=np.int32)
         for i, q in enumerate(sorted(qs)):
