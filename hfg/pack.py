@@ -437,7 +437,8 @@ def pack(task: GroundTask) -> Packed:
             classes.setdefault((bucket(len(writes[j]), 8), bucket(len(prs), 4)), []).append(j)
     wcls, wdense = [], []
     for (K, Q), cols in sorted(classes.items()):
-        rows = bucket(len(cols), 8)
+        dense = 8 * Q >= m_pad and Q >= 64
+        rows = bucket(len(cols), 1 if dense else 8)  # a dense table costs rows x K x m: no padding rows
         w_a = np.full((rows, K), F - 1, dtype=np.int32)
         w_e = np.zeros((rows, K), dtype=np.int32)
         w_r = np.full((rows, Q), R - 1, dtype=np.int32)
@@ -447,7 +448,7 @@ def pack(task: GroundTask) -> Packed:
             w_r[i, :len(pairs_of_col[j])] = pairs_of_col[j]
         # many pairs per entry (a robot's position under every 'holding'): test all atoms' bits
         # at once (elementwise, fused) instead of gathering one bit per pair and writer
-        (wdense if 8 * Q >= m_pad and Q >= 64 else wcls).append(dict(a=w_a, e=w_e, r=w_r))
+        (wdense if dense else wcls).append(dict(a=w_a, e=w_e, r=w_r))
     f_r, f_a, f_l = table(f_trip, 3, (R - 1, F - 1, 0))
     c_r, c_a = table(c_pair, 2, (R - 1, F - 1))
     goal_set = {int(g) for g in task.goal_pos}
