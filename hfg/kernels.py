@@ -2,15 +2,15 @@
 
 Every function takes the array module ``xp`` (``numpy`` or ``jax.numpy``)
 and a small ``ops`` object with the operations whose spelling differs
-between the two (``scatter_min/max/add/set``, ``or_reduce``, and
-``loop``: a Python loop for numpy, ``lax.fori_loop`` for JAX so that the
-propagation sweeps are compiled once, not unrolled).  :mod:`hfg.levels_numpy` calls them directly;
-:mod:`hfg.levels_jax` traces them under ``jax.jit``.  Writing the arithmetic
-once is what makes the two paths agree *exactly*: both perform the same
-IEEE operations in the same order.  Floating-point sums over a padded axis
+between the two (``scatter_min/max/add/set``, ``or_reduce``, and ``loop``:
+a Python loop for numpy, ``lax.fori_loop`` for JAX so that the propagation
+sweeps are compiled once, not unrolled).  :mod:`hfg.levels_numpy` calls
+them directly; :mod:`hfg.levels_jax` traces them under ``jax.jit``.
+Writing the arithmetic once is what makes the two paths agree *exactly*:
+both perform the same IEEE operations in the same order (integer
+scatter-adds, min, max, boolean and bit operations are exact in any order).  Floating-point sums over a padded axis
 are spelled out term by term (:func:`usum`) instead of ``xp.sum``, whose
-reduction order differs between numpy (pairwise) and XLA; min, max and
-boolean reductions are exact in any order and use the library calls.
+reduction order differs between numpy (pairwise) and XLA.
 
 The arrays are those of :mod:`hfg.pack`.  A level's *state* is ``P`` (atoms
 that may hold), ``N`` (atoms that may be false), ``M`` (atom mutex matrix),

@@ -24,20 +24,33 @@ Layout (why it is shaped this way):
   express soundly (a concave quadratic, a norm with a negative weight, a
   nonlinear equality; none is accepted by the front ends) is dropped, which
   only loosens the graph.
-- **Branches, groups, funnels.**  A funnel's input region is its guards and,
-  for each action-conditioned union, at least one region of the union.  A
-  *branch* is the guards plus one region; a *group* is one union (its
-  branches are OR-ed: the group's box is the hull of its feasible branches);
-  the funnel's box is the intersection of its groups' boxes.  A funnel with
-  no union has one group with one branch (its guards).  Groups and funnels
-  index their members through small padded tables, so reductions are
-  gathers plus min/max (exact, so both backends agree to the bit).
+- **Rows, branches, groups, funnels.**  A funnel's input region is its
+  guards and, for each action-conditioned union, at least one region of the
+  union.  A *branch* is the guards plus one region; a *group* is one union
+  (its branches are OR-ed: the group's box is the hull of its feasible
+  branches); the funnel's box is the intersection of its groups' boxes.  A
+  funnel with no union has one group with one branch (its guards).  The
+  constraint rows of all branches are one flat table (each row names its
+  branch), so a funnel with one guard does not pay for one with eight; rows
+  that only bound a single slot become constant slot bounds of their branch.
+  Groups and funnels index their members through small padded tables, so
+  reductions are gathers plus min/max (exact, so both backends agree to the
+  bit).
+- **Atom-conditioned boxes** (``cond``): the relevant (atom, state entry)
+  pairs, which pairs bound each funnel's input slots, and the tables that
+  say how a level's funnels grow each pair's box (writers of the entry,
+  adders of the atom that read it, adders that touch it at all).  Tables
+  with very uneven sizes (a robot written by every move, a box by three
+  actions) are split into size classes, each dense.
+- **Atoms as bits.**  Preconditions, adds, deletes and the mutex matrix are
+  packed rows of ``uint32`` words (bit ``i`` of word ``w`` is atom
+  ``32 w + i``): at a thousand boxes a mutex row is 64 words, not 2048 bools.
 - **Padding.**  Every dimension is rounded up to a power of two with a small
   minimum (:func:`bucket`), and every table keeps one spare entry at its end
   as a dummy (an atom that is always possible and never mutex, a state entry
-  fixed at 0, an invalid branch, a neutral group, an invalid funnel), so
-  padding never changes a result and tasks of similar size share one
-  compiled kernel.
+  fixed at 0, an invalid branch, a neutral group, an invalid funnel, a pair
+  without information), so padding never changes a result and tasks of
+  similar size share one compiled kernel.
 """
 
 from __future__ import annotations
