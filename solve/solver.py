@@ -65,7 +65,7 @@ class Options:
     threads: int = 1
     verbose: bool = False
     max_levels: int = 200
-    backend: str = "jax"
+    backend: str = "auto"
     polish: bool = True
 
 
@@ -148,7 +148,7 @@ def solve(problem, **options: Any) -> Plan:
     """Plan a problem (a :class:`dsl.model.Problem` or a :class:`dsl.ir.ProblemIR`) with one MICP.
 
     Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, whole process), ``gap``,
-    ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("jax"/"numpy"),
+    ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part).  Returns a validated :class:`Plan`.
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
@@ -158,7 +158,7 @@ def solve(problem, **options: Any) -> Plan:
     timing: dict[str, float] = {}
     task = ground(ir)
     timing["ground"] = task.seconds
-    graph = build_graph(task, max_levels=opts.max_levels, backend=opts.backend)
+    graph = build_graph(task, max_levels=opts.max_levels, backend=_backend(task, opts.backend))
     timing["graph"] = graph.seconds
     log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
     base = dict(domain=ir.domain.name, problem=ir.name)
@@ -247,7 +247,7 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     plan.validation = {"valid": check.valid, "errors": list(check.errors)}
     if not check.valid:
         raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
-    if opts.polish and run.status == "optimal" and steps:
+    if opts.polish and run.status == "optimal" and steps and task.n_state:  # nothing to re-optimise otherwise
         _cross_check(task, plan)
     plan.timing_s = _total(timing, t_start)
     return plan
@@ -271,6 +271,17 @@ def _cross_check(task: GroundTask, plan: Plan) -> None:
     plan.checks["polish_relative_difference"] = diff
     if diff < -POLISH_TOL:
         log.warning("cvxpy finds the plan's action sequence %.3g (relative) cheaper than the MICP did", -diff)
+
+
+JAX_ABOVE = 200_000  # funnels x state entries beyond which JAX's 1-3 s compile pays for itself
+
+
+def _backend(task: GroundTask, backend: str) -> str:
+    """``auto``: numpy for small tasks, JAX for large ones (measured by benchmarks/graph.py: warm JAX is
+    about 2x numpy on the paper's tasks, 5x on levels at 1000 boxes, but each shape bucket compiles once)."""
+    if backend != "auto":
+        return backend
+    return "jax" if len(task.actions) * max(1, task.n_state) > JAX_ABOVE else "numpy"
 
 
 def _has_costs(task: GroundTask) -> bool:

@@ -1,0 +1,114 @@
+"""Pure symbolic planning against pyperplan and Fast Downward (A* with LM-cut), whole-process times.
+
+    pip install -e '.[bench]'
+    python benchmarks/symbolic.py [--runs 3] [--limit 120] [--only blocks/probBLOCKS-4]
+
+For every instance of ../shared/benchmarks/pddl/ (or those whose name starts
+with --only), each planner runs as its own process with the time limit;
+the table gives plan lengths beside optimal.csv, median wall-clock seconds,
+and our time as a ratio of each peer's, all measured in this run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
+
+
+def _timed(cmd: list[str], limit: float, cwd: str) -> tuple[float | None, str]:
+    t0 = time.perf_counter()
+    try:
+        out = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=limit)
+    except subprocess.TimeoutExpired:
+        return None, ""
+    return time.perf_counter() - t0, out.stdout + out.stderr
+
+
+def ours(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
+    plan = os.path.join(cwd, "plan.json")
+    secs, _ = _timed([sys.executable, "-m", "solve.cli", "solve", str(domain), str(problem), "--quiet",
+                      "--time-limit", str(limit), "--json", plan], limit + 30, str(ROOT))
+    if secs is None or not os.path.exists(plan):
+        return None, None
+    with open(plan) as fh:
+        data = json.load(fh)
+    os.remove(plan)
+    return (secs, len(data["steps"])) if data["objective"] is not None else (None, None)
+
+
+def pyperplan(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
+    secs, text = _timed(["pyperplan", "-s", "astar", "-H", "lmcut", str(domain), str(problem)], limit, cwd)
+    m = re.search(r"Plan length: (\d+)", text)
+    return (secs, int(m.group(1))) if secs is not None and m else (None, None)
+
+
+def fast_downward(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
+    import importlib.util
+
+    spec = importlib.util.find_spec("up_fast_downward")
+    if spec is None or spec.origin is None:
+        return None, None
+    script = os.path.join(os.path.dirname(spec.origin), "downward", "fast-downward.py")
+    secs, text = _timed([sys.executable, script, str(domain), str(problem), "--search", "astar(lmcut())"],
+                        limit, cwd)
+    m = re.search(r"Plan length: (\d+) step", text)
+    return (secs, int(m.group(1))) if secs is not None and m else (None, None)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--limit", type=float, default=120.0)
+    parser.add_argument("--only", default="", help="instance name prefix, e.g. blocks/probBLOCKS-7")
+    args = parser.parse_args()
+    with open(SHARED / "benchmarks" / "optimal.csv") as fh:
+        optimal = {r["instance"]: int(r["optimal_length"]) for r in csv.DictReader(fh)}
+    planners = {"ours": ours, "pyperplan": pyperplan, "fd": fast_downward}
+    print(f"time limit {args.limit:g} s per instance and planner, median of {args.runs} runs, wall clock")
+    print()
+    print("| instance | optimal | ours | ours s | pyperplan s | FD s | ours / pyperplan | ours / FD |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for inst in sorted(optimal, key=_natural):
+        if not inst.startswith(args.only):
+            continue
+        folder, name = inst.split("/")
+        domain = SHARED / "benchmarks" / "pddl" / folder / "domain.pddl"
+        problem = SHARED / "benchmarks" / "pddl" / folder / name
+        med, length = {}, None
+        with tempfile.TemporaryDirectory() as cwd:
+            for key, run in planners.items():
+                times = []
+                for _ in range(args.runs):
+                    secs, n = run(domain, problem, args.limit, cwd)
+                    if secs is None:
+                        break
+                    times.append(secs)
+                    if key == "ours":
+                        length = n
+                med[key] = statistics.median(times) if len(times) == args.runs else None
+        cell = lambda v: f"{v:.2f}" if v is not None else "-"  # noqa: E731
+        ratio = lambda a, b: f"{a / b:.2f}" if a is not None and b else "-"  # noqa: E731
+        print(f"| {inst} | {optimal[inst]} | {length if length is not None else '-'} | {cell(med['ours'])} | "
+              f"{cell(med['pyperplan'])} | {cell(med['fd'])} | {ratio(med['ours'], med['pyperplan'])} | "
+              f"{ratio(med['ours'], med['fd'])} |", flush=True)
+    return 0
+
+
+def _natural(s: str):
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", s)]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
