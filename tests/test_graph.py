@@ -252,7 +252,6 @@ def _targets(task: GroundTask, x: np.ndarray, rng) -> list[np.ndarray]:
 
 def trajectories(task: GroundTask, rng, count: int, length: int):
     """Random valid trajectories: lists of (atoms, state, step) per level, step = (action, u) or None."""
-    n = task.n_state
     out = []
     x0 = task.init_state.copy()
     if not all(_union_holds(u, x0) for u in task.always):
