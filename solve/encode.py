@@ -447,6 +447,16 @@ class Encoding:
             for i, v in enumerate(xt):
                 if _is_var(v):
                     m.setSolVal(sol, v, float(states[t, i]))
+        atoms = self.task.init_atoms.copy()
+        by_step = {t: a for t, a, _ in steps}
+        for t, pt in enumerate(self.p):
+            for f, v in enumerate(pt):
+                if _is_var(v):
+                    m.setSolVal(sol, v, 1.0 if atoms[f] else 0.0)
+            if t in by_step:
+                act = self.task.actions[by_step[t]]
+                atoms[act.delete] = False
+                atoms[act.add] = True
         return bool(m.addSol(sol))
 
 

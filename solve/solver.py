@@ -117,6 +117,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     for param, value in SCIP_SETTINGS.items():
         m.setParam(param, value)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
+    m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
     m.setSeparating(SCIP_PARAMSETTING.FAST)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
