@@ -91,7 +91,9 @@ def _num(v) -> str:
         return "-"
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_num(x) for x in v) + "]"
-    return f"{v:.4g}" if isinstance(v, float) else str(v)
+    if isinstance(v, float):
+        return f"{0.0 if abs(v) < 1e-8 else v:.4g}"  # solver noise such as -1e-09 reads as 0
+    return str(v)
 
 
 def _plain(o):
