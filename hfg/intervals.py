@@ -63,10 +63,10 @@ class IntervalForm:
         """A sound enclosure ``[min, max]`` of the expression over the box ``[lo, hi]``."""
         l, h = lo[self.cols], hi[self.cols]
         vmin, vmax = self.c, self.c
-        a, b = _affine_range(self.n, 0.0, l, h)
+        a, b = affine_range(self.n, 0.0, l, h)
         vmin, vmax = vmin + a, vmax + b
         for row, mk in zip(self.V, self.m):
-            s_lo, s_hi = _affine_range(row, mk, l, h)
+            s_lo, s_hi = affine_range(row, mk, l, h)
             q_lo, q_hi = _square_range(s_lo, s_hi)
             vmin, vmax = vmin + q_lo, vmax + q_hi
         if self.concave:
@@ -82,9 +82,9 @@ class IntervalForm:
         if self.concave:
             return []
         l, h = lo[self.cols], hi[self.cols]
-        sq = [(_affine_range(row, mk, l, h)) for row, mk in zip(self.V, self.m)]
+        sq = [(affine_range(row, mk, l, h)) for row, mk in zip(self.V, self.m)]
         sq_min = [_square_range(a, b)[0] for a, b in sq]
-        n_lo, _ = _affine_range(self.n, 0.0, l, h)
+        n_lo, _ = affine_range(self.n, 0.0, l, h)
         norm_min = 0.0
         for w, A, c0 in self.norms:
             norm_min += w * _norm_range(A, c0, l, h)[0] if w >= 0 else w * _norm_range(A, c0, l, h)[1]
@@ -130,7 +130,7 @@ def _square_rows(Q: np.ndarray, scale: float) -> np.ndarray:
     return np.asarray(rows, dtype=float).reshape(-1, len(S))
 
 
-def _affine_range(a: np.ndarray, c: float, l: np.ndarray, h: np.ndarray) -> tuple[float, float]:
+def affine_range(a: np.ndarray, c: float, l: np.ndarray, h: np.ndarray) -> tuple[float, float]:
     with np.errstate(invalid="ignore"):
         lo_terms = np.where(a > 0, a * l, np.where(a < 0, a * h, 0.0))
         hi_terms = np.where(a > 0, a * h, np.where(a < 0, a * l, 0.0))
@@ -146,7 +146,7 @@ def _square_range(a: float, b: float) -> tuple[float, float]:
 def _norm_range(A: np.ndarray, c0: np.ndarray, l: np.ndarray, h: np.ndarray) -> tuple[float, float]:
     lo2, hi2 = 0.0, 0.0
     for row, ck in zip(A, c0):
-        a, b = _affine_range(row, ck, l, h)
+        a, b = affine_range(row, ck, l, h)
         s_lo, s_hi = _square_range(a, b)
         lo2, hi2 = lo2 + s_lo, hi2 + s_hi
     return float(np.sqrt(lo2)), float(np.sqrt(hi2))

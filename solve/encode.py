@@ -26,7 +26,7 @@ from pyscipopt import Model, quicksum
 from dsl.errors import GtpmipError
 from dsl.expr import Lowered
 from hfg.ground import GroundConstraint, GroundTask, UnionOfRegions
-from hfg.intervals import IntervalForm
+from hfg.intervals import IntervalForm, affine_range
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +123,7 @@ class Encoding:
         """An unconditional constraint (constants are checked here and never reach SCIP)."""
         v = self._constant_value(c.lowered, zs)
         if v is not None:
-            if (c.sense == "<=" and v > 1e-6) or (c.sense == "==" and abs(v) > 1e-6):
+            if _violated(c.sense, v):
                 self.infeasible_reason = self.infeasible_reason or (
                     f"{where}: '{c.text}' is violated by {abs(v):.4g} on values no action can change")
                 self.permanent = True
@@ -144,7 +144,7 @@ class Encoding:
         if low.is_affine:
             v = self._constant_value(low, zs)
             if v is not None:
-                if (c.sense == "<=" and v > 1e-6) or (c.sense == "==" and abs(v) > 1e-6):
+                if _violated(c.sense, v):
                     self.model.addCons(on == 0)
                 return
             lo, hi = _form(low).range(*box)
@@ -170,7 +170,7 @@ class Encoding:
         cols = low.cols
         for a, lb, ub in cuts:
             e = quicksum(float(c) * zs[k] for k, c in zip(cols, a) if c)
-            lo, hi = _form_affine_range(a, cols, box)
+            lo, hi = affine_range(a, 0.0, box[0][cols], box[1][cols])
             if np.isfinite(ub) and hi > ub + 1e-9:
                 self.model.addCons(e <= ub + (hi - ub) * (1 - on))
             if np.isfinite(lb) and lo < lb - 1e-9:
@@ -460,12 +460,9 @@ class Encoding:
         return bool(m.addSol(sol))
 
 
-def _form_affine_range(a: np.ndarray, cols: np.ndarray, box) -> tuple[float, float]:
-    lo, hi = box[0][cols], box[1][cols]
-    with np.errstate(invalid="ignore"):
-        low = np.where(a > 0, a * lo, np.where(a < 0, a * hi, 0.0)).sum()
-        high = np.where(a > 0, a * hi, np.where(a < 0, a * lo, 0.0)).sum()
-    return float(low), float(high)
+def _violated(sense: str, v: float) -> bool:
+    """A constraint ``v <= 0`` or ``v == 0`` on constants fails (beyond the validator's 1e-6)."""
+    return v > 1e-6 if sense == "<=" else abs(v) > 1e-6
 
 
 def _fin(v: float) -> float | None:
