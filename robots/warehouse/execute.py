@@ -151,7 +151,8 @@ class _Recorder:
         self.status.append(world.status.copy())
 
     def trajectory(self, plan: WarehousePlan, world: World, config: SimConfig) -> Trajectory:
-        title = plan.name + (f": objective {plan.objective:.4g}" if plan.objective is not None else "")
+        title = ", ".join([plan.name] + ([plan.status] if plan.status else [])
+                          + ([f"objective {plan.objective:.4g}"] if plan.objective is not None else []))
         nb = len(plan.boxes)
         return Trajectory(
             title=title, box_names=plan.boxes, box_side=world.box_side, robot_radius=config.robot_radius,

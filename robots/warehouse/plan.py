@@ -144,19 +144,24 @@ def _style(initial: Mapping[str, Any]) -> str:
     raise PlanFormatError("initial_state has neither 'robot' (DSL names) nor 'xr' and 'yr' (HPD names)")
 
 
+def read_json(path: str | Path, what: str, error: type[Exception]) -> Any:
+    """The parsed JSON file at ``path``; ``error`` (naming the file, and line:column) when it is unreadable."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+    except json.JSONDecodeError as e:
+        raise error(f"{path}:{e.lineno}:{e.colno}: not valid JSON ({e.msg})") from None
+
+
 def load_plan_dict(source: str | Path | Mapping[str, Any]) -> Mapping[str, Any]:
     """The plan dictionary from a dict, or from a JSON file path (a clear error when unreadable)."""
     if isinstance(source, Mapping):
         return source
-    path = Path(source)
-    try:
-        data = json.loads(path.read_text())
-    except OSError as e:
-        raise PlanFormatError(f"{path}: cannot read the plan ({e.strerror or e})") from None
-    except json.JSONDecodeError as e:
-        raise PlanFormatError(f"{path}:{e.lineno}:{e.colno}: not valid JSON ({e.msg})") from None
+    data = read_json(source, "plan", PlanFormatError)
     if not isinstance(data, Mapping):
-        raise PlanFormatError(f"{path}: the plan JSON is a {type(data).__name__}, not an object")
+        raise PlanFormatError(f"{source}: the plan JSON is a {type(data).__name__}, not an object")
     return data
 
 
