@@ -171,8 +171,6 @@ class _Run:
     def __init__(self, plan: WarehousePlan, config: SimConfig, tolerance: float):
         self.plan, self.config, self.tolerance = plan, config, tolerance
         side = box_side_for(_rest_poses(plan), config.box_side)
-        if side <= 0:
-            raise ExecutionFailed(f"{plan.name}: two boxes rest at the same point; no box size fits")
         self.world = World(plan.robot_initial, plan.boxes_initial, config, side)
         self.dt = config.step_time / config.substeps
         fastest = max((np.linalg.norm(s.robot_after - s.robot_before) for s in plan.steps), default=0.0)

@@ -200,6 +200,9 @@ def read_plan(source: str | Path | Mapping[str, Any]) -> WarehousePlan:
     """Read a plan (dict or JSON path) of the warehouse domain, in either naming style."""
     data = load_plan_dict(source)
     initial = _mapping(data, "initial_state", "plan")
+    if not initial and not data.get("steps"):
+        raise PlanFormatError(f"plan has status '{data.get('status', '?')}' and no plan to execute"
+                              + (f" ({data['message']})" if data.get("message") else ""))
     names = _Names(_style(initial))
     boxes = tuple(names.boxes(initial))
     raw_steps = data.get("steps")

@@ -33,6 +33,8 @@ Geometry, and why:
   centre to ``g`` and lets go there.  A held box never collides with the
   robot carrying it, and a released one (with ``solid_robot``) only once it
   no longer overlaps the robot disc.
+- Boxes that start on top of one another (the authors' ``task1`` puts three
+  on one spot) form a stack: they touch no box until picked from it.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ WAITING, HELD, PLACED = 0, 1, 2
 STATUS_NAMES = ("waiting", "held", "placed")
 _ROBOT_GROUP = 1                 # shapes in one group never collide: the robot and what it holds
 _FLOOR, _CARRIED = 0b01, 0b10    # collision categories: resting boxes; the robot and its load
+_STACKED = 0b100                 # a box that starts overlapping another (see World.stacked)
 
 
 @dataclass(frozen=True)
@@ -70,19 +73,22 @@ class SimConfig:
     solid_robot: bool = False        # the robot and its load collide with resting boxes
 
 
+COINCIDENT = 1e-6  # m: boxes closer than this are a stack (the authors' task1 starts three boxes on one spot)
+
+
 def box_side_for(rest_poses: np.ndarray, wanted: float) -> float:
     """The box side: ``wanted``, or 0.75 of the closest infinity-norm spacing of boxes at rest if that is less.
 
-    ``rest_poses`` is (K, B, 2): the boxes' planned poses at K instants.  Held
-    boxes sit on the robot's centre and are excluded by the caller (NaN rows).
+    ``rest_poses`` is (K, B, 2): the boxes' planned poses at K instants, NaN
+    where a box is on the robot.  Coincident boxes (a stack) do not count:
+    see :meth:`World.stacked`.
     """
     closest = math.inf
     for poses in rest_poses:
-        ok = ~np.isnan(poses[:, 0])
-        p = poses[ok]
+        p = poses[~np.isnan(poses[:, 0])]
         if len(p) > 1:
             d = np.abs(p[:, None, :] - p[None, :, :]).max(axis=2)
-            d[np.diag_indices(len(p))] = math.inf
+            d[d < COINCIDENT] = math.inf
             closest = min(closest, float(d.min()))
     return min(wanted, 0.75 * closest)
 
@@ -154,17 +160,29 @@ class World:
             self.boxes.append(body)
             self.box_shapes.append(shape)
         self.status = np.full(len(self.boxes), WAITING, dtype=np.int8)
+        for i in self.stacked(boxes_xy, box_side):
+            self.box_shapes[i].filter = self._filter(_STACKED, 0)
         self.gripper: Gripper | None = None
         self.held: int | None = None
         self._unfiltered_pending: set[int] = set()
 
     def _filter(self, category: int, group: int) -> pymunk.ShapeFilter:
         """Resting boxes meet resting boxes; the robot and its load meet them only with ``solid_robot``."""
+        solid = _CARRIED if self.config.solid_robot else 0
         if category == _FLOOR:
-            mask = _FLOOR | (_CARRIED if self.config.solid_robot else 0)
+            mask = _FLOOR | solid
+        elif category == _STACKED:
+            mask = solid
         else:
             mask = _FLOOR if self.config.solid_robot else 0
         return pymunk.ShapeFilter(group=group, categories=category, mask=mask)
+
+    @staticmethod
+    def stacked(boxes_xy: np.ndarray, side: float) -> list[int]:
+        """Boxes that start overlapping another: a stack, which touches no box until picked from it."""
+        d = np.abs(boxes_xy[:, None, :] - boxes_xy[None, :, :]).max(axis=2) if len(boxes_xy) else np.zeros((0, 0))
+        np.fill_diagonal(d, math.inf)
+        return [i for i in range(len(boxes_xy)) if (d[i] < side).any()]
 
     # -- state -------------------------------------------------------------------------------
     def robot_xy(self) -> np.ndarray:
