@@ -37,11 +37,12 @@ from dsl.errors import GtpmipError
 
 from .plan import Step, WarehousePlan, read_plan
 from .trajectory import Trajectory
-from .world import HELD, SimConfig, World, box_side_for
+from .world import BOX_SIDE, HELD, SimConfig, World, box_side_for
 
 log = logging.getLogger(__name__)
 
 DEFAULT_TOLERANCE = 0.05
+OVERLAP = 1e-3  # m: a box set down deeper than this into another is a failed place (pymunk's slop is 1e-3)
 
 
 class ExecutionFailed(GtpmipError):
@@ -114,29 +115,6 @@ def _xy(p: tuple[float, float]) -> str:
     return f"({p[0]:.3f}, {p[1]:.3f})"
 
 
-def _held_after(plan: WarehousePlan) -> list[str | None]:
-    """The box the plan has on the robot after each step (None when the hand is empty)."""
-    held, out = None, []
-    for s in plan.steps:
-        if s.action in ("pick", "move_holding"):
-            held = s.box
-        elif s.action == "place":
-            held = None
-        out.append(held)
-    return out
-
-
-def _rest_poses(plan: WarehousePlan) -> np.ndarray:
-    """(S + 1, B, 2) planned box poses initially and after each step, NaN where a box is on the robot."""
-    rows = [plan.boxes_initial.copy()]
-    for s, held in zip(plan.steps, _held_after(plan)):
-        p = s.boxes_after.copy()
-        if held is not None:
-            p[plan.box_index(held)] = np.nan
-        rows.append(p)
-    return np.array(rows).reshape(len(rows), len(plan.boxes), 2)
-
-
 class _Recorder:
     """Collects one sample per physics substep."""
 
@@ -170,7 +148,7 @@ class _Run:
 
     def __init__(self, plan: WarehousePlan, config: SimConfig, tolerance: float):
         self.plan, self.config, self.tolerance = plan, config, tolerance
-        side = box_side_for(_rest_poses(plan), config.box_side)
+        side = config.box_side or box_side_for(plan.boxes_initial)
         self.world = World(plan.robot_initial, plan.boxes_initial, config, side)
         self.dt = config.step_time / config.substeps
         fastest = max((np.linalg.norm(s.robot_after - s.robot_before) for s in plan.steps), default=0.0)
@@ -224,7 +202,10 @@ class _Run:
                 hand = (np.zeros(2), reach)
         self.drive(s.robot_before, s.robot_after, self.config.substeps, s.index, hand)
         if s.action == "place":
-            w.release()
+            for j, depth in w.release():
+                if depth > OVERLAP:
+                    self.failures.append(f"{where}: {s.box} set down overlapping {self.plan.boxes[j]} "
+                                         f"by {depth:.3f} m")
         self.check_step(s)
 
     def check_step(self, s: Step) -> None:
@@ -267,9 +248,9 @@ class _Run:
         if rd > tol:
             self.failures.append(f"robot: {rd:.3f} m from its planned final position "
                                  f"({plan.robot_final[0]:.3f}, {plan.robot_final[1]:.3f}) (tolerance {tol:g} m)")
-        if w.box_side < self.config.box_side:
-            self.warnings.append(f"boxes drawn and simulated {w.box_side:.3g} m wide (not "
-                                 f"{self.config.box_side:g}): the plan rests some boxes closer than that")
+        if self.config.box_side is None and w.box_side < BOX_SIDE:
+            self.warnings.append(f"boxes simulated and drawn {w.box_side:.3g} m wide (not {BOX_SIDE:g}): "
+                                 f"the task starts some boxes closer than that")
         return ExecutionReport(
             plan=plan.name, objective=plan.objective, tolerance=tol, box_side=w.box_side, boxes=tuple(boxes),
             robot_planned=tuple(plan.robot_final), robot_simulated=tuple(robot), robot_error=rd,

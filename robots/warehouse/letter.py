@@ -61,7 +61,8 @@ def segment_polygon(rows: Sequence[Row], extent: tuple[float, float, float, floa
             poly = _clip(poly, -a, -lo + pad)
         if not poly:
             return np.zeros((0, 2))
-    return np.array(poly).reshape(-1, 2)
+    kept = [p for i, p in enumerate(poly) if np.abs(p - poly[i - 1]).max() > 1e-7]  # the padding's slivers
+    return np.array(kept or poly[:1]).reshape(-1, 2)
 
 
 def is_thin(poly: np.ndarray) -> bool:

@@ -11,8 +11,8 @@ Geometry, and why:
   ``bdelta = 0.5`` apart in the infinity norm, so neighbouring boxes keep a
   0.2 m gap and never touch even when each lands up to the 0.05 m tolerance
   off; and a robot standing at the 0.5 m pick/place reach from a box
-  (robot radius 0.2 + half side 0.15 = 0.35 < 0.5) does not touch it.  A plan
-  whose boxes rest closer together than that (the ``serve`` task's items are
+  (robot radius 0.2 + half side 0.15 = 0.35 < 0.5) does not touch it.  A task
+  that starts boxes closer together than that (the ``serve`` task's items are
   0.2 m apart) gets smaller boxes: see :func:`box_side_for`.
 - The robot is a dynamic disc (radius 0.2 m, 20 kg, no rotation) that the
   controller drives by setting its velocity every substep.
@@ -56,7 +56,7 @@ _STACKED = 0b100                 # a box that starts overlapping another (see Wo
 class SimConfig:
     """Physical and control constants of the simulation (SI units; one plan step lasts ``step_time``)."""
 
-    box_side: float = 0.3
+    box_side: float | None = None    # None: BOX_SIDE, or less where the task starts boxes closer (box_side_for)
     robot_radius: float = 0.2
     robot_mass: float = 20.0
     box_mass: float = 1.0
@@ -73,24 +73,23 @@ class SimConfig:
     solid_robot: bool = False        # the robot and its load collide with resting boxes
 
 
+BOX_SIDE = 0.3     # m, see the module docstring
 COINCIDENT = 1e-6  # m: boxes closer than this are a stack (the authors' task1 starts three boxes on one spot)
 
 
-def box_side_for(rest_poses: np.ndarray, wanted: float) -> float:
-    """The box side: ``wanted``, or 0.75 of the closest infinity-norm spacing of boxes at rest if that is less.
+def box_side_for(boxes_xy: np.ndarray, wanted: float = BOX_SIDE) -> float:
+    """The box side: ``wanted``, or 0.75 of the closest infinity-norm spacing of the boxes' start if less.
 
-    ``rest_poses`` is (K, B, 2): the boxes' planned poses at K instants, NaN
-    where a box is on the robot.  Coincident boxes (a stack) do not count:
-    see :meth:`World.stacked`.
+    Only the initial state counts: the boxes' size is a fact of the task, not
+    something the plan may choose, so a plan that sets boxes down closer than
+    they started is caught (they touch, and are pushed).  Coincident boxes
+    (a stack) do not count: see :meth:`World.stacked`.
     """
-    closest = math.inf
-    for poses in rest_poses:
-        p = poses[~np.isnan(poses[:, 0])]
-        if len(p) > 1:
-            d = np.abs(p[:, None, :] - p[None, :, :]).max(axis=2)
-            d[d < COINCIDENT] = math.inf
-            closest = min(closest, float(d.min()))
-    return min(wanted, 0.75 * closest)
+    if len(boxes_xy) < 2:
+        return wanted
+    d = np.abs(boxes_xy[:, None, :] - boxes_xy[None, :, :]).max(axis=2)
+    d[d < COINCIDENT] = math.inf
+    return min(wanted, 0.75 * float(d.min()))
 
 
 def _floor_friction(decel: float, spin_decel: float):
@@ -138,6 +137,7 @@ class World:
         self.space = pymunk.Space()
         self.space.iterations = config.iterations
         self.space.gravity = (0.0, 0.0)
+        self.space.collision_slop = 1e-3  # pymunk's default 0.1 assumes pixels; here it would be 10 cm of overlap
         self.robot = pymunk.Body(config.robot_mass, math.inf)
         self.robot.position = tuple(robot_xy)
         self.robot.velocity_func = _no_damping
@@ -209,10 +209,13 @@ class World:
         if self.gripper is not None:
             self.gripper.move_hand(hand)
 
-    def release(self) -> None:
-        """Open the hand: the box rests on the floor again, and collides with the robot once clear of it."""
+    def release(self) -> list[tuple[int, float]]:
+        """Open the hand: the box rests on the floor again, and collides with the robot once clear of it.
+
+        Returns the resting boxes it was set down overlapping, with the depth of each overlap (m).
+        """
         if self.gripper is None or self.held is None:
-            return
+            return []
         i = self.held
         self.gripper.release()
         self.gripper, self.held = None, None
@@ -220,6 +223,12 @@ class World:
         self.boxes[i].velocity_func = self._rest
         self.box_shapes[i].filter = self._filter(_FLOOR, _ROBOT_GROUP)
         self._unfiltered_pending.add(i)
+        overlaps = []
+        for hit in self.space.shape_query(self.box_shapes[i]):
+            if hit.shape in self.box_shapes and hit.contact_point_set.points:
+                depth = -min(p.distance for p in hit.contact_point_set.points)
+                overlaps.append((self.box_shapes.index(hit.shape), depth))
+        return overlaps
 
     # -- stepping ----------------------------------------------------------------------------
     def step(self, robot_velocity: np.ndarray, dt: float) -> None:
