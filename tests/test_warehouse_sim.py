@@ -250,13 +250,14 @@ def test_letter_segments_become_clipped_polygons():
 
 def test_gif_has_the_expected_frames_and_shows_the_robot(two_report, tmp_path):
     path = tmp_path / "two.gif"
-    n = render_gif(two_report, path, letter=TWO_LETTER, fps=10, max_frames=40)
-    expected = two_report.trajectory.frame_indices(40)
-    assert n == len(expected) == 40 and expected[0] == 0 and expected[-1] == len(two_report.trajectory) - 1
+    n = render_gif(two_report, path, letter=TWO_LETTER, fps=10, max_frames=24)
+    expected = two_report.trajectory.frame_indices(24)
+    assert n == len(expected) == 24 and expected[0] == 0 and expected[-1] == len(two_report.trajectory) - 1
+    assert (np.diff(expected) > 0).all()
     gif = Image.open(path)
-    assert gif.n_frames == 40
+    assert gif.n_frames == 24
     frames = []
-    for i in (0, 20, 39):
+    for i in (0, 12, 23):
         gif.seek(i)
         frames.append(gif.convert("RGB"))
     for f in frames:

@@ -37,11 +37,16 @@ DEFAULT_FPS = 15
 MAX_FRAMES = 150
 
 
-def _extent(tr: Trajectory) -> tuple[float, float, float, float]:
-    """A plot window around everything that moves or is planned, at least 2:1 either way."""
+def _extent(tr: Trajectory, letter: Sequence[Sequence[Row]] | None) -> tuple[float, float, float, float]:
+    """A plot window around everything that moves or is planned and the letter's bounded segments, at most 2:1."""
     pts = [tr.robot, tr.boxes[:, :, :2].reshape(-1, 2), tr.waypoints] + [g[None] for _, g in tr.targets]
     pts = np.concatenate([p for p in pts if len(p)])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
+    far = (lo[0] - 10, hi[0] + 10, lo[1] - 10, hi[1] + 10)  # a segment reaching this far counts as unbounded
+    for rows in letter or ():
+        poly = segment_polygon(rows, far)
+        if len(poly) and (poly.min(axis=0) > (far[0], far[2])).all() and (poly.max(axis=0) < (far[1], far[3])).all():
+            lo, hi = np.minimum(lo, poly.min(axis=0)), np.maximum(hi, poly.max(axis=0))
     pad = 0.5 + tr.box_side
     lo, hi = lo - pad, hi + pad
     size = hi - lo
@@ -63,9 +68,9 @@ class _Scene:
 
     def __init__(self, tr: Trajectory, letter: Sequence[Sequence[Row]] | None, title: str):
         self.tr = tr
-        x0, x1, y0, y1 = ext = _extent(tr)
+        x0, x1, y0, y1 = ext = _extent(tr, letter)
         aspect = (y1 - y0) / (x1 - x0)
-        self.fig, ax = plt.subplots(figsize=(6.4, 5.6 * aspect + 1.6), dpi=90)
+        self.fig, ax = plt.subplots(figsize=(6.4, 5.2 * aspect + 1.6), dpi=90, layout="constrained")
         self.ax = ax
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlim(x0, x1)
@@ -82,6 +87,9 @@ class _Scene:
         if tr.targets:
             g = np.array([g for _, g in tr.targets])
             ax.plot(g[:, 0], g[:, 1], "x", color="#1b5e20", markersize=6, mew=1.5, zorder=2)
+        for x, y, a in tr.boxes[0]:  # where the boxes started: dashed outlines
+            ax.add_patch(Polygon(_square(x, y, a, tr.box_side), closed=True, fill=False, ec=BOX_COLORS[0],
+                                 ls="--", lw=1, zorder=2))
         ax.plot(tr.waypoints[:, 0], tr.waypoints[:, 1], "o", mfc="none", mec="#777777", ms=4, zorder=2)
         self.path, = ax.plot([], [], "-", color=PATH_COLOR, linewidth=1.6, zorder=3)
         self.arm, = ax.plot([], [], "-", color="#0b1f55", linewidth=2.5, solid_capstyle="round", zorder=4.5)
@@ -94,7 +102,6 @@ class _Scene:
                                family="monospace", zorder=7,
                                bbox=dict(boxstyle="round", fc="white", ec="#cccccc", alpha=0.85))
         self._legend(letter is not None)
-        self.fig.tight_layout()
 
     def _draw_letter(self, letter, ext) -> None:
         for rows in letter or ():
@@ -114,12 +121,12 @@ class _Scene:
                    Line2D([], [], marker="o", ls="none", mfc="none", mec="#777777", ms=5, label="planned waypoint")]
         handles += [Patch(fc=c, ec="#3a2a1a", label=f"box {s}")
                     for c, s in zip(BOX_COLORS, ("waiting", "held", "placed"))]
+        handles.append(Patch(fill=False, ec=BOX_COLORS[0], ls="--", label="box start"))
         if self.tr.targets:
             handles.append(Line2D([], [], marker="x", ls="none", color="#1b5e20", mew=1.5, label="planned g"))
         if with_letter:
             handles.append(Patch(fc=LETTER_COLOR, alpha=0.55, label="letter"))
-        self.ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=4, fontsize=8,
-                       frameon=False)
+        self.fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
 
     def show(self, k: int, path_upto: int | None = None) -> None:
         """Put the moving artists at sample ``k``, the path drawn up to sample ``path_upto`` (default k)."""
