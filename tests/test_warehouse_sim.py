@@ -120,6 +120,8 @@ def test_two_boxes_executes_within_tolerance(two_plan, two_report):
     # one sample at the start, 60 substeps per plan step, one second of settling
     assert len(r.trajectory) == 1 + 60 * len(two_plan["steps"]) + 60
     assert (r.trajectory.status[-1] == 2).all()
+    r.raise_for_failure()  # a plan that worked raises nothing
+    assert json.loads(json.dumps(r.to_dict()))["ok"] is True
 
 
 def test_three_boxes_onto_a_segment(three_plan):

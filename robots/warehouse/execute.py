@@ -106,9 +106,25 @@ class ExecutionReport:
                          f"{place:>10}  {'yes' if b.ok else 'NO'}")
         lines.append(f"  {'robot':<8} {_xy(self.robot_planned):>18} {_xy(self.robot_simulated):>18} "
                      f"{self.robot_error:10.4f} {'-':>10}  {'yes' if self.robot_error <= self.tolerance else 'NO'}")
+        lines.append(f"  robot tracking: at most {self.robot_worst_error:.4f} m from a waypoint at a step's end")
         lines += [f"  warning: {w}" for w in self.warnings]
         lines.append(self.message)
         return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """The report without the trajectory, as plain JSON-ready values (for a CLI's ``--json``)."""
+        return {"plan": self.plan, "ok": self.ok, "message": self.message, "tolerance": self.tolerance,
+                "box_side": self.box_side,
+                "boxes": [{"name": b.name, "planned": list(b.planned), "simulated": list(b.simulated),
+                           "error": b.error, "place_error": b.place_error, "place_step": b.place_step, "ok": b.ok}
+                          for b in self.boxes],
+                "robot": {"planned": list(self.robot_planned), "simulated": list(self.robot_simulated),
+                          "error": self.robot_error, "worst_error": self.robot_worst_error},
+                "failures": list(self.failures), "warnings": list(self.warnings)}
+
+
+def _pair(p: np.ndarray) -> tuple[float, float]:
+    return float(p[0]), float(p[1])
 
 
 def _xy(p: tuple[float, float]) -> str:
@@ -157,10 +173,16 @@ class _Run:
         self.rec = _Recorder()
         self.rec.sample(self.world, 0.0, 0)
         self.failures: list[str] = []
+        self.failed_boxes: set[str] = set()
         self.warnings: list[str] = []
         self.place_errors: dict[str, tuple[float, int]] = {}
         self.robot_worst = 0.0
         self.warned: set[str] = set()
+
+    def fail(self, box: str | None, message: str) -> None:
+        self.failures.append(message)
+        if box is not None:
+            self.failed_boxes.add(box)
 
     def drive(self, p0: np.ndarray, p1: np.ndarray, n: int, step: int, hand=None) -> None:
         """``n`` substeps tracking the line p0 -> p1; ``hand`` (h0, h1) moves the gripper meanwhile."""
@@ -185,41 +207,41 @@ class _Run:
             i = self.plan.box_index(s.box)
             d = float(np.linalg.norm(w.box_xy(i) - w.robot_xy()))
             if d > self.config.reach + self.tolerance:
-                self.failures.append(f"{where}: {s.box} is {d:.3f} m from the robot, beyond the gripper's "
-                                     f"reach {self.config.reach:g} m (+ tolerance); not picked")
+                self.fail(s.box, f"{where}: {s.box} is {d:.3f} m from the robot, beyond the gripper's "
+                                 f"reach {self.config.reach:g} m (+ tolerance); not picked")
             else:
                 w.grasp(i)
                 hand = (w.box_xy(i) - w.robot_xy(), np.zeros(2))
         elif s.action == "place":
             if w.held != self.plan.box_index(s.box):
-                self.failures.append(f"{where}: the robot is not holding {s.box}; nothing to place")
+                self.fail(s.box, f"{where}: the robot is not holding {s.box}; nothing to place")
             else:
                 reach = s.g - w.robot_xy()
                 d = float(np.linalg.norm(reach))
                 if d > self.config.reach + self.tolerance:
-                    self.failures.append(f"{where}: g is {d:.3f} m from the robot, beyond the gripper's "
-                                         f"reach {self.config.reach:g} m (+ tolerance)")
+                    self.fail(s.box, f"{where}: g is {d:.3f} m from the robot, beyond the gripper's "
+                                     f"reach {self.config.reach:g} m (+ tolerance)")
                 hand = (np.zeros(2), reach)
         self.drive(s.robot_before, s.robot_after, self.config.substeps, s.index, hand)
-        if s.action == "place":
+        placed = s.action == "place" and hand is not None
+        if placed:
             for j, depth in w.release():
                 if depth > OVERLAP:
-                    self.failures.append(f"{where}: {s.box} set down overlapping {self.plan.boxes[j]} "
-                                         f"by {depth:.3f} m")
-        self.check_step(s)
+                    self.fail(s.box, f"{where}: {s.box} set down overlapping {self.plan.boxes[j]} by {depth:.3f} m")
+        self.check_step(s, placed)
 
-    def check_step(self, s: Step) -> None:
-        """Compare the world with the plan's ``after`` of step ``s``."""
+    def check_step(self, s: Step, placed: bool) -> None:
+        """Compare the world with the plan's ``after`` of step ``s`` (``placed``: its box was just set down)."""
         w = self.world
         self.robot_worst = max(self.robot_worst, float(np.linalg.norm(w.robot_xy() - s.robot_after)))
         for i, name in enumerate(self.plan.boxes):
             d = float(np.linalg.norm(w.box_xy(i) - s.boxes_after[i]))
-            if s.action == "place" and name == s.box:
+            if placed and name == s.box:
                 if d > self.place_errors.get(name, (-1.0, 0))[0]:
                     self.place_errors[name] = (d, s.t)
                 if d > self.tolerance:
-                    self.failures.append(f"{name}: {d:.3f} m from where step t={s.t} {s.label} "
-                                         f"puts it (tolerance {self.tolerance:g} m)")
+                    self.fail(name, f"{name}: {d:.3f} m from where step t={s.t} {s.label} "
+                                    f"puts it (tolerance {self.tolerance:g} m)")
             elif d > self.tolerance and name not in self.warned and w.status[i] != HELD:
                 self.warned.add(name)
                 self.warnings.append(f"{name} is {d:.3f} m from its planned pose after step t={s.t} "
@@ -238,22 +260,21 @@ class _Run:
             sim, planned = w.box_xy(i), plan.boxes_final[i]
             d = float(np.linalg.norm(sim - planned))
             if d > tol:
-                self.failures.append(f"{name}: {d:.3f} m from its planned final pose "
-                                     f"({planned[0]:.3f}, {planned[1]:.3f}) (tolerance {tol:g} m)")
+                self.fail(name, f"{name}: {d:.3f} m from its planned final pose "
+                                f"({planned[0]:.3f}, {planned[1]:.3f}) (tolerance {tol:g} m)")
             pe, pt = self.place_errors.get(name, (None, None))
-            boxes.append(BoxReport(name, tuple(planned), tuple(sim), d, pe, pt,
-                                   d <= tol and (pe is None or pe <= tol)))
+            boxes.append(BoxReport(name, _pair(planned), _pair(sim), d, pe, pt, name not in self.failed_boxes))
         robot = w.robot_xy()
         rd = float(np.linalg.norm(robot - plan.robot_final))
         if rd > tol:
-            self.failures.append(f"robot: {rd:.3f} m from its planned final position "
-                                 f"({plan.robot_final[0]:.3f}, {plan.robot_final[1]:.3f}) (tolerance {tol:g} m)")
+            self.fail(None, f"robot: {rd:.3f} m from its planned final position "
+                            f"({plan.robot_final[0]:.3f}, {plan.robot_final[1]:.3f}) (tolerance {tol:g} m)")
         if self.config.box_side is None and w.box_side < BOX_SIDE:
             self.warnings.append(f"boxes simulated and drawn {w.box_side:.3g} m wide (not {BOX_SIDE:g}): "
                                  f"the task starts some boxes closer than that")
         return ExecutionReport(
             plan=plan.name, objective=plan.objective, tolerance=tol, box_side=w.box_side, boxes=tuple(boxes),
-            robot_planned=tuple(plan.robot_final), robot_simulated=tuple(robot), robot_error=rd,
+            robot_planned=_pair(plan.robot_final), robot_simulated=_pair(robot), robot_error=rd,
             robot_worst_error=self.robot_worst, failures=tuple(self.failures), warnings=tuple(self.warnings),
             trajectory=self.rec.trajectory(plan, w, self.config),
         )
