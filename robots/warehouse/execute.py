@@ -14,8 +14,8 @@ Tolerance: 0.05 m by default.  The letters keep boxes 0.5 m apart and the
 boxes are 0.3 m wide, so 0.05 m is a quarter of the gap between neighbours
 and a tenth of the 0.5 m reach, small enough to mean "the letter is built as
 planned"; the simulator's own errors (joint compliance, solver iterations)
-stay below 1e-3 m (about 1e-9 m on two_boxes and serve), so a correct plan passes with a wide
-margin.
+measure about 1e-9 m on two_boxes, serve and the three-box test, so a
+correct plan passes with a wide margin.
 
 :func:`execute` returns an :class:`ExecutionReport` whether or not the plan
 worked; ``report.ok`` says which and ``report.message`` says why, naming each
@@ -147,12 +147,12 @@ class _Recorder:
     def trajectory(self, plan: WarehousePlan, world: World, config: SimConfig) -> Trajectory:
         title = ", ".join([plan.name] + ([plan.status] if plan.status else [])
                           + ([f"objective {plan.objective:.4g}"] if plan.objective is not None else []))
-        nb = len(plan.boxes)
+        nb, n = len(plan.boxes), len(self.time)
         return Trajectory(
             title=title, box_names=plan.boxes, box_side=world.box_side, robot_radius=config.robot_radius,
             time=np.array(self.time), step=np.array(self.step, dtype=int),
-            robot=np.array(self.robot).reshape(-1, 2), boxes=np.array(self.boxes).reshape(-1, nb, 3),
-            status=np.array(self.status, dtype=np.int8).reshape(-1, nb),
+            robot=np.array(self.robot).reshape(-1, 2), boxes=np.array(self.boxes).reshape(n, nb, 3),
+            status=np.array(self.status, dtype=np.int8).reshape(n, nb),
             step_labels=tuple(s.label for s in plan.steps),
             waypoints=np.array([plan.robot_initial] + [s.robot_after for s in plan.steps]),
             targets=tuple((s.box, s.g) for s in plan.steps if s.action == "place"),

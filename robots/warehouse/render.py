@@ -27,6 +27,7 @@ from PIL import Image  # noqa: E402
 from .execute import ExecutionReport  # noqa: E402
 from .letter import Row, is_thin, parse_letter, segment_polygon, thin_ends  # noqa: E402
 from .trajectory import Trajectory  # noqa: E402
+from .world import HELD, STATUS_NAMES  # noqa: E402
 
 ROBOT_COLOR = "#1f4fd0"
 PATH_COLOR = "#8aa4ea"   # the robot's colour lightened, drawn opaque so GIF frames need few colours
@@ -120,7 +121,7 @@ class _Scene:
                    Line2D([], [], color=PATH_COLOR, lw=1.6, label="robot path"),
                    Line2D([], [], marker="o", ls="none", mfc="none", mec="#777777", ms=5, label="planned waypoint")]
         handles += [Patch(fc=c, ec="#3a2a1a", label=f"box {s}")
-                    for c, s in zip(BOX_COLORS, ("waiting", "held", "placed"))]
+                    for c, s in zip(BOX_COLORS, STATUS_NAMES)]
         handles.append(Patch(fill=False, ec=BOX_COLORS[0], ls="--", label="box start"))
         if self.tr.targets:
             handles.append(Line2D([], [], marker="x", ls="none", color="#1b5e20", mew=1.5, label="planned g"))
@@ -138,7 +139,7 @@ class _Scene:
             patch.set_xy(_square(x, y, a, tr.box_side))
             patch.set_facecolor(BOX_COLORS[int(st)])
             label.set_position((x, y))
-        held = np.flatnonzero(tr.status[k] == 1)
+        held = np.flatnonzero(tr.status[k] == HELD)
         arm = [tr.robot[k], tr.boxes[k, held[0], :2]] if len(held) else []
         self.arm.set_data([p[0] for p in arm], [p[1] for p in arm])
         self.caption.set_text(tr.caption(k))

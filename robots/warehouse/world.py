@@ -17,7 +17,7 @@ Geometry, and why:
 - The robot is a dynamic disc (radius 0.2 m, 20 kg, no rotation) that the
   controller drives by setting its velocity every substep.
 - What collides: boxes resting on the floor collide with each other, so a box
-  set down onto another pushes it away (and the place check reports it).  The
+  set down onto another pushes it away (the place reports the overlap).  The
   robot and the box it carries pass over resting boxes by default, as an
   overhead gripper would: the planner treats the robot as a point and routes
   it straight across waiting boxes (``two_boxes`` carries b2 across b1), so a
