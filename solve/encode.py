@@ -10,9 +10,19 @@ continuous frame axiom for free).  Bounds come from the graph's levels, and
 every big-M constant is the range of the switched expression over those
 bounds (``hfg.intervals``), never an arbitrary large number.
 
-Switched constraints: linear guards, effects and region constraints are SCIP
-indicator constraints; nonlinear (quadratic or cone) ones are
-``g(z) <= M (1 - q)`` with ``M`` the upper end of ``g``'s range on the box.
+Switched constraints: linear guards, effects and region constraints are
+big-M rows with ``M`` from their range on the graph's box (SCIP indicator
+constraints where that range is unbounded); nonlinear (quadratic or cone)
+ones are ``g(z) <= M (1 - q)`` with ``M`` the upper end of ``g``'s range.
+
+Compressed motion (:mod:`solve.compress`): with a ``compression``, the model
+has ``slots`` levels, each a *run*: a compressible action repeated ``k``
+times (an integer ``k[s][a]`` in ``[q, K q]``, its control the run's total
+``U`` in ``k`` times the unit box, so ``k = 0`` forces ``U = 0``), or one
+other action, or idle.  The runs' durations sum to at most the unit horizon
+``T``; the stage cost of a run is ``c >= Q(delta) / k``, written as the
+rotated cone ``c * k >= Q(delta)``.  The graph is then the compressed task's
+(level s bounds the state after s runs).
 """
 
 from __future__ import annotations
@@ -27,6 +37,10 @@ from dsl.errors import GtpmipError
 from dsl.expr import Lowered
 from hfg.ground import GroundConstraint, GroundTask, UnionOfRegions
 from hfg.intervals import IntervalForm, affine_range
+
+from hfg.landmarks import action_landmarks
+
+from .compress import Compression, expand, is_control_guard
 
 log = logging.getLogger(__name__)
 
@@ -65,15 +79,21 @@ class Encoding:
     graph: object
     T: int
     objective: str = "problem"  # "problem" (the task's objective) or "count" (number of actions)
+    compression: Compression | None = None
+    slots: int | None = None  # levels of a compressed model (runs); T is then the unit horizon
+    order: str = "free"  # "fixed": the goal's atoms become true in the order the goal lists them (paper mode)
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
     permanent: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
-        self.model = Model(f"{self.task.problem.name}_T{self.T}")
+        self.L = self.slots if self.compression is not None else self.T
+        self.model = Model(f"{self.task.problem.name}_T{self.T}" + (f"_S{self.L}" if self.compression else ""))
         self.model.hideOutput()
         self.q: list[dict[int, object]] = []
+        self.k: list[dict[int, object]] = []  # run lengths of compressible actions (compressed models)
+        self.dur: list = []  # unit steps of each level: the run's length, 1 for another action, 0 idle
         self.u: list[dict[int, list]] = []
         self.x: list[list] = []
         self.p: list[list] = []
@@ -220,7 +240,7 @@ class Encoding:
         self.x.append([float(v) for v in task.init_state])
         self.p.append([1.0 if b else 0.0 for b in task.init_atoms])
         setters = [set() for _ in range(n)]  # filled per step
-        for t in range(T):
+        for t in range(self.L):
             lvl, nxt = g.level(t), g.level(t + 1)
             acts = [int(a) for a in lvl.actions]
             qt = {a: m.addVar(vtype="B", name=f"q_{t}_{a}") for a in acts}
@@ -230,6 +250,7 @@ class Encoding:
             self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
                                for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
                            for a in acts})
+            self._durations(t, qt)
             # ---- symbolic: preconditions, effects, frame
             pt = self.p[t]
             for a, qa in qt.items():
@@ -303,18 +324,107 @@ class Encoding:
                 zs, lo, hi = self._z(t, a)
                 where = f"step {t} {act.name}"
                 for gc in act.guards:
-                    self._add_switched(gc, zs, (lo, hi), qa, where)
+                    if a in self.k[t] and is_control_guard(gc, n):
+                        self._mean_control_guard(gc, zs, self.k[t][a])
+                    else:
+                        self._add_switched(gc, zs, (lo, hi), qa, where)
                 for union in act.conditioned:
                     self._union(union, zs, (lo, hi), qa, where)
                 if act.cost is not None:
                     self._action_cost(act.cost, zs, (lo, hi), qa)
+        if self.compression is not None:
+            m.addCons(quicksum(self.dur) <= self.T)
+        self._landmarks()
+        if self.order == "fixed":
+            self._fixed_order()
         self._levels_constraints()
         self._goal()
         self._objective()
 
+    def _durations(self, t: int, qt: dict) -> None:
+        """Run lengths of compressible actions (perspective control box ``k lo <= U <= k hi``), level duration."""
+        m, comp = self.model, self.compression
+        ks = {}
+        if comp is not None:
+            for a, qa in qt.items():
+                if not comp.compressible[a]:
+                    continue
+                k = m.addVar(vtype="I", lb=0, ub=self.T, name=f"k_{t}_{a}")
+                m.addCons(k >= qa)
+                m.addCons(k <= self.T * qa)
+                act = self.task.actions[a]
+                for v, lo, hi in zip(self.u[t][a], act.control_lower, act.control_upper):
+                    m.addCons(v <= float(hi) * k)
+                    m.addCons(v >= float(lo) * k)
+                ks[a] = k
+        self.k.append(ks)
+        self.dur.append(quicksum(ks.values()) + quicksum(qa for a, qa in qt.items() if a not in ks))
+
+    def _mean_control_guard(self, gc: GroundConstraint, zs: list, k) -> None:
+        """A guard on the controls of a run, applied to the mean ``U / k`` and multiplied by ``k``.
+
+        Affine: ``c k + a.U <= 0``.  Convex quadratic (perspective): ``sum (m k + V U)^2 <= k w`` with
+        ``w = -(c k + n.U) >= 0``.  Both hold trivially at ``k = 0, U = 0``, so no switching is needed.
+        """
+        m, low = self.model, gc.lowered
+        if low.is_affine:
+            e = low.const * k + quicksum(float(c) * zs[j] for j, c in zip(low.cols, low.lin) if c)
+            m.addCons(e == 0 if gc.sense == "==" else e <= 0)
+            return
+        form = _form(low)
+        w = m.addVar(lb=0.0, name="persp")
+        m.addCons(w == -(form.c * k + quicksum(float(c) * zs[j] for j, c in zip(form.cols, form.n) if c)))
+        squares = [mk * k + quicksum(float(c) * zs[j] for j, c in zip(form.cols, row) if abs(c) > 1e-15)
+                   for row, mk in zip(form.V, form.m)]
+        m.addCons(quicksum(e * e for e in squares) <= k * w)
+
+    def _run_cost(self, delta: list, t: int):
+        """The least stage cost of level t's run: ``c * duration >= Q(delta)`` (a rotated cone)."""
+        m = self.model
+        rows = self.compression.stage_rows
+        terms = [quicksum(float(w) * delta[i] for i, w in enumerate(r) if w and _is_var(delta[i])) for r in rows]
+        c = m.addVar(lb=0.0, name=f"stage_{t}")
+        d = m.addVar(lb=0.0, ub=self.T, name=f"dur_{t}")
+        m.addCons(d == self.dur[t])
+        m.addCons(quicksum(e * e for e in terms) <= c * d)
+        return c
+
+    def _landmarks(self) -> None:
+        """Every action landmark (:mod:`hfg.landmarks`) is taken at some step: a valid inequality."""
+        for a in action_landmarks(self.task):
+            taken = [qt[a] for qt in self.q if a in qt]
+            if taken:
+                self.model.addCons(quicksum(taken) >= 1)
+            else:
+                self.infeasible_reason = self.infeasible_reason or (
+                    f"every plan needs {self.task.actions[a].name}, which no step of this horizon can take")
+
+    def _fixed_order(self) -> None:
+        """Paper mode: goal atoms become true in the order the goal lists them, and then stay true.
+
+        In the warehouse: box i is laid only once boxes 1..i-1 are, and a laid box is never picked
+        again, which is the authors' setting (each box fetched once, in order).
+        """
+        goals = [int(f) for f in self.task.goal_pos if not self.task.init_atoms[f]]
+        for t in range(self.L):
+            for f in goals:
+                now, nxt = self.p[t][f], self.p[t + 1][f]
+                if _is_var(now) or _is_var(nxt):
+                    self.model.addCons(nxt >= now)
+        for t in range(self.L + 1):
+            for f, g in zip(goals, goals[1:]):
+                before, after = self.p[t][f], self.p[t][g]
+                if _is_var(after):
+                    self.model.addCons(after <= before)
+                elif after == 1.0 and not (before == 1.0 or _is_var(before)):
+                    self.infeasible_reason = self.infeasible_reason or f"goal order: {self.task.atoms[g]} before " \
+                                                                      f"{self.task.atoms[f]} at level {t}"
+                elif after == 1.0 and _is_var(before):
+                    self.model.addCons(before >= 1)
+
     def _levels_constraints(self) -> None:
         task = self.task
-        for t in range(self.T + 1):
+        for t in range(self.L + 1):
             lvl = self.graph.level(t)
             box = (lvl.lower.astype(float), lvl.upper.astype(float))
             for union in task.always:
@@ -326,9 +436,12 @@ class Encoding:
                     self.model.addCons(pi + pj <= 1)
         # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing)
         if self._idle_is_free():
-            for t in range(self.T - 1):
+            for t in range(self.L - 1):
                 if self.q[t] and self.q[t + 1]:
                     self.model.addCons(quicksum(self.q[t].values()) >= quicksum(self.q[t + 1].values()))
+                # two runs of one compressible action in a row merge into one that costs no more
+                for a in set(self.k[t]) & set(self.k[t + 1]):
+                    self.model.addCons(self.q[t][a] + self.q[t + 1][a] <= 1)
 
     def _idle_is_free(self) -> bool:
         st = self.task.stage_cost
@@ -338,7 +451,7 @@ class Encoding:
         return bool(np.all(st.cols >= n)) and st.const == 0.0 and not np.any(st.lin)
 
     def _goal(self) -> None:
-        task, T = self.task, self.T
+        task, T = self.task, self.L
         lvl = self.graph.level(T)
         box = (lvl.lower.astype(float), lvl.upper.astype(float))
         for ids, want, fmt in ((task.goal_pos, 1.0, "goal atom {}"), (task.goal_neg, 0.0, "goal (not {})")):
@@ -361,7 +474,7 @@ class Encoding:
     def _separate(self, ci: np.ndarray, cj: np.ndarray, d: float) -> None:
         """``|x_i[k] - x_j[k]| >= d`` for some dimension k: one binary per side and dimension."""
         picks = []
-        xT = self.x[self.T]
+        xT = self.x[self.L]
         for a, b in zip(ci, cj):
             for sign in (1.0, -1.0):
                 if not (_is_var(xT[a]) or _is_var(xT[b])):
@@ -391,7 +504,7 @@ class Encoding:
 
     def _objective(self) -> None:
         task, m = self.task, self.model
-        count = quicksum(q for qt in self.q for q in qt.values())
+        count = quicksum(self.dur)
         if self.objective == "count":
             m.setObjective(count, "minimize")
             return
@@ -401,7 +514,7 @@ class Encoding:
         st = task.stage_cost
         if st is not None:
             n = task.n_state
-            for t in range(self.T):
+            for t in range(self.L):
                 zs = list(self.x[t]) + [0.0 if self.x[t + 1][i] is self.x[t][i] else self.x[t + 1][i] - self.x[t][i]
                                         for i in range(n)]
                 fixed = self._constant_value(st, zs)
@@ -409,6 +522,8 @@ class Encoding:
                     terms.append(fixed)
                 elif st.is_affine:
                     terms.append(self._affine(st, zs))
+                elif self.compression is not None:
+                    terms.append(self._run_cost(zs[n:], t))
                 else:
                     e = m.addVar(lb=None, name=f"stage_{t}")
                     m.addCons(self._convex(st, zs) <= e)
@@ -420,41 +535,52 @@ class Encoding:
         m = self.model
         return ModelSize(m.getNBinVars(), m.getNVars() - m.getNBinVars() - m.getNIntVars(), m.getNConss())
 
-    def read(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
-        """States (T+1, n) and the real steps (t, action, controls) of a solution."""
+    def read_runs(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
+        """States per level (L+1, n) and the levels' actions ``(level, action, controls, unit steps)``."""
         m = self.model
         val = (lambda v: m.getSolVal(sol, v)) if sol is not None else m.getVal
         states = np.array([[val(v) if _is_var(v) else float(v) for v in xt] for xt in self.x])
-        steps = []
+        runs = []
         for t, qt in enumerate(self.q):
             for a, qa in qt.items():
                 if val(qa) > 0.5:
-                    steps.append((t, a, np.array([val(v) for v in self.u[t][a]])))
-        return states, steps
+                    k = int(round(val(self.k[t][a]))) if a in self.k[t] else 1
+                    runs.append((t, a, np.array([val(v) for v in self.u[t][a]]), k))
+        return states, runs
 
-    def set_start(self, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]]) -> bool:
-        """Give SCIP a known plan (same horizon) as a MIP start: action binaries, controls and states."""
+    def read(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
+        """Unit-step states (T'+1, n) and real steps (t, action, controls): runs expanded into equal steps."""
+        states, runs = self.read_runs(sol)
+        if self.compression is None:
+            return states, [(t, a, u) for t, a, u, _ in runs]
+        return expand(self.task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
+
+    def set_start(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> bool:
+        """Give SCIP a known solution of this model's shape (level states, runs) as a MIP start."""
         m = self.model
         sol = m.createPartialSol()
-        taken = {(t, a): u for t, a, u in steps}
+        taken = {(t, a): (u, k) for t, a, u, k in runs}
         for t, qt in enumerate(self.q):
             for a, qa in qt.items():
                 m.setSolVal(sol, qa, 1.0 if (t, a) in taken else 0.0)
+                u, k = taken.get((t, a), (np.zeros(len(self.u[t][a])), 0))
+                if a in self.k[t]:
+                    m.setSolVal(sol, self.k[t][a], float(k))
                 if (t, a) in taken:
-                    for v, val in zip(self.u[t][a], taken[(t, a)]):
+                    for v, val in zip(self.u[t][a], u):
                         m.setSolVal(sol, v, float(val))
         for t, xt in enumerate(self.x):
             for i, v in enumerate(xt):
                 if _is_var(v):
                     m.setSolVal(sol, v, float(states[t, i]))
         atoms = self.task.init_atoms.copy()
-        by_step = {t: a for t, a, _ in steps}
+        by_level = {t: a for t, a, _, _ in runs}
         for t, pt in enumerate(self.p):
             for f, v in enumerate(pt):
                 if _is_var(v):
                     m.setSolVal(sol, v, 1.0 if atoms[f] else 0.0)
-            if t in by_step:
-                act = self.task.actions[by_step[t]]
+            if t in by_level:
+                act = self.task.actions[by_level[t]]
                 atoms[act.delete] = False
                 atoms[act.add] = True
         return bool(m.addSol(sol))

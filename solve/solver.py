@@ -31,8 +31,10 @@ from pyscipopt import SCIP_EVENTTYPE, SCIP_PARAMSETTING, Eventhdlr
 from dsl.errors import GtpmipError
 from dsl.ir import ProblemIR
 from hfg.graph import build_graph
+from hfg.landmarks import action_landmarks
 from hfg.ground import GroundTask, ground
 
+from .compress import Compression, analyse, compressed_task
 from .encode import Encoding
 from .plan import Plan, build_plan
 from .validate import objective_value, validate
@@ -67,6 +69,9 @@ class Options:
     max_levels: int = 200
     backend: str = "auto"
     polish: bool = True
+    compress: bool = True
+    extra_slots: int = 0
+    order: str = "free"
 
 
 class _Progress(Eventhdlr):
@@ -98,12 +103,13 @@ class _Run:
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
-         start: tuple | None = None) -> _Run:
+         start: tuple | None = None, comp: Compression | None = None, slots: int | None = None) -> _Run:
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order)
     t1 = time.perf_counter()
     size = enc.size()
-    log.info("horizon %d (%s objective): %d binaries, %d continuous, %d constraints", T, objective,
+    log.info("horizon %d%s (%s objective): %d binaries, %d continuous, %d constraints", T,
+             f", {slots} runs" if comp is not None else "", objective,
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
         return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict())
@@ -168,6 +174,10 @@ def solve(problem, **options: Any) -> Plan:
                     timing_s=_total(timing, t_start), message=f"no plan: {graph.unsolvable_reason}",
                     validation={"valid": False, "errors": []})
     main_objective = "count" if ir.objective.stage is None and not _has_costs(task) else "problem"
+    comp, why = analyse(task) if opts.compress else (None, "compression turned off")
+    if comp is not None:
+        return _solve_runs(task, graph, comp, main_objective, opts, deadline, timing, t_start, ir)
+    log.info("no compressed motion: %s", why)
     if opts.horizon is not None:
         run = _run(task, graph, opts.horizon, main_objective, opts, deadline)
         return _finish(task, run, f"fixed by the caller (horizon={opts.horizon})", timing, t_start, opts, ir)
@@ -184,18 +194,81 @@ def solve(problem, **options: Any) -> Plan:
         return Plan(**base, status=status, objective=None, bound=None, gap=None, horizon=T,
                     timing_s=_total(_add_runs(timing, spent), t_start), message=f"no plan: the MICP was {why}",
                     horizon_reason=reason)
-    states, steps = grown.enc.read()
-    k = len(steps)
+    states, runs = grown.enc.read_runs()
+    k = len(runs)
     proven = "the fewest" if grown.status == "optimal" else "at most"
     reason = (f"the graph's first goal level {T0} is infeasible; feasible at {grown.enc.T}, where {proven} "
               f"actions is {k}")
     if main_objective == "count" and opts.extra_levels == 0:
         return _finish(task, grown, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
-    order = sorted(steps, key=lambda s: s[0])
-    start = (states[[0] + [t + 1 for t, _, _ in order]], [(i, a, u) for i, (_, a, u) in enumerate(order)])
+    order = sorted(runs, key=lambda s: s[0])
+    start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
     run = _run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
                _pad(start, k + opts.extra_levels))
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+
+
+def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, deadline, timing, t_start, ir) -> Plan:
+    """The horizon policy for compressed motion (see :mod:`solve.compress`).
+
+    Levels are runs.  The compressed graph (runs of up to K unit steps) gives the fewest runs S0
+    that can reach the goal.  A count model at S runs (S0, grown x1.5 while infeasible) finds the
+    fewest unit steps T* over plans of at most S runs; the problem's objective is then minimised
+    at horizon T* (plus ``extra_levels``) with S runs, starting from that plan, over the compressed
+    graph rebuilt for runs of at most T* steps (tighter bounds).  ``horizon=T`` skips the count model.
+    """
+    base = dict(domain=ir.domain.name, problem=ir.name)
+    spent: list = []
+    K = opts.horizon or opts.max_levels
+    cgraph = _compressed_graph(task, comp, K, opts, timing)
+    if cgraph.first_goal_level is None:
+        return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
+                    timing_s=_total(timing, t_start), message=f"no plan: {cgraph.unsolvable_reason}")
+    # a run of motion before each landmark action and one at the end, unless the graph needs more levels
+    S = max(cgraph.first_goal_level, 2 * len(action_landmarks(task)) + 1) + opts.extra_slots
+    if opts.horizon is not None:
+        run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
+        return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
+                       f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
+    count_deadline = None
+    if deadline is not None:
+        count_deadline = time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())
+    while True:
+        run = _run(task, cgraph, K, "count", opts, count_deadline, comp=comp, slots=S)
+        spent.append(run)
+        if run.objective is not None or run.enc.permanent or run.status != "infeasible":
+            break
+        S = max(S + 1, math.ceil(S * 1.5))
+        if S > opts.max_levels:
+            break
+    if run.objective is None:
+        why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
+                                            "infeasible" else f"not solved within the time limit at {S} runs")
+        return Plan(**base, status="infeasible" if run.status == "infeasible" else "time_limit", objective=None,
+                    bound=None, gap=None, horizon=0, timing_s=_total(_add_runs(timing, spent), t_start),
+                    message=f"no plan: {why}")
+    states, runs = run.enc.read_runs()
+    t_star = sum(k for *_, k in runs)
+    proven = "the fewest" if run.status == "optimal" else "at most (count model stopped at its time share)"
+    reason = (f"{proven} unit steps over plans of at most {S} runs is {t_star} (the unit graph's first goal "
+              f"level is {graph.first_goal_level}, the compressed graph's {cgraph.first_goal_level} runs)")
+    if objective == "count" and opts.extra_levels == 0:
+        return _finish(task, run, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
+    T = t_star + opts.extra_levels
+    cgraph = _compressed_graph(task, comp, T, opts, timing)
+    run = _run(task, cgraph, T, objective, opts, deadline, (states, runs), comp, min(S, T))
+    return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+
+
+COUNT_SHARE = 0.3  # of the time left, for finding the fewest unit steps before optimising the objective
+
+
+def _compressed_graph(task, comp: Compression, K: int, opts: Options, timing: dict):
+    ctask = compressed_task(task, comp, K)
+    cgraph = build_graph(ctask, max_levels=opts.max_levels, backend=_backend(task, opts.backend))
+    timing["graph"] = timing.get("graph", 0.0) + cgraph.seconds
+    log.info("compressed graph (runs of up to %d steps): first goal level %s", K, cgraph.first_goal_level)
+    return cgraph
 
 
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
