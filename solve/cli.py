@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--verbose", action="store_true", help="show SCIP's log")
     sol.add_argument("--quiet", action="store_true", help="no progress lines")
     sol.set_defaults(run=_solve)
+    from robots.digit.view import add_subcommand as add_view  # `gtpmip view PLAN.json`: Digit replay
+
+    add_view(sub)
     return parser
 
 

@@ -42,6 +42,10 @@ COM_QP_MARGIN = 0.03     # the IK keeps the CoM this far inside the support poly
 FOREARM_DOWN = 1.0       # rad: forearm may point down this much (about 57 degrees)
 FOREARM_UP = 0.35        # rad: or up this much (about 20 degrees)
 TRUNK_HEIGHT = 0.95      # nominal torso origin height when standing
+REST_HANDS = ((0.15, 0.20, 0.95), (0.15, -0.20, 0.95))   # hands in the standing posture (stance frame)
+HAND_WEIGHT = 100.0      # hands over the upright torso (0.3) and the posture (1e-3): reach first
+APPROACH_WEIGHT = 10.0   # forearm direction: below the hands, above the torso and posture
+DAMPING = 1e-3           # step regularisation: 1e-4 let hard reaches settle in poor local solutions
 
 
 @dataclass(frozen=True)
@@ -140,10 +144,13 @@ def _hull(pts: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull (Andrew's monotone chain)."""
     P = sorted(map(tuple, np.round(pts, 12)))
 
+    def turn(o, a, b) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
     def half(seq):
         out: list = []
         for p in seq:
-            while len(out) >= 2 and np.cross(np.subtract(out[-1], out[-2]), np.subtract(p, out[-2])) <= 0:
+            while len(out) >= 2 and turn(out[-2], out[-1], p) <= 0:
                 out.pop()
             out.append(p)
         return out
@@ -181,12 +188,14 @@ def admissible_approach(x_axis: np.ndarray, grasp: Grasp) -> np.ndarray:
 class WholeBodyIK:
     """One Digit model and PlaCo solver, reused for many checks (loading the URDF costs more)."""
 
-    def __init__(self, tolerances: Tolerances = Tolerances(), max_iterations: int = 120):
+    def __init__(self, tolerances: Tolerances = Tolerances(), max_iterations: int = 150):
         import placo
 
         self.tol = tolerances
         self.max_iterations = max_iterations
+        self.damping = DAMPING
         self.robot = placo.HumanoidRobot(str(URDF_PATH))
+        self.last_error = ""  # why the last solve stopped early (PlaCo's QP error), if it did
         self.joint_names = list(self.robot.joint_names())
         self._limits = np.array([self.robot.get_joint_limits(n) for n in self.joint_names])
         self._q_stand = self._standing_posture()
@@ -198,16 +207,19 @@ class WholeBodyIK:
         solver = placo.KinematicsSolver(self.robot)
         solver.mask_fbase(False)
         solver.enable_joint_limits(True)
-        solver.add_regularization_task(1e-4)
+        solver.add_regularization_task(self.damping)
         return solver
 
     def _standing_posture(self) -> np.ndarray:
-        """Feet flat 0.2 m apart, torso upright at TRUNK_HEIGHT, legs near the figures' zero (mirrored)."""
+        """Feet flat 0.2 m apart, torso upright at TRUNK_HEIGHT, hands at REST_HANDS, legs near the
+        figures' zero (which is mirror-symmetric, so the posture is too)."""
         solver = self._new_solver()
         left, right = feet_frames(Stance(0, 0, 0))
         solver.add_frame_task("left_foot", left).configure("left_foot", "hard", 1.0)
         solver.add_frame_task("right_foot", right).configure("right_foot", "hard", 1.0)
         solver.add_frame_task("trunk", _se2(0, 0, 0, TRUNK_HEIGHT)).configure("trunk", "soft", 1.0)
+        for side, target in zip(("left", "right"), REST_HANDS):
+            solver.add_position_task(f"{side}_hand", np.array(target)).configure(f"{side}_rest", "soft", 1.0)
         posture = solver.add_joints_task()
         posture.set_joints({n: 0.0 for n in self.joint_names})
         posture.configure("posture", "soft", 1e-3)
@@ -227,13 +239,14 @@ class WholeBodyIK:
 
     def solve(self, left_foot: np.ndarray, right_foot: np.ndarray, grasp: Grasp | None = None,
               polygon: np.ndarray | None = None, hands: tuple[np.ndarray, np.ndarray] | None = None,
-              iterations: int | None = None) -> int:
+              com: np.ndarray | None = None, iterations: int | None = None) -> int:
         """Run the IK from the robot's current state; returns the iterations taken.
 
         ``grasp`` sets both hand targets and the approach constraint; ``hands``
         (left, right world points) sets hand positions only (carrying); with
         neither the arms keep the standing posture.  ``polygon`` (clockwise,
-        world x-y) bounds the CoM; by default it is the hull of both soles."""
+        world x-y) bounds the CoM; by default it is the hull of both soles; ``com`` (world x-y)
+        pulls the CoM there (the replay's weight shifts between steps)."""
         solver = self._new_solver()
         solver.add_frame_task("left_foot", left_foot).configure("left_foot", "hard", 1.0)
         solver.add_frame_task("right_foot", right_foot).configure("right_foot", "hard", 1.0)
@@ -246,26 +259,35 @@ class WholeBodyIK:
         q_stand = dict(zip(self.joint_names, self._q_stand[7:]))
         posture.set_joints(q_stand)
         posture.configure("posture", "soft", 1e-3 if (grasp or hands) else 1e-1)
+        if com is not None:
+            task = solver.add_com_task(np.array([com[0], com[1], 0.0]))
+            task.mask.set_axises("xy")
+            task.configure("com_target", "soft", 10.0)
         approach = []
         targets = grasp.hand_targets() if grasp is not None else hands
         if targets is not None:
             for side, target in zip(("left", "right"), targets):
                 solver.add_position_task(f"{side}_hand", np.asarray(target, float)).configure(
-                    f"{side}_hand", "soft", 1.0)
+                    f"{side}_hand", "soft", HAND_WEIGHT)
         if grasp is not None:
             for side in ("left", "right"):
                 task = solver.add_axisalign_task(f"{side}_hand", np.array([1.0, 0, 0]), grasp.axes()[0])
-                task.configure(f"{side}_approach", "soft", 0.1)
+                task.configure(f"{side}_approach", "soft", APPROACH_WEIGHT)
                 approach.append((side, task))
         n = iterations or self.max_iterations
+        self.last_error = ""
         for i in range(n):
             self.robot.update_kinematics()
             for side, task in approach:
                 x = self.robot.get_T_world_frame(f"{side}_hand")[:3, 0]
                 task.targetAxis_world = admissible_approach(x, grasp)
             q0 = self.robot.state.q.copy()
-            solver.solve(True)
-            if np.max(np.abs(self.robot.state.q - q0)) < 1e-7:
+            try:
+                solver.solve(True)
+            except RuntimeError as err:  # PlaCo's QPError: the hard constraints cannot all hold
+                self.last_error = str(err)
+                break
+            if np.max(np.abs(self.robot.state.q - q0)) < 1e-6:
                 break
         self.robot.update_kinematics()
         return i + 1
@@ -300,7 +322,7 @@ class WholeBodyIK:
         q = rob.state.q.copy()
         excess = float(np.max(np.maximum(self._limits[:, 0] - q[7:], q[7:] - self._limits[:, 1])))
         excess = max(excess, 0.0)
-        failures = []
+        failures = [f"the IK stopped: {self.last_error}"] if self.last_error else []
         if hand_pos > tol.hand_position:
             failures.append(f"hand {hand_pos * 100:.1f} cm from its pinch point (tolerance "
                             f"{tol.hand_position * 100:.1f} cm)")

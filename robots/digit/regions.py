@@ -16,8 +16,13 @@ around the successes, and each failed sample inside it (or closer than a
 margin) pulls in the facet that loses the fewest successes.  Then fresh
 samples drawn uniformly inside the polytope are checked; any failure joins
 the failures and the fit repeats, until a whole validation batch passes.
-The result lies inside the set where IK succeeded, as far as sampling shows,
-and a test re-checks that on samples the fit never saw.
+Each validation batch also holds every vertex of the polytope: a planner
+minimising distance picks stances on the region's boundary, often at
+vertices, so those must pass too.  Fitting and validation judge the IK with
+:data:`FIT_TOLERANCES`, half the check's tolerances on the reach and the
+forearm angle, so a stance on the boundary passes the real check with room
+to spare.  The result lies inside the set where IK succeeded, as far as
+sampling shows, and a test re-checks that on samples the fit never saw.
 
 ``python -m robots.digit.regions`` refits and rewrites ``stance_regions.json``.
 """
@@ -34,15 +39,17 @@ from pathlib import Path
 
 import numpy as np
 
-from .ik import Grasp, Stance, WholeBodyIK
+from .ik import Grasp, Stance, Tolerances, WholeBodyIK
 
 log = logging.getLogger("gtpmip.digit")
 
 REGIONS_PATH = Path(__file__).with_name("stance_regions.json")
 # The sampled box of (u, v, phi): phi is also bounded by the grasp-angle rule of the domains.
 BOX_LO = np.array([0.15, -0.40, -0.35])
-BOX_HI = np.array([0.65, 0.40, 0.35])
+BOX_HI = np.array([0.70, 0.40, 0.35])
+FIT_TOLERANCES = Tolerances(hand_position=0.005, hand_angle=0.025, com_margin=0.025)
 MARGIN = 0.04          # keep facets this far (box-scaled units) from every failed sample
+INSET = 0.02           # and pull them in by this much more for every validation round that failed
 HEIGHTS = (0.80, 0.83, 1.13)   # object centres: dinner/side table, low and high shelf boards
 ITEM_WIDTH = 0.08
 
@@ -87,10 +94,26 @@ class Region:
         """``n`` points uniform in the region (rejection from its bounding box)."""
         lo, hi = self.bounds()
         out: list[np.ndarray] = []
-        while sum(len(o) for o in out) < n:
+        for _ in range(200):
             cand = rng.uniform(lo, hi, size=(4 * n, 3))
             out.append(cand[self.contains(cand)])
-        return np.vstack(out)[:n]
+            if sum(len(o) for o in out) >= n:
+                return np.vstack(out)[:n]
+        raise RegionError(f"region at z={self.z}: too thin to sample ({sum(len(o) for o in out)} points "
+                          f"in {800 * n} tries)")
+
+    def vertices(self) -> np.ndarray:
+        """The polytope's vertices (scipy's half-space intersection from the Chebyshev centre)."""
+        from scipy.optimize import linprog
+        from scipy.spatial import HalfspaceIntersection
+
+        norms = np.linalg.norm(self.A, axis=1)
+        lp = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.c_[self.A, norms], b_ub=self.b,
+                     bounds=[(None, None)] * 3 + [(0, None)])
+        if lp.status != 0 or lp.x[3] <= 1e-6:
+            raise RegionError(f"region at z={self.z}: empty or flat polytope")
+        hs = HalfspaceIntersection(np.c_[self.A, -self.b], lp.x[:3])
+        return np.unique(hs.intersections.round(9), axis=0)
 
     def world_rows(self, yaw: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For stance yaw ``yaw``: ``(M, k, c)`` with the region as ``M @ (obj_xy - stance_xy) + k * theta <= c``.
@@ -140,9 +163,11 @@ def _fit_facets(S: np.ndarray, F: np.ndarray, N: np.ndarray, margin: float) -> n
         b[k] = cut[k]
 
 
-def fit_region(ik: WholeBodyIK, z: float, width: float = ITEM_WIDTH, samples: int = 2500,
-               validate: int = 300, seed: int = 0, max_rounds: int = 8) -> Region:
-    """Fit the stance region for objects at height ``z`` (see the module docstring)."""
+def fit_region(ik: WholeBodyIK, z: float, width: float = ITEM_WIDTH, samples: int = 3000,
+               validate: int = 300, seed: int = 0, max_rounds: int = 12) -> Region:
+    """Fit the stance region for objects at height ``z`` (see the module docstring).
+
+    ``ik`` should judge with :data:`FIT_TOLERANCES` (``main`` builds it so)."""
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
     centre, half = (BOX_LO + BOX_HI) / 2, (BOX_HI - BOX_LO) / 2
@@ -156,12 +181,12 @@ def fit_region(ik: WholeBodyIK, z: float, width: float = ITEM_WIDTH, samples: in
     S, F = (R[ok] - centre) / half, (R[~ok] - centre) / half
     while True:
         rounds += 1
-        b = _fit_facets(S, F, N, MARGIN)
+        b = _fit_facets(S, F, N, MARGIN) - INSET * (rounds - 1)
         region = Region(z, width, N / half, b + (N / half) @ centre)
-        fresh = region.sample(validate, rng)
+        fresh = np.vstack([region.sample(validate, rng), region.vertices()])
         good = np.array([ik_at(ik, r, z, width).ok for r in fresh])
-        checks += validate
-        log.info("height %.2f round %d: %d/%d fresh samples pass", z, rounds, good.sum(), validate)
+        checks += len(fresh)
+        log.info("height %.2f round %d: %d/%d fresh samples and vertices pass", z, rounds, good.sum(), len(fresh))
         if good.all():
             break
         if rounds >= max_rounds:
@@ -169,7 +194,8 @@ def fit_region(ik: WholeBodyIK, z: float, width: float = ITEM_WIDTH, samples: in
         F = np.vstack([F, (fresh[~good] - centre) / half])
         S = np.vstack([S, (fresh[good] - centre) / half])
     region.stats = {"samples": int(samples), "successes": int(ok.sum()), "ik_checks": int(checks),
-                    "rounds": rounds, "validated_fresh": int(validate), "seed": seed,
+                    "rounds": rounds, "validated_fresh": int(validate), "vertices": int(len(region.vertices())),
+                    "seed": seed, "fit_tolerances": dict(vars(FIT_TOLERANCES)),
                     "fit_s": round(time.perf_counter() - t0, 2), "volume_fraction": round(
                         float(region.contains(rng.uniform(BOX_LO, BOX_HI, (20000, 3))).mean()), 4)}
     return region
@@ -213,7 +239,7 @@ def load_regions(path: Path = REGIONS_PATH) -> StanceRegions:
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    ik = WholeBodyIK()
+    ik = WholeBodyIK(FIT_TOLERANCES)
     regions = []
     for i, z in enumerate(HEIGHTS):
         r = fit_region(ik, z, seed=100 + i)

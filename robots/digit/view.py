@@ -1,0 +1,55 @@
+"""``gtpmip view PLAN.json``: replay a Digit plan live in meshcat, or write it as a page.
+
+Registered by :func:`add_subcommand` from the ``gtpmip`` command line; this
+module imports nothing heavy until the command runs, so the other
+subcommands stay quick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from dsl.errors import GtpmipError
+
+
+def add_subcommand(sub) -> None:
+    """Add ``view`` to the ``gtpmip`` subcommands."""
+    view = sub.add_parser("view", help="replay a Digit plan JSON in meshcat (live, or --html for a page)")
+    view.add_argument("plan", help="a plan JSON written by examples/digit/run.py --json")
+    view.add_argument("--html", help="write the self-contained replay page here instead of serving it")
+    view.add_argument("--seconds", type=float, default=None,
+                      help="keep the live server this long (default: until Ctrl-C)")
+    view.set_defaults(run=run)
+
+
+def load_plan(path: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except OSError as err:
+        raise GtpmipError(f"{path}: cannot read the plan: {err.strerror}") from err
+    except json.JSONDecodeError as err:
+        raise GtpmipError(f"{path}:{err.lineno}:{err.colno}: the plan is not JSON: {err.msg}") from err
+
+
+def run(args: argparse.Namespace) -> int:
+    from .replay import export_html, view_live
+
+    plan = load_plan(args.plan)
+    if args.html:
+        print(f"replay written to {export_html(plan, args.html)}")
+        return 0
+    vis, url = view_live(plan)
+    print(f"meshcat replay at {url}  (Ctrl-C to stop)", flush=True)
+    try:
+        time.sleep(args.seconds) if args.seconds is not None else _forever()
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def _forever() -> None:
+    while True:
+        time.sleep(3600)
