@@ -21,7 +21,7 @@ from robots.digit.regions import ITEM_WIDTH, RegionError, ik_at, load_regions, r
 
 from .conftest import shared_path
 
-FRAMES = ("trunk", "left_foot", "right_foot", "left_hand", "right_hand")
+FRAMES = ("trunk", "left_foot", "right_foot", "left_hand", "right_hand", "left_hip_yaw", "head_base", "head_pitch", "camera")
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@
   one (1.05 m).
 * ``table_serving``: three items stand on the shelf (both boards); each goes
   to its place in a given arrangement on the dinner table.
+* ``shelf_stocking_6``: six items, three per board (a larger instance for timing).
 
 Both minimise the distance walked (the sum of the walks' Euclidean lengths),
 and the robot stays in the aisle.  The order of the items is free.
@@ -73,4 +74,13 @@ def table_serving() -> DigitTask:
     ])
 
 
-TASKS = {"shelf_stocking": shelf_stocking, "table_serving": table_serving}
+def shelf_stocking_6() -> DigitTask:
+    """Six items, three per board: the same room at a size where the MICP takes about a minute."""
+    ys = (-0.50, -0.30, -0.10, 0.10, 0.30, 0.50)
+    targets = [("shelf_high", y) for y in (-0.40, 0.0, 0.40)] + [("shelf_low", y) for y in (-0.40, 0.0, 0.40)]
+    return transfer_task("shelf_stocking_6", stocking_room(), [
+        (f"item{k + 1}", "side_table", (1.80, y), board, (-0.12, ty))
+        for k, (y, (board, ty)) in enumerate(zip(ys, targets))])
+
+
+TASKS = {"shelf_stocking": shelf_stocking, "table_serving": table_serving, "shelf_stocking_6": shelf_stocking_6}

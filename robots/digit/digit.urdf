@@ -4,6 +4,9 @@
   <material name="body"><color rgba="0.25 0.3 0.4 1"/></material><material name="head"><color rgba="0.9 0.6 0.1 1"/></material><material name="limb"><color rgba="0.55 0.6 0.7 1"/></material><material name="foot"><color rgba="0.15 0.15 0.15 1"/></material><material name="hand"><color rgba="0.9 0.3 0.2 1"/></material>
   <link name="torso"><inertial><origin xyz="0.0016 0.0002 0.2595" rpy="0 0 0"/><mass value="15.03"/><inertia ixx="0.13527" ixy="0" ixz="0" iyy="0.13527" iyz="0" izz="0.13527"/></inertial><visual><origin xyz="0 0 0.22" rpy="0 0 0"/><geometry><box size="0.2 0.3 0.42"/></geometry><material name="body"/></visual><visual><origin xyz="0.03 0 0.52" rpy="0 0 0"/><geometry><sphere radius="0.09"/></geometry><material name="head"/></visual></link>
   <link name="trunk"/>
+  <link name="head_base"/>
+  <link name="head_pitch"/>
+  <link name="camera"/>
   <link name="left_hip_roll"><inertial><origin xyz="-0.02525 0 0.022" rpy="0 0 0"/><mass value="0.915"/><inertia ixx="0.000915" ixy="0" ixz="0" iyy="0.000915" iyz="0" izz="0.000915"/></inertial><visual><origin xyz="-0.02525 0 0.022" rpy="-0.854073 0 1.5708"/><geometry><cylinder radius="0.03" length="0.0669795"/></geometry><material name="limb"/></visual></link>
   <link name="left_hip_yaw"><inertial><origin xyz="0 0.002 0.034" rpy="0 0 0"/><mass value="0.819"/><inertia ixx="0.000819" ixy="0" ixz="0" iyy="0.000819" iyz="0" izz="0.000819"/></inertial><visual><origin xyz="0 0.002 0.034" rpy="0 0.0587558 1.5708"/><geometry><cylinder radius="0.03" length="0.0681175"/></geometry><material name="limb"/></visual></link>
   <link name="left_hip_pitch"><inertial><origin xyz="0.06 0 0.00225" rpy="0 0 0"/><mass value="6.244"/><inertia ixx="0.006244" ixy="0" ixz="0" iyy="0.006244" iyz="0" izz="0.006244"/></inertial><visual><origin xyz="0.06 0 0.00225" rpy="-1.53331 -0 -1.5708"/><geometry><cylinder radius="0.03" length="0.120084"/></geometry><material name="limb"/></visual></link>
@@ -33,6 +36,9 @@
   <link name="right_foot"/>
   <link name="right_hand"><visual><origin xyz="0 0 0" rpy="0 0 0"/><geometry><sphere radius="0.035"/></geometry><material name="hand"/></visual></link>
   <joint name="trunk_fixed" type="fixed"><parent link="torso"/><child link="trunk"/><origin xyz="0 0 0" rpy="0 0 0"/></joint>
+  <joint name="head_base_fixed" type="fixed"><parent link="torso"/><child link="head_base"/><origin xyz="0.03 0 0.45" rpy="0 0 0"/></joint>
+  <joint name="head_pitch_fixed" type="fixed"><parent link="torso"/><child link="head_pitch"/><origin xyz="0.03 0 0.52" rpy="0 0 0"/></joint>
+  <joint name="camera_fixed" type="fixed"><parent link="torso"/><child link="camera"/><origin xyz="0.11 0 0.52" rpy="0 0 0"/></joint>
   <joint name="left_hip_abduction" type="revolute"><parent link="torso"/><child link="left_hip_roll"/><origin xyz="-0.001 0.091 0" rpy="1.5708 -1.19555 -1.5708"/><axis xyz="0 0 1"/><limit lower="-1.0472" upper="1.0472" effort="200" velocity="10"/></joint>
   <joint name="left_hip_rotation" type="revolute"><parent link="left_hip_roll"/><child link="left_hip_yaw"/><origin xyz="-0.0505 0 0.044" rpy="0 -1.5708 0"/><axis xyz="0 0 1"/><limit lower="-0.6981" upper="0.6981" effort="200" velocity="10"/></joint>
   <joint name="left_hip_flexion" type="revolute"><parent link="left_hip_yaw"/><child link="left_hip_pitch"/><origin xyz="0 0.004 0.068" rpy="-1.5708 -0.7854 3.1416"/><axis xyz="0 0 -1"/><limit lower="-1.0472" upper="1.5708" effort="200" velocity="10"/></joint>

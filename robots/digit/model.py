@@ -11,7 +11,9 @@ model writer and PlaCo's humanoid tools need:
   roll axis, z up, :data:`SOLE_DROP` below the toe joints, with a
   :data:`FOOT_SIZE` plate (PlaCo's humanoid frames);
 * ``left_hand`` / ``right_hand``: at the forearm's end, :data:`HAND_REACH`
-  along its x axis, x pointing out of the hand.
+  along its x axis, x pointing out of the hand;
+* ``head_base``, ``head_pitch``, ``camera``: fixed frames in the head (Digit's
+  head does not pan or tilt) so PlaCo's humanoid finds the frames it asks for.
 
 The URDF is stored as package data (``digit.urdf``) so a fresh install loads
 it without regenerating; ``python -m robots.digit.model`` rewrites it and a
@@ -33,6 +35,8 @@ FOOT_SIZE = (0.20, 0.09, 0.02)   # foot plate (length, width, thickness), Digit-
 HAND_REACH = 0.23          # hand centre along the forearm's x axis ("about 0.2-0.25 m")
 HAND_RADIUS = 0.035        # the hand is a sphere (no fingers)
 LINK_RADIUS = 0.03         # cylinders drawn between joint origins
+# Digit's head does not move: fixed frames with the names PlaCo's camera tools look for.
+HEAD_FRAMES = (("head_base", (0.03, 0.0, 0.45)), ("head_pitch", (0.03, 0.0, 0.52)), ("camera", (0.11, 0.0, 0.52)))
 
 
 @dataclass(frozen=True)
@@ -111,7 +115,7 @@ def joints(side: str) -> tuple[JointFig, ...]:
 
 
 def actuated_joint_names() -> list[str]:
-    """All non-fixed joints, left then right (22: 8 leg and 4 arm joints per side... less the fixed one)."""
+    """All non-fixed joints, left then right: 7 leg and 4 arm joints per side, 22 in all."""
     return [f"{s}_{j.name}" for s in ("left", "right") for j in LEFT if j.axis != 0]
 
 
@@ -168,6 +172,10 @@ def urdf_text() -> str:
     links.append('<link name="trunk"/>')
     jts.append('<joint name="trunk_fixed" type="fixed"><parent link="torso"/><child link="trunk"/>'
                f'{_origin((0, 0, 0))}</joint>')
+    for frame, xyz in HEAD_FRAMES:
+        links.append(f'<link name="{frame}"/>')
+        jts.append(f'<joint name="{frame}_fixed" type="fixed"><parent link="torso"/><child link="{frame}"/>'
+                   f'{_origin(xyz)}</joint>')
     for side in ("left", "right"):
         figs = joints(side)
         mirror = MIRROR if side == "right" else np.eye(3)
