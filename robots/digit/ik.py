@@ -10,13 +10,18 @@ solves one PlaCo kinematics problem from a fixed standing start:
 * joint limits (PlaCo's inequalities);
 * both hands at the object, pinching it along the horizontal axis
   ``p = (-sin theta, cos theta, 0)``: the left hand at ``c + (w/2 + r) p``, the
-  right at ``c - (w/2 + r) p`` (soft, weight 1);
+  right at ``c - (w/2 + r) p`` (soft, :data:`HAND_WEIGHT`);
 * each forearm approaching along ``a = (cos theta, sin theta, 0)``: its x axis
   in the vertical plane through ``a``, pointing away from the robot, tilted
   between :data:`FOREARM_DOWN` below and :data:`FOREARM_UP` above the
-  horizontal (soft; the target is that plane's nearest admissible direction,
-  re-projected every iteration);
-* the torso kept upright and a standing posture as light regularisation.
+  horizontal (soft, :data:`APPROACH_WEIGHT`; the target is that plane's
+  nearest admissible direction, re-projected every iteration);
+* the torso kept upright and a standing posture as light regularisation,
+  and every step damped (:data:`DAMPING`); at most ``max_iterations`` steps.
+
+A verdict also needs the torso within :attr:`Tolerances.trunk_tilt` of
+vertical.  (This is the two-hand pinch of the issue; there is no one-hand
+variant.)
 
 The *grasp angle* is thus the yaw of the hands' approach (equivalently of the
 pinch axis) in the world.  Afterwards the residuals are measured on the
