@@ -204,6 +204,27 @@ def test_examples_solve_validate_and_pass_the_ik(plans, name, items):
           f"{len(check.steps)} IK checks in {check.time_s:.3f} s, wall {wall:.1f} s")
 
 
+def test_plan_stances_lie_in_the_fitted_regions(plans):
+    """The pick and place guards are the regions: every planned stance and grasp angle is inside."""
+    regions = load_regions()
+    for name, (plan, check, _) in plans.items():
+        for s in check.steps:
+            reg = regions.at(round(s.grasp.center[2], 6))
+            r = relative(s.stance, s.grasp.center[:2], s.grasp.angle)
+            assert reg.contains(r, tol=1e-6)[0], (name, s.line())
+
+
+def test_tasks_refuse_items_off_their_surfaces():
+    from examples.digit.scene import stocking_room
+    from examples.digit.tasks import transfer_task
+
+    with pytest.raises(ValueError, match=r"task 'bad': the target \(0.5, 0.0\) of item 'x' is not on surface "
+                                         r"'shelf_low'"):
+        transfer_task("bad", stocking_room(), [("x", "side_table", (1.8, 0.0), "shelf_low", (0.5, 0.0))])
+    with pytest.raises(KeyError, match="scene 'stocking_room' has no surface 'attic'"):
+        transfer_task("bad", stocking_room(), [("x", "attic", (1.8, 0.0), "shelf_low", (-0.1, 0.0))])
+
+
 def test_ik_check_is_an_error_for_an_unreachable_step(plans):
     plan, _, _ = plans["table_serving"]
     bad = copy.deepcopy(plan.to_dict())
@@ -217,6 +238,47 @@ def test_ik_check_is_an_error_for_an_unreachable_step(plans):
 
 
 # --------------------------------------------------------------------------- replay
+
+
+@pytest.mark.parametrize("name", ["shelf_stocking", "table_serving"])
+def test_replay_walks_balanced_and_delivers_the_items(plans, ik, name):
+    """Every frame: a foot flat on the floor, the CoM over the feet on the floor; feet lift while
+    walking; the items end where the plan puts them and the robot at its last stance."""
+    from robots.digit.replay import build_timeline
+
+    plan = json.loads(plans[name][0].to_json())
+    timeline, ik = build_timeline(plan, ik)
+    rob, lifted = ik.robot, 0
+    for frame in timeline.frames:
+        rob.state.q = frame.q
+        rob.update_kinematics()
+        feet = [rob.get_T_world_frame(f) for f in ("left_foot", "right_foot")]
+        down = [T for T in feet if T[2, 3] < 1e-4]
+        assert down, "both feet in the air"
+        assert all(abs(T[2, 2] - 1) < 1e-4 for T in down), "a foot on the floor is not flat"
+        poly = support_polygon(down[0], down[-1])
+        assert polygon_margin(rob.com_world(), poly) > 0.0, "CoM outside the support"
+        lifted += len(down) == 1
+    assert lifted > 100
+    final = timeline.frames[-1]
+    for name, value in plan["final_state"].items():
+        if name.startswith("pose("):
+            assert np.allclose(final.items[name[5:-1]][:3, 3], value, atol=1e-9)
+    last = plan["steps"][-1]["after"]["robot"]
+    mid = (feet[0][:2, 3] + feet[1][:2, 3]) / 2
+    assert np.allclose(mid, last, atol=1e-3)
+
+
+def test_live_view_serves_the_replay(plans):
+    from robots.digit.replay import view_live
+
+    plan = _short(plans["table_serving"][0])
+    vis, url = view_live(plan)
+    try:
+        assert url.startswith("http://") and "/static/" in url
+    finally:
+        vis.window.server_proc.kill()
+        vis.window.server_proc.wait()
 
 
 def _short(plan) -> dict:

@@ -12,8 +12,9 @@ warm-started from the previous frame:
   frame is statically balanced, which PlaCo's LIPM walk pattern generator
   would only give after tuning its dynamics to this hand-made model; the
   issue asks for the plan's route and stances, which this shows exactly;
-* **reaching** moves the hands on straight lines to the pinch points of the
-  planned grasp, then enforces the grasp (approach direction included);
+* **reaching** moves the hands on straight lines to a pre-grasp 10 cm back
+  along the planned approach, then straight in to the pinch points with the
+  grasp's approach constraint on (as in the stance check), and back out;
 * **carrying**: between pick and place the item sits between the hands, and
   the hands hold it in front of the torso while walking.
 
@@ -35,7 +36,7 @@ import numpy as np
 from dsl.errors import GtpmipError
 
 from .check import grasp_steps
-from .ik import FEET_APART, Grasp, Stance, WholeBodyIK, _se2, feet_frames, support_polygon
+from .ik import REST_HANDS, Grasp, Stance, WholeBodyIK, _se2, feet_frames, support_polygon
 from .model import FOOT_SIZE, HAND_RADIUS
 from .regions import ITEM_WIDTH
 
@@ -43,8 +44,9 @@ STEP_LENGTH = 0.25      # m between successive footsteps
 STEP_TURN = 0.35        # rad of heading per footstep
 LIFT = 0.06             # swing foot height
 FPS = 20
-SHIFT_FRAMES, SWING_FRAMES, REACH_FRAMES, HOLD_FRAMES = 5, 8, 14, 4
-IK_ITERATIONS = 12      # per frame, warm-started
+SHIFT_FRAMES, SWING_FRAMES, REACH_FRAMES, APPROACH_FRAMES, HOLD_FRAMES = 5, 8, 10, 6, 4
+PRE_GRASP = 0.10        # m back along the approach direction before pinching
+IK_ITERATIONS = 30      # per frame, warm-started (12 left the feet up to 2 mm off the floor at full reach)
 ITEM_SIZE = (ITEM_WIDTH, ITEM_WIDTH, 0.16)
 CARRY = (0.30, 1.00)    # carried item: ahead of the stance, height
 ITEM_COLORS = (0xD9534F, 0x5BC0DE, 0x5CB85C, 0xF0AD4E, 0x9B59B6, 0x34495E)
@@ -170,14 +172,14 @@ class Replayer:
         self.stance = goal
 
     def reach(self, grasp: Grasp, item: str, pick: bool) -> None:
-        """Hands to the pinch points, pinch (or release), and back to carrying (or rest)."""
+        """Hands to a pre-grasp :data:`PRE_GRASP` back along the approach, straight in to the pinch
+        (the approach constraint on), pinch or release, straight back out, then to carrying or rest."""
         self.timeline.marks.append((len(self.timeline.frames), f"{'pick' if pick else 'place'} {item}"))
-        rob = self.ik.robot
-        start = [rob.get_T_world_frame(f"{s}_hand")[:3, 3].copy() for s in ("left", "right")]
-        goal = grasp.hand_targets()
-        for k in range(1, REACH_FRAMES + 1):
-            s = k / REACH_FRAMES
-            self._frame(hands=tuple(_lerp(p, q, s) for p, q in zip(start, goal)))
+        a, _ = grasp.axes()
+        centre = np.asarray(grasp.center, float)
+        pre = Grasp(tuple(centre - PRE_GRASP * a), grasp.angle, grasp.width)
+        self._hands_to(pre.hand_targets())
+        self._approach(pre, grasp)
         for _ in range(HOLD_FRAMES):
             self._frame(grasp=grasp)
         if pick:
@@ -185,11 +187,23 @@ class Replayer:
         else:
             self.carrying = None
             self.items[item] = _se2(grasp.center[0], grasp.center[1], grasp.angle, grasp.center[2])
-        end = self._carry_hands(self.stance.frame()) or tuple(
-            (self.stance.frame() @ np.array([0.15, s * 0.2, 0.95, 1.0]))[:3] for s in (1, -1))
-        here = [rob.get_T_world_frame(f"{s}_hand")[:3, 3].copy() for s in ("left", "right")]
+        self._approach(grasp, pre)
+        rest = self._carry_hands(self.stance.frame()) or tuple(
+            (self.stance.frame() @ np.array([*REST_HANDS[k], 1.0]))[:3] for k in (0, 1))
+        self._hands_to(rest)
+
+    def _hands_to(self, goal) -> None:
+        """Hands on straight lines from where they are to ``goal`` (left, right)."""
+        rob = self.ik.robot
+        start = [rob.get_T_world_frame(f"{s}_hand")[:3, 3].copy() for s in ("left", "right")]
         for k in range(1, REACH_FRAMES + 1):
-            self._frame(hands=tuple(_lerp(p, q, k / REACH_FRAMES) for p, q in zip(here, end)))
+            self._frame(hands=tuple(_lerp(p, q, k / REACH_FRAMES) for p, q in zip(start, goal)))
+
+    def _approach(self, a: Grasp, b: Grasp) -> None:
+        """The pinch moved straight from grasp ``a`` to grasp ``b``, forearms held on the approach."""
+        for k in range(1, APPROACH_FRAMES + 1):
+            c = _lerp(a.center, b.center, k / APPROACH_FRAMES)
+            self._frame(grasp=Grasp(tuple(c), b.angle, b.width))
 
     def run(self) -> Timeline:
         self._frame()
