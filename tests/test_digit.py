@@ -17,7 +17,7 @@ from robots.digit import model
 from robots.digit.check import IKCheckError, check_plan, require_realisable
 from robots.digit.ik import (FEET_APART, Grasp, Stance, Tolerances, WholeBodyIK, default_ik, feet_frames,
                              polygon_margin, support_polygon)
-from robots.digit.regions import ITEM_WIDTH, RegionError, ik_at, load_regions, relative
+from robots.digit.regions import RegionError, ik_at, load_regions, relative
 
 from .conftest import shared_path
 

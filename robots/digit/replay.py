@@ -37,7 +37,7 @@ from dsl.errors import GtpmipError
 
 from .check import grasp_steps
 from .ik import REST_HANDS, Grasp, Stance, WholeBodyIK, _se2, feet_frames, support_polygon
-from .model import FOOT_SIZE, HAND_RADIUS
+from .model import HAND_RADIUS
 from .regions import ITEM_WIDTH
 
 STEP_LENGTH = 0.25      # m between successive footsteps
@@ -129,13 +129,14 @@ class Replayer:
         yaw = math.atan2(self.left[1, 0] + self.right[1, 0], self.left[0, 0] + self.right[0, 0])
         return _se2(mid[0], mid[1], yaw)
 
-    def _shift(self, target_xy, polygon=None) -> None:
+    def _shift(self, target_xy) -> None:
+        """Double support: move the CoM to ``target_xy`` (over the next stance foot, or between the feet)."""
         start = self.ik.robot.com_world()[:2]
         for k in range(1, SHIFT_FRAMES + 1):
-            self._frame(com=_lerp(start, target_xy, k / SHIFT_FRAMES), polygon=polygon,
-                        hands=self._carry_hands(self._mid_frame()))
+            self._frame(com=_lerp(start, target_xy, k / SHIFT_FRAMES), hands=self._carry_hands(self._mid_frame()))
 
     def _step(self, side: str, target: np.ndarray) -> None:
+        """One footstep of foot ``side`` to the sole frame ``target``: shift, then swing on a sine arc."""
         stance_foot = self.right if side == "left" else self.left
         self._shift(stance_foot[:2, 3])
         sole = support_polygon(stance_foot, stance_foot)
