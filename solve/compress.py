@@ -183,3 +183,31 @@ def expand(task: GroundTask, x0: np.ndarray, runs: list[tuple[int, np.ndarray, i
             steps.append((len(states) - 1, a, u))
             states.append(nxt)
     return np.array(states), steps
+
+
+def runs_of(task: GroundTask, comp: Compression, x0: np.ndarray, steps: list[tuple[int, int, np.ndarray]]):
+    """A unit-step plan ``(t, a, u)`` as level states and runs ``(level, a, U, k)`` of a compressed model.
+
+    Consecutive steps of one compressible action become one run (``U`` the sum of their controls);
+    idle steps are dropped (they cost nothing where a compressed model is used).  The level states
+    are re-simulated, so they follow the model's dynamics exactly.
+    """
+    merged: list[list] = []
+    last_t = None
+    for t, a, u in sorted(steps, key=lambda s: s[0]):
+        u = np.asarray(u, dtype=float)
+        if merged and comp.compressible[a] and merged[-1][0] == a and last_t == t - 1:
+            merged[-1][1] = merged[-1][1] + u
+            merged[-1][2] += 1
+        else:
+            merged.append([a, u.copy(), 1])
+        last_t = t
+    states = [np.asarray(x0, dtype=float)]
+    for a, U, k in merged:
+        x = states[-1]
+        nxt = x.copy()
+        z = np.concatenate([x, U])
+        for col, eff in task.actions[a].effects:
+            nxt[col] = eff.value(z)
+        states.append(nxt)
+    return np.array(states), [(i, a, U, k) for i, (a, U, k) in enumerate(merged)]

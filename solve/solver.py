@@ -19,6 +19,7 @@ lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -34,10 +35,10 @@ from hfg.graph import build_graph
 from hfg.landmarks import action_landmarks
 from hfg.ground import GroundTask, ground
 
-from .compress import Compression, analyse, compressed_task
+from .compress import Compression, analyse, compressed_task, runs_of
 from .encode import Encoding
 from .plan import Plan, build_plan
-from .validate import objective_value, validate
+from .validate import objective_value, read_steps, validate
 
 log = logging.getLogger("gtpmip")
 
@@ -72,6 +73,7 @@ class Options:
     compress: bool = True
     extra_slots: int = 0
     order: str = "free"
+    start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
 
 
 class _Progress(Eventhdlr):
@@ -226,6 +228,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                     timing_s=_total(timing, t_start), message=f"no plan: {cgraph.unsolvable_reason}")
     # a run of motion before each landmark action and one at the end, unless the graph needs more levels
     S = max(cgraph.first_goal_level, 2 * len(action_landmarks(task)) + 1) + opts.extra_slots
+    if opts.start is not None:
+        return _solve_from(task, cgraph, comp, objective, opts, deadline, timing, t_start, ir, S)
     if opts.horizon is not None:
         run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
         return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
@@ -234,13 +238,14 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     if deadline is not None:
         count_deadline = time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())
     while True:
-        run = _run(task, cgraph, K, "count", opts, count_deadline, comp=comp, slots=S)
+        first = _feasible_first(task, cgraph, K, opts, count_deadline, comp, S, spent)
+        run = _run(task, cgraph, K, "count", opts, count_deadline, first, comp=comp, slots=S)
         spent.append(run)
         if run.objective is not None or run.enc.permanent or run.status != "infeasible":
             break
-        S = max(S + 1, math.ceil(S * 1.5))
-        if S > opts.max_levels:
+        if S >= opts.max_levels:
             break
+        S = min(max(S + 1, math.ceil(S * 1.5)), opts.max_levels)
     if run.objective is None:
         why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
                                             "infeasible" else f"not solved within the time limit at {S} runs")
@@ -260,6 +265,41 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
 
 
+def _solve_from(task, cgraph, comp, objective, opts, deadline, timing, t_start, ir, S) -> Plan:
+    """Start from a known plan: its horizon (unless ``horizon`` is given), at least its runs, as MIP start."""
+    start = opts.start.to_dict() if isinstance(opts.start, Plan) else opts.start
+    read, errors = read_steps(task, start)
+    if read is None:
+        raise GtpmipError("the start plan cannot be read:\n  " + "\n  ".join(errors))
+    states, runs = runs_of(task, comp, read.initial, [(s.t, s.action.index, s.u) for s in read.steps])
+    T = opts.horizon or read.horizon
+    S = max(S, len(runs) + opts.extra_slots)
+    cgraph = _compressed_graph(task, comp, T, opts, timing)
+    run = _run(task, cgraph, T, objective, opts, deadline, (states, runs), comp, min(S, T))
+    reason = (f"the start plan's horizon {read.horizon}" if opts.horizon is None else
+              f"fixed by the caller (horizon={opts.horizon})") + f", at most {min(S, T)} runs"
+    return _finish(task, run, reason, timing, t_start, opts, ir)
+
+
+def _feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, spent: list):
+    """A quick plan for the free-order count model: the same model with the goal's order fixed.
+
+    Fixing the order in which goal atoms become true (paper mode) removes most of the search (which
+    object next), so SCIP finds and proves it fast; its plan is feasible for the free model and is
+    given to it as a MIP start, so the free model always has an incumbent.
+    """
+    if opts.order != "free":
+        return None
+    fixed = dataclasses.replace(opts, order="fixed")
+    half = None if deadline is None else time.perf_counter() + 0.5 * (deadline - time.perf_counter())
+    run = _run(task, cgraph, K, "count", fixed, half, comp=comp, slots=S)
+    spent.append(run)
+    if run.objective is None:
+        return None
+    log.info("feasible first: %d unit steps with the goal's order fixed", round(run.objective))
+    return run.enc.read_runs()
+
+
 COUNT_SHARE = 0.3  # of the time left, for finding the fewest unit steps before optimising the objective
 
 
@@ -274,9 +314,9 @@ def _compressed_graph(task, comp: Compression, K: int, opts: Options, timing: di
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
     """Geometric growth of feasibility (fewest-actions) models until one has a plan."""
     while True:
-        T = max(T + 1, math.ceil(T * 1.5))
-        if T > opts.max_levels:
+        if T >= opts.max_levels:
             return None, f"infeasible at every horizon up to {opts.max_levels}"
+        T = min(max(T + 1, math.ceil(T * 1.5)), opts.max_levels)  # the last try is max_levels itself
         run = _run(task, graph, T, "count", opts, deadline)
         spent.append(run)
         if run.objective is not None:
@@ -318,6 +358,8 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     plan = build_plan(task, states, steps, status=run.status, objective=objective, bound=run.bound,
                       horizon=horizon, model=size, horizon_reason=reason)
     check = validate(ir, plan)
+    if not check.valid:
+        plan, check = _repair(task, ir, plan, check, steps, horizon, size, reason)
     plan.validation = {"valid": check.valid, "errors": list(check.errors)}
     if not check.valid:
         raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
@@ -325,6 +367,33 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
         _cross_check(task, plan)
     plan.timing_s = _total(timing, t_start)
     return plan
+
+
+def _repair(task: GroundTask, ir, plan: Plan, check, steps, horizon: int, size, reason: str):
+    """Re-solve the continuous part of a plan that misses a guard by a hair, for the same discrete choices.
+
+    A switched guard ``g <= M (1 - q)`` leaks ``M`` times SCIP's integrality tolerance when ``q`` is
+    1 - 1e-8 rather than 1: with the graph's bounds ten units wide that is about 1e-4.  cvxpy, given the
+    plan's action sequence and region choices, returns the exact continuous optimum for them.
+    """
+    from .polish import polish_plan
+
+    pol = polish_plan(task, plan)
+    if pol.status != "optimal":
+        return plan, check
+    sequence = [(t, a) for t, a, _ in sorted(steps, key=lambda s: s[0])]
+    fixed = build_plan(task, pol.states, pol.steps(sequence), status=plan.status, objective=pol.objective,
+                       bound=plan.bound, horizon=horizon, model=size, horizon_reason=reason)
+    fixed_check = validate(ir, fixed)
+    if not fixed_check.valid:
+        return plan, check
+    log.info("the MICP's plan missed %d check(s) by solver tolerance; its continuous part was re-solved "
+             "with cvxpy (objective %.6g -> %.6g)", len(check.errors), plan.objective, pol.objective)
+    fixed.checks["repaired"] = list(check.errors)
+    if plan.bound is not None and pol.objective < plan.bound:
+        fixed.bound = pol.objective
+    fixed.gap = None if fixed.bound is None else abs(fixed.objective - fixed.bound) / max(abs(fixed.objective), 1e-9)
+    return fixed, fixed_check
 
 
 def _cross_check(task: GroundTask, plan: Plan) -> None:

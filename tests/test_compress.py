@@ -1,0 +1,130 @@
+"""Compressed motion: the same optimum as the unit-step encoding, plans expanded to unit steps, paper mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dsl import Domain, delta, sum_squares
+from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, two_boxes
+from hfg.ground import ground
+from hfg.landmarks import action_landmarks
+from solve import solve
+from solve.compress import analyse, expand, runs_of
+
+from .generators import random_hybrid
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(b))
+
+
+def test_warehouse_moves_compress_and_pick_place_do_not():
+    task = ground(two_boxes().ir)
+    comp, why = analyse(task)
+    assert comp is not None, why
+    names = {a.name for a, f in zip(task.actions, comp.compressible) if f}
+    assert names == {"move", "move_holding(b1)", "move_holding(b2)"}
+    assert comp.stage_rows.shape == (2, task.n_state)
+
+
+def _line_domain(stage):
+    d = Domain("line")
+    x = d.variable("x", shape=2)
+    ready = d.predicate("ready")
+
+    @d.action
+    def step(a):
+        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
+        a.requires(ready)
+        a.sets(x, x + v)
+
+    p = d.problem("line")
+    p.init(ready, x == [0.0, 0.0])
+    p.goal(x == [3.0, 0.0])
+    p.minimize(stage(x))
+    return p
+
+
+def test_stage_cost_on_the_state_turns_compression_off():
+    comp, why = analyse(ground(_line_domain(lambda x: sum_squares(x)).ir))
+    assert comp is None and "increments" in why
+
+
+def test_a_run_costs_the_square_of_its_length_over_its_duration():
+    problem = _line_domain(lambda x: sum_squares(delta(x)))
+    for T in (3, 4, 6):
+        plan = solve(problem, horizon=T)
+        assert plan.status == "optimal" and plan.valid
+        assert len(plan.steps) == T  # one run of T equal unit steps
+        assert plan.objective == pytest.approx(9.0 / T, rel=1e-6)
+    assert solve(problem).horizon == 3  # the fewest unit steps: |3| / 1 per step
+
+
+HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
+
+
+@pytest.mark.parametrize("seed", HYBRID_SEEDS)
+def test_compressed_optimum_equals_unit_step_optimum(seed):
+    """Same optimal objective (1e-6 relative) at the same horizons, with and without compression."""
+    problem = random_hybrid(seed)
+    unit = solve(problem, max_levels=8, backend="numpy", compress=False)
+    if unit.objective is None:
+        assert solve(problem, max_levels=8, backend="numpy").objective is None
+        return
+    for T in (unit.horizon, unit.horizon + 2):
+        ref = solve(problem, horizon=T, max_levels=12, backend="numpy", compress=False)
+        runs = solve(problem, horizon=T, max_levels=12, backend="numpy")
+        exact = solve(problem, horizon=T, max_levels=12, backend="numpy", extra_slots=T)  # >= T runs
+        for plan in (runs, exact):
+            assert plan.valid and plan.status == "optimal", plan.message
+            assert _rel(plan.objective, ref.objective) <= 1e-6, (T, plan.table(), ref.table())
+
+
+def test_two_boxes_same_optimum_compressed_and_not():
+    unit = solve(two_boxes(), compress=False)
+    runs = solve(two_boxes())
+    assert unit.horizon == runs.horizon == 8
+    assert _rel(runs.objective, unit.objective) <= 1e-6
+
+
+def test_expand_and_runs_of_are_inverse():
+    task = ground(two_boxes().ir)
+    comp, _ = analyse(task)
+    move = next(a.index for a in task.actions if a.name == "move")
+    pick = next(a.index for a in task.actions if a.name == "pick(b2)")
+    runs = [(move, np.array([0.0, 3.0]), 2), (pick, np.zeros(0), 1), (move, np.array([-1.0, 0.0]), 1)]
+    states, steps = expand(task, task.init_state, runs)
+    assert len(steps) == 4 and [t for t, _, _ in steps] == [0, 1, 2, 3]
+    assert np.allclose(steps[0][2], [0.0, 1.5]) and np.allclose(states[2][:2], [0.0, 3.0])
+    level_states, back = runs_of(task, comp, task.init_state, steps)
+    assert [(a, k) for _, a, _, k in back] == [(move, 2), (pick, 1), (move, 1)]
+    assert np.allclose(back[0][2], [0.0, 3.0])
+    assert np.allclose(level_states[-1], states[-1])
+
+
+def test_pick_and_place_of_every_box_are_landmarks():
+    task = ground(two_boxes().ir)
+    names = sorted(task.actions[a].name for a in action_landmarks(task))
+    assert names == ["pick(b1)", "pick(b2)", "place(b1)", "place(b2)"]
+
+
+def test_slots_lie_on_the_letter_and_apart():
+    pts = slots(LETTER_I, 9, 0.5)
+    assert all(p[0] == 3.0 and 0.0 <= p[1] <= 5.0 for p in pts)
+    assert min(max(abs(a[0] - b[0]), abs(a[1] - b[1])) for i, a in enumerate(pts) for b in pts[i + 1:]) >= 0.5
+    with pytest.raises(ValueError, match="room for 11"):
+        slots(LETTER_I, 12, 0.5)
+
+
+def test_paper_mode_orders_the_boxes_and_the_free_plan_is_never_worse():
+    boxes = paper_boxes(3)
+    paper = solve(letter_task("i3", boxes, LETTER_I, fixed_slots=True), order="fixed", time_limit=60)
+    assert paper.status == "optimal" and paper.valid
+    picks = [s.args[0] for s in paper.steps if s.action == "pick"]
+    assert picks == ["b1", "b2", "b3"]
+    final = np.array([paper.final_state[f"pose(b{i})"] for i in (1, 2, 3)])
+    assert np.allclose(final, slots(LETTER_I, 3, 0.5), atol=1e-6)
+    free = solve(letter_task("i3", boxes, LETTER_I), start=paper, time_limit=10)
+    assert free.valid and free.horizon <= paper.horizon
+    assert free.objective <= paper.objective + 1e-6
