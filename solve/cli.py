@@ -1,7 +1,10 @@
 """The ``gtpmip`` command line.
 
 ``gtpmip check DOMAIN PROBLEM`` parses and grounds a domain/problem pair and
-prints what it holds.  ``gtpmip validate DOMAIN PROBLEM PLAN.json``
+prints what it holds.  ``gtpmip solve DOMAIN PROBLEM [--json F] [--execute
+[--gif F] [--png F]]`` plans it; ``--execute`` then runs the plan in the
+pymunk warehouse (``robots.warehouse``) and draws it over the placement
+regions the problem gives (the letter).  ``gtpmip validate DOMAIN PROBLEM PLAN.json``
 re-executes a plan against the problem and prints VALID or its errors (exit
 0 valid, 1 invalid).  Errors a user can cause print as one line with the
 file, line and column, and exit with status 2; no traceback.
@@ -55,7 +58,59 @@ def _solve(args: argparse.Namespace) -> int:
     if args.json:
         plan.to_json(args.json)
         print(f"plan written to {args.json}")
-    return 0 if plan.objective is not None else 1
+    if plan.objective is None:
+        return 1
+    if args.execute or args.gif or args.png:
+        from hfg.ground import ground
+
+        return execute_and_draw(plan.to_dict(), placement_regions(ground(problem)), args.gif, args.png)
+    return 0
+
+
+def execute_and_draw(plan: dict, letter, gif: str | None, png: str | None) -> int:
+    """Run a plan in the pymunk warehouse, print the report, write the pictures; 0 when within tolerance."""
+    from robots.warehouse import execute
+    from robots.warehouse.render import render_gif, render_png
+
+    report = execute(plan)
+    print(report.summary())
+    if gif:
+        frames = render_gif(report, gif, letter=letter)
+        print(f"animation written to {gif} ({frames} frames)")
+    if png:
+        render_png(report, png, letter=letter)
+        print(f"final scene written to {png}")
+    return 0 if report.ok else 1
+
+
+def placement_regions(task) -> list:
+    """The union of regions a two-component control of some action must lie in (a letter), as rows.
+
+    Each region becomes a list of rows ``(lo, (ax, ay), hi)`` (see ``robots.warehouse.letter``); only
+    affine constraints on the action's own two controls are drawn.
+    """
+    n = task.n_state
+    for act in task.actions:
+        if act.n_controls != 2:
+            continue
+        for union in act.conditioned:
+            segments = []
+            for region in union:
+                rows = []
+                for gc in region:
+                    low = gc.lowered
+                    if not low.is_affine or not all(c >= n for c in low.cols):
+                        break
+                    a = [0.0, 0.0]
+                    for c, w in zip(low.cols, low.lin):
+                        a[int(c) - n] += float(w)
+                    lo = -low.const if gc.sense == "==" else float("-inf")
+                    rows.append((lo, (a[0], a[1]), -low.const))
+                else:
+                    segments.append(rows)
+            if segments:
+                return segments
+    return []
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -109,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--max-levels", type=int, default=200)
     sol.add_argument("--verbose", action="store_true", help="show SCIP's log")
     sol.add_argument("--quiet", action="store_true", help="no progress lines")
+    sol.add_argument("--execute", action="store_true", help="run the plan in the pymunk warehouse simulator")
+    sol.add_argument("--gif", help="with --execute: write an animation of the run here")
+    sol.add_argument("--png", help="with --execute: write the final scene with the robot's path here")
     sol.set_defaults(run=_solve)
     from robots.digit.view import add_subcommand as add_view  # `gtpmip view PLAN.json`: Digit replay
 

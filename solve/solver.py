@@ -85,10 +85,14 @@ class _Progress(Eventhdlr):
     def eventexit(self):
         self.model.dropEvent(SCIP_EVENTTYPE.BESTSOLFOUND, self)
 
+    first: float | None = None  # SCIP seconds to the first incumbent
+
     def eventexec(self, event):
         m = self.model
         if m.getPrimalbound() >= 1e19:
             return
+        if self.first is None:
+            self.first = m.getSolvingTime()
         log.info("  incumbent %.6g  bound %.6g  gap %.3g%%  (%.1f s)", m.getPrimalbound(), m.getDualbound(),
                  100 * m.getGap(), m.getSolvingTime())
 
@@ -102,6 +106,8 @@ class _Run:
     seconds: float
     encode_seconds: float
     size: dict[str, int]
+    root_bound: float | None = None
+    first_incumbent_s: float | None = None
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
@@ -129,7 +135,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     m.setSeparating(SCIP_PARAMSETTING.FAST)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
-    m.includeEventhdlr(_Progress(), "gtpmip_progress", "logs incumbents")
+    progress = _Progress()
+    m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
     if start is not None:
         enc.set_start(*start)
     m.optimize()
@@ -142,7 +149,9 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         status = "infeasible"
     obj = m.getObjVal() if has_sol else None
     bound = m.getDualbound() if has_sol or status == "time_limit" else None
-    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict())
+    root = m.getDualboundRoot() if m.getNNodes() > 0 else None
+    first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
+    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first)
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
@@ -278,7 +287,34 @@ def _solve_from(task, cgraph, comp, objective, opts, deadline, timing, t_start, 
     run = _run(task, cgraph, T, objective, opts, deadline, (states, runs), comp, min(S, T))
     reason = (f"the start plan's horizon {read.horizon}" if opts.horizon is None else
               f"fixed by the caller (horizon={opts.horizon})") + f", at most {min(S, T)} runs"
+    if run.objective is None and run.status == "time_limit" and T >= read.horizon:
+        return _start_plan(task, ir, start, run, reason, timing, t_start)
     return _finish(task, run, reason, timing, t_start, opts, ir)
+
+
+def _start_plan(task, ir, start: dict, run: _Run, reason: str, timing, t_start) -> Plan:
+    """The start plan itself, when SCIP stopped at its limit before it had a solution of its own.
+
+    On large models presolving can use the whole limit before the MIP start is even completed; the
+    start plan is valid for this problem (it is re-validated here), so it is the answer, with SCIP's
+    bound where it has one.
+    """
+    _add_runs(timing, [run])
+    plan = Plan.from_dict(start)
+    plan.problem, plan.domain = ir.name, ir.domain.name
+    check = validate(ir, plan)
+    if not check.valid:
+        raise GtpmipError("the start plan is not a valid plan of this problem:\n  " + "\n  ".join(check.errors))
+    plan.objective = check.objective
+    plan.status = "time_limit"
+    plan.bound = run.bound if run.bound is not None and run.bound <= check.objective + 1e-9 else None
+    plan.gap = None if plan.bound is None else abs(plan.objective - plan.bound) / max(abs(plan.objective), 1e-9)
+    plan.model, plan.horizon_reason = run.size, reason
+    plan.validation = {"valid": True, "errors": []}
+    plan.message = "SCIP found no better plan within the time limit: the start plan is returned"
+    plan.checks = {"root_bound": run.root_bound}
+    plan.timing_s = _total(timing, t_start)
+    return plan
 
 
 def _feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, spent: list):
@@ -361,6 +397,7 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     if not check.valid:
         plan, check = _repair(task, ir, plan, check, steps, horizon, size, reason)
     plan.validation = {"valid": check.valid, "errors": list(check.errors)}
+    plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
     if not check.valid:
         raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
     if opts.polish and run.status == "optimal" and steps and task.n_state:  # nothing to re-optimise otherwise

@@ -1,0 +1,87 @@
+"""How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
+
+    python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30]
+
+Problems: the first n boxes of the paper's task 2 (initial positions of its
+HPD file) onto its letter M.  Per size:
+
+- *paper mode*: ``order="fixed"`` and box i on slot i of the letter
+  (``examples.warehouse.tasks.slots``), the authors' setting; its horizon is
+  the fewest unit steps under that order (the count model), then the
+  squared-step objective is minimised;
+- *free*: the MICP chooses which box next and where on the letter it goes,
+  at the paper plan's horizon, started from the paper plan (so its first
+  valid plan exists as soon as paper mode's does, and it is never worse).
+
+Columns: horizon, paper mode's objective and time, free's time to its first
+valid plan (paper mode's time plus encoding), its time to proven optimum (or
+the limit), objective, the ratio free / paper, SCIP's root and final dual
+bounds and the gap.  Times are medians of ``--runs``; objectives and bounds
+are the first run's (they differ between runs only at the limit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from examples.warehouse.tasks import paper_task  # noqa: E402
+from solve import solve  # noqa: E402
+
+
+def measure(n: int, limit: float, task: int = 2) -> dict:
+    t0 = time.perf_counter()
+    paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
+    paper_s = time.perf_counter() - t0
+    row = dict(n=n, paper=paper, paper_s=paper_s)
+    if paper.objective is None:
+        return row
+    t1 = time.perf_counter()
+    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit)
+    row.update(free=free, free_s=time.perf_counter() - t1,
+               first_s=paper_s + (free.checks.get("first_incumbent_s") or 0.0) + free.timing_s.get("encode", 0.0))
+    return row
+
+
+def _num(v, fmt=".5g") -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
+    parser.add_argument("--sizes", default="2,3,4,6,9,19,30")
+    parser.add_argument("--task", type=int, default=2, help="the paper task whose boxes and letter are used")
+    args = parser.parse_args()
+    logging.getLogger("jax").setLevel(logging.WARNING)
+    print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}\n")
+    print("| boxes | horizon | paper objective | paper s | paper status | free: first plan s | free s | free status "
+          "| free objective | free / paper | root bound | final bound | gap |")
+    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|")
+    for n in (int(s) for s in args.sizes.split(",")):
+        rows = [measure(n, args.limit, args.task) for _ in range(args.runs)]
+        r = rows[0]
+        paper, free = r["paper"], r.get("free")
+        paper_s = statistics.median(x["paper_s"] for x in rows)
+        if free is None:
+            print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - |")
+            continue
+        first_s = statistics.median(x["first_s"] for x in rows)
+        free_s = statistics.median(x["free_s"] for x in rows)
+        ratio = free.objective / paper.objective
+        print(f"| {n} | {free.horizon} | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | {first_s:.2f} | "
+              f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | "
+              f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
