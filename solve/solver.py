@@ -129,7 +129,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if opts.gap is not None:
         m.setParam("limits/gap", opts.gap)
     for param, value in SCIP_SETTINGS.items():
-        m.setParam(param, value)
+        if not (objective == "count" and comp is not None and param == "numerics/feastol"):
+            m.setParam(param, value)  # a compressed count model only sizes the horizon: SCIP's default 1e-6
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
     m.setSeparating(SCIP_PARAMSETTING.FAST)
