@@ -343,7 +343,7 @@ def test_replay_page_renders_the_robot_in_headless_chromium(plans, tmp_path):
     target, offset = camera_pose(plan["checks"]["scene"])
     x, y = plan["initial_state"]["robot"]
     head, feet = (_screen(np.array([x, y, z]), target, offset) for z in (1.45, 0.0))
-    lo, hi = np.minimum(head, feet) - 70, np.maximum(head, feet) + 70
+    lo, hi = np.minimum(head, feet) - 40, np.maximum(head, feet) + 40
     inside = (xs >= lo[0]) & (xs <= hi[0]) & (ys >= lo[1]) & (ys <= hi[1])
     assert inside.mean() > 0.95, f"robot pixels around {xs.mean():.0f},{ys.mean():.0f}, expected in {lo}-{hi}"
     assert shots[True].std() > 10   # a rendered scene, not a blank page

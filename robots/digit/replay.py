@@ -56,7 +56,7 @@ CAMERA_OFFSET = (2.6, -2.6, 2.0)   # from the robot's start (world x-y-z), looki
 
 
 def camera_pose(scene: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(target, offset) of the replay's camera: it looks at the robot's start, 0.8 m up."""
+    """(view centre, camera offset from it): the camera looks at the robot's start, 0.8 m up."""
     x, y = scene["start"]
     return np.array([x, y, 0.8]), np.array(CAMERA_OFFSET)
 
@@ -256,7 +256,7 @@ class _Drawing:
         self.model, self.vmodel = ik.robot.model, ik.robot.visual_model
         self.data, self.vdata = pin.Data(self.model), pin.GeometryData(self.vmodel)
         self.pin = pin
-        self.geoms = [(f"digit/{go.name}", *_geometry(go)) for go in self.vmodel.geometryObjects]
+        self.geoms = [(f"world/digit/{go.name}", *_geometry(go)) for go in self.vmodel.geometryObjects]
 
     def robot_poses(self, q: np.ndarray) -> list[np.ndarray]:
         self.pin.forwardKinematics(self.model, self.data, q)
@@ -273,12 +273,13 @@ class _Drawing:
         for i, block in enumerate(scene["blocks"]):
             T = np.eye(4)
             T[:3, 3] = block["center"]
-            vis[f"room/block{i}"].set_object(mg.Box(block["size"]), mg.MeshLambertMaterial(color=block["color"]))
-            vis[f"room/block{i}"].set_transform(T)
+            vis[f"world/room/block{i}"].set_object(mg.Box(block["size"]),
+                                                   mg.MeshLambertMaterial(color=block["color"]))
+            vis[f"world/room/block{i}"].set_transform(T)
         first = self.timeline.frames[0]
         names = sorted(first.items)
         for k, name in enumerate(names):
-            vis[f"items/{name}"].set_object(mg.Box(list(ITEM_SIZE)),
+            vis[f"world/items/{name}"].set_object(mg.Box(list(ITEM_SIZE)),
                                             mg.MeshLambertMaterial(color=ITEM_COLORS[k % len(ITEM_COLORS)]))
         for (path, geom, mat, _) in self.geoms:
             vis[path].set_object(geom, mat)
@@ -294,14 +295,21 @@ class _Drawing:
         for (path, *_), T in zip(self.geoms, self.robot_poses(frame.q)):
             target[path].set_transform(T)
         for name, T in frame.items.items():
-            target[f"items/{name}"].set_transform(T)
+            target[f"world/items/{name}"].set_transform(T)
 
     def camera(self, scene: dict) -> None:
-        """Look at the robot's start from :data:`CAMERA_OFFSET` (meshcat's camera frame is y-up)."""
-        target, offset = camera_pose(scene)
+        """Show the view centre of :func:`camera_pose` at the screen centre, seen from its offset.
+
+        meshcat's orbit controls always look at the origin, so the drawing (under ``world``) is
+        shifted to put the view centre there; the camera sits at the offset (its frame is y-up)."""
+        centre, offset = camera_pose(scene)
         T = np.eye(4)
-        T[:3, 3] = target
-        self.vis["/Cameras/default"].set_transform(T)
+        T[:3, 3] = -centre
+        self.vis["world"].set_transform(T)
+        grid = np.eye(4)
+        grid[2, 3] = -centre[2]
+        self.vis["/Grid"].set_transform(grid)             # meshcat's grid back on the floor
+        self.vis["/Axes"].set_property("visible", False)  # its axes would stand inside the robot
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(offset[0]), float(offset[2]), float(-offset[1])])
 
@@ -393,7 +401,7 @@ def export_html(plan: dict, path: str | os.PathLike, play: bool = True, ik: Whol
     vis = meshcat.Visualizer(window=recorder)
     _Drawing(vis, plan, timeline, ik).draw(play=play)
     if not show_robot:
-        vis["digit"].set_property("visible", False)
+        vis["world/digit"].set_property("visible", False)
     out = Path(path)
     out.write_text(recorder.html(), encoding="utf-8")
     return out
