@@ -23,7 +23,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 
 import solve  # noqa: E402,F401  (adds problem.solve())
 from examples.digit.tasks import TASKS  # noqa: E402
-from robots.digit.check import IKCheckError, check_plan  # noqa: E402
+from robots.digit.check import check_plan  # noqa: E402
 
 
 def plan_task(name: str, time_limit: float = 120.0):
@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"replay written to {export_html(plan.to_dict(), args.html)}")
     if not ik.ok:
-        print(f"error: {IKCheckError.__doc__.split(',')[0].lower()}: {len(ik.failures)} step(s)", file=sys.stderr)
+        print(f"error: {len(ik.failures)} of {len(ik.steps)} plan steps fail the whole-body IK (FAILED above)",
+              file=sys.stderr)
         return 1
     return 0 if plan.valid else 1
 
