@@ -232,7 +232,7 @@ class Encoding:
 
     # ------------------------------------------------------------------ the model
     def _build(self) -> None:
-        task, g, m, T = self.task, self.graph, self.model, self.T
+        task, g, m = self.task, self.graph, self.model
         n = task.n_state
         missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
         if missing:
@@ -555,34 +555,53 @@ class Encoding:
             return states, [(t, a, u) for t, a, u, _ in runs]
         return expand(self.task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
 
-    def set_start(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> bool:
-        """Give SCIP a known solution of this model's shape (level states, runs) as a MIP start."""
-        m = self.model
-        sol = m.createPartialSol()
+    def _assignment(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]):
+        """(variable, value, discrete) for a known solution of this model's shape (level states, runs)."""
         taken = {(t, a): (u, k) for t, a, u, k in runs}
         for t, qt in enumerate(self.q):
             for a, qa in qt.items():
-                m.setSolVal(sol, qa, 1.0 if (t, a) in taken else 0.0)
-                u, k = taken.get((t, a), (np.zeros(len(self.u[t][a])), 0))
+                yield qa, 1.0 if (t, a) in taken else 0.0, True
+                u, k = taken.get((t, a), (None, 0))
                 if a in self.k[t]:
-                    m.setSolVal(sol, self.k[t][a], float(k))
-                if (t, a) in taken:
+                    yield self.k[t][a], float(k), True
+                if u is not None:
                     for v, val in zip(self.u[t][a], u):
-                        m.setSolVal(sol, v, float(val))
+                        yield v, float(val), False
         for t, xt in enumerate(self.x):
             for i, v in enumerate(xt):
                 if _is_var(v):
-                    m.setSolVal(sol, v, float(states[t, i]))
+                    yield v, float(states[t, i]), False
         atoms = self.task.init_atoms.copy()
         by_level = {t: a for t, a, _, _ in runs}
         for t, pt in enumerate(self.p):
             for f, v in enumerate(pt):
                 if _is_var(v):
-                    m.setSolVal(sol, v, 1.0 if atoms[f] else 0.0)
+                    yield v, 1.0 if atoms[f] else 0.0, True
             if t in by_level:
                 act = self.task.actions[by_level[t]]
                 atoms[act.delete] = False
                 atoms[act.add] = True
+
+    def set_start(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> bool:
+        """Give SCIP a known solution of this model's shape (level states, runs) as a partial MIP start."""
+        m = self.model
+        sol = m.createPartialSol()
+        for v, val, _ in self._assignment(states, runs):
+            m.setSolVal(sol, v, val)
+        return bool(m.addSol(sol))
+
+    def fix_discrete(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
+        """Fix every action, run-length and atom variable to a known solution (for completing it)."""
+        for v, val, discrete in self._assignment(states, runs):
+            if discrete:
+                self.model.fixVar(v, val)
+
+    def set_complete_start(self, values: list[float]) -> bool:
+        """A complete solution, given as the values of a twin encoding's variables in creation order."""
+        m = self.model
+        sol = m.createSol()
+        for v, val in zip(m.getVars(), values):
+            m.setSolVal(sol, v, val)
         return bool(m.addSol(sol))
 
 

@@ -19,6 +19,7 @@ lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import math
@@ -35,8 +36,9 @@ from hfg.graph import build_graph
 from hfg.landmarks import action_landmarks
 from hfg.ground import GroundTask, ground
 
-from .compress import Compression, analyse, compressed_task, runs_of
+from .compress import Compression, analyse, compressed_task, expand, runs_of
 from .encode import Encoding
+from .greedy import greedy_plan
 from .plan import Plan, build_plan
 from .validate import objective_value, read_steps, validate
 
@@ -51,6 +53,14 @@ SCIP_SETTINGS = {
     # where the reach disc touches the velocity bound), relative relaxation near 0 cut it off and SCIP
     # reported 'infeasible', or 'optimal' at 3.966 where a plan of 3.654 exists.
     "constraints/nonlinear/varboundrelax": "a",
+}
+# Complete a MIP start (we give the binaries, controls and states, not the epigraph and region variables)
+# before presolving, whatever the share of unknowns and the number of continuous variables: on large
+# models presolving alone can use the time limit.
+START_SETTINGS = {
+    "heuristics/completesol/beforepresol": True,
+    "heuristics/completesol/maxunknownrate": 1.0,
+    "heuristics/completesol/ignorecont": True,
 }
 POLISH_TOL = 1e-5  # relative agreement of the MICP and the cvxpy re-optimisation
 
@@ -138,7 +148,10 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("lp/threads", opts.threads)
     progress = _Progress()
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
-    if start is not None:
+    if start is not None and not _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots,
+                                                 start):
+        for param, value in START_SETTINGS.items():
+            m.setParam(param, value)
         enc.set_start(*start)
     m.optimize()
     seconds = m.getSolvingTime()
@@ -153,6 +166,28 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     root = m.getDualboundRoot() if m.getNNodes() > 0 else None
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first)
+
+
+def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start) -> bool:
+    """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
+
+    SCIP's own completion of a partial start runs after presolving, which on large models can use
+    the whole time limit; a complete solution is checked at once, so the solve holds the start's
+    plan from its first second.
+    """
+    twin = Encoding(task, graph, T, objective, comp, slots, opts.order)
+    twin.fix_discrete(*start)
+    tm = twin.model
+    for param, value in SCIP_SETTINGS.items():
+        tm.setParam(param, value)
+    if deadline is not None:
+        tm.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+    tm.optimize()
+    if tm.getNSols() == 0:
+        log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
+        return False
+    best = tm.getBestSol()
+    return enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()])
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
@@ -224,10 +259,13 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     """The horizon policy for compressed motion (see :mod:`solve.compress`).
 
     Levels are runs.  The compressed graph (runs of up to K unit steps) gives the fewest runs S0
-    that can reach the goal.  A count model at S runs (S0, grown x1.5 while infeasible) finds the
-    fewest unit steps T* over plans of at most S runs; the problem's objective is then minimised
-    at horizon T* (plus ``extra_levels``) with S runs, starting from that plan, over the compressed
-    graph rebuilt for runs of at most T* steps (tighter bounds).  ``horizon=T`` skips the count model.
+    that can reach the goal; S starts at the larger of S0 and a run before each landmark action and
+    one at the end.  A plan built goal by goal (:mod:`solve.greedy`) is the first valid plan and the
+    MIP start.  A count model at S runs (grown x1.5 while infeasible) finds the fewest unit steps T*
+    over plans of at most S runs (or, in its time share, the fewest it finds); the problem's
+    objective is then minimised at horizon T* (plus ``extra_levels``) with S runs, starting from that
+    plan, over the compressed graph rebuilt for runs of at most T* steps (tighter bounds).
+    ``horizon=T`` skips the count model; ``start=plan`` uses that plan's horizon and starts from it.
     """
     base = dict(domain=ir.domain.name, problem=ir.name)
     spent: list = []
@@ -239,83 +277,149 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     # a run of motion before each landmark action and one at the end, unless the graph needs more levels
     S = max(cgraph.first_goal_level, 2 * len(action_landmarks(task)) + 1) + opts.extra_slots
     if opts.start is not None:
-        return _solve_from(task, cgraph, comp, objective, opts, deadline, timing, t_start, ir, S)
+        start, T_start = _read_start(task, comp, opts.start)
+        T = opts.horizon or T_start
+        reason = (f"the start plan's horizon {T_start}" if opts.horizon is None else
+                  f"fixed by the caller (horizon={opts.horizon})")
+        return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T,
+                         max(S, len(start[1]) + opts.extra_slots), start, reason, spent)
     if opts.horizon is not None:
         run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
         return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
                        f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
+    first = _greedy(task, comp, objective, opts, deadline, timing)
+    if first is not None:
+        S = max(S, len(first[1]) + opts.extra_slots)
+        if sum(k for *_, k in first[1]) > K:  # the count model must hold the goal-by-goal plan
+            K = sum(k for *_, k in first[1])
+            cgraph = _compressed_graph(task, comp, K, opts, timing)
     count_deadline = None
     if deadline is not None:
         count_deadline = time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())
     while True:
-        first = _feasible_first(task, cgraph, K, opts, count_deadline, comp, S, spent)
-        run = _run(task, cgraph, K, "count", opts, count_deadline, first, comp=comp, slots=S)
+        start = first if first is not None else _feasible_first(task, cgraph, K, opts, count_deadline, comp, S,
+                                                                spent)
+        run = _run(task, cgraph, K, "count", opts, count_deadline, start, comp=comp, slots=S)
         spent.append(run)
         if run.objective is not None or run.enc.permanent or run.status != "infeasible":
             break
         if S >= opts.max_levels:
             break
         S = min(max(S + 1, math.ceil(S * 1.5)), opts.max_levels)
-    if run.objective is None:
+    if run.objective is not None:
+        states, runs = run.enc.read_runs()
+        proven = "the fewest" if run.status == "optimal" else "at most (count model stopped at its time share)"
+    elif first is not None:
+        (states, runs), proven = first, "at most (the goal-by-goal plan's; the count model found no better)"
+    else:
         why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
                                             "infeasible" else f"not solved within the time limit at {S} runs")
         return Plan(**base, status="infeasible" if run.status == "infeasible" else "time_limit", objective=None,
                     bound=None, gap=None, horizon=0, timing_s=_total(_add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")
-    states, runs = run.enc.read_runs()
     t_star = sum(k for *_, k in runs)
-    proven = "the fewest" if run.status == "optimal" else "at most (count model stopped at its time share)"
     reason = (f"{proven} unit steps over plans of at most {S} runs is {t_star} (the unit graph's first goal "
               f"level is {graph.first_goal_level}, the compressed graph's {cgraph.first_goal_level} runs)")
-    if objective == "count" and opts.extra_levels == 0:
+    if objective == "count" and opts.extra_levels == 0 and run.objective is not None:
         return _finish(task, run, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
-    T = t_star + opts.extra_levels
-    cgraph = _compressed_graph(task, comp, T, opts, timing)
-    run = _run(task, cgraph, T, objective, opts, deadline, (states, runs), comp, min(S, T))
-    return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+    return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, t_star + opts.extra_levels, S,
+                     (states, runs), reason, spent)
 
 
-def _solve_from(task, cgraph, comp, objective, opts, deadline, timing, t_start, ir, S) -> Plan:
-    """Start from a known plan: its horizon (unless ``horizon`` is given), at least its runs, as MIP start."""
-    start = opts.start.to_dict() if isinstance(opts.start, Plan) else opts.start
-    read, errors = read_steps(task, start)
+def _read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
+    """A start plan (Plan or dict) as level states and runs, and its horizon."""
+    d = plan.to_dict() if isinstance(plan, Plan) else plan
+    read, errors = read_steps(task, d)
     if read is None:
         raise GtpmipError("the start plan cannot be read:\n  " + "\n  ".join(errors))
-    states, runs = runs_of(task, comp, read.initial, [(s.t, s.action.index, s.u) for s in read.steps])
-    T = opts.horizon or read.horizon
-    S = max(S, len(runs) + opts.extra_slots)
+    return runs_of(task, comp, read.initial, [(s.t, s.action.index, s.u) for s in read.steps]), read.horizon
+
+
+def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int, S: int, start: tuple,
+              reason: str, spent: list) -> Plan:
+    """The problem's objective at horizon T with at most S runs, from a start (level states, runs)."""
+    S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
-    run = _run(task, cgraph, T, objective, opts, deadline, (states, runs), comp, min(S, T))
-    reason = (f"the start plan's horizon {read.horizon}" if opts.horizon is None else
-              f"fixed by the caller (horizon={opts.horizon})") + f", at most {min(S, T)} runs"
-    if run.objective is None and run.status == "time_limit" and T >= read.horizon:
-        return _start_plan(task, ir, start, run, reason, timing, t_start)
+    run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
+    reason = f"{reason}; at most {S} runs"
+    _add_runs(timing, spent)
+    if run.objective is None and run.status == "time_limit" and sum(k for *_, k in start[1]) <= T:
+        return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     return _finish(task, run, reason, timing, t_start, opts, ir)
 
 
-def _start_plan(task, ir, start: dict, run: _Run, reason: str, timing, t_start) -> Plan:
-    """The start plan itself, when SCIP stopped at its limit before it had a solution of its own.
+def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_start) -> Plan:
+    """The start itself, when SCIP stopped at its limit before it had a solution of its own.
 
     On large models presolving can use the whole limit before the MIP start is even completed; the
-    start plan is valid for this problem (it is re-validated here), so it is the answer, with SCIP's
+    start is a valid plan of this problem (re-validated here), so it is the answer, with SCIP's
     bound where it has one.
     """
     _add_runs(timing, [run])
-    plan = Plan.from_dict(start)
-    plan.problem, plan.domain = ir.name, ir.domain.name
+    states, runs = start
+    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
+    objective = objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps])
+    bound = run.bound if run.bound is not None and -1e19 < run.bound <= objective + 1e-9 else None
+    plan = build_plan(task, x, steps, status="time_limit", objective=objective, bound=bound, model=run.size,
+                      horizon_reason=reason,
+                      message="SCIP found no plan of its own within the time limit: the start plan is returned")
     check = validate(ir, plan)
+    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
     if not check.valid:
-        raise GtpmipError("the start plan is not a valid plan of this problem:\n  " + "\n  ".join(check.errors))
-    plan.objective = check.objective
-    plan.status = "time_limit"
-    plan.bound = run.bound if run.bound is not None and run.bound <= check.objective + 1e-9 else None
-    plan.gap = None if plan.bound is None else abs(plan.objective - plan.bound) / max(abs(plan.objective), 1e-9)
-    plan.model, plan.horizon_reason = run.size, reason
-    plan.validation = {"valid": True, "errors": []}
-    plan.message = "SCIP found no better plan within the time limit: the start plan is returned"
+        raise SolverError("the start plan does not validate:\n  " + "\n  ".join(check.errors))
     plan.checks = {"root_bound": run.root_bound}
     plan.timing_s = _total(timing, t_start)
     return plan
+
+
+GREEDY_SHARE = 0.25  # of the time left, for the goal-by-goal plan
+
+
+def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict):
+    """The goal-by-goal plan (:mod:`solve.greedy`) as level states and runs, or None."""
+    t0 = time.perf_counter()
+    g_deadline = None if deadline is None else t0 + GREEDY_SHARE * (deadline - t0)
+    with _quiet():
+        result = greedy_plan(task, comp, lambda sub, sc, S, dl: _solve_stage(sub, sc, S, dl, objective, opts),
+                             g_deadline)
+    timing["greedy"] = time.perf_counter() - t0
+    if result is None:
+        return None
+    log.info("feasible first: a plan of %d unit steps built goal by goal in %.2f s", len(result[1]),
+             timing["greedy"])
+    return runs_of(task, comp, result[0][0], result[1])
+
+
+def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options):
+    """One stage of the goal-by-goal plan: fewest unit steps, then the objective; unit (states, steps)."""
+    cg = build_graph(compressed_task(sub, sub_comp, opts.max_levels), max_levels=opts.max_levels, backend="numpy")
+    if cg.first_goal_level is None:
+        return None
+    S = max(S, cg.first_goal_level)
+    run = _run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S)
+    if run.objective is None:
+        return None
+    states, runs = run.enc.read_runs()
+    T = sum(k for *_, k in runs)
+    if T == 0 or objective == "count":
+        return run.enc.read()
+    cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
+    best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T))
+    return (best if best.objective is not None else run).enc.read()
+
+
+@contextlib.contextmanager
+def _quiet():
+    """Stage solves log nothing below warnings (dozens of tiny models)."""
+    loggers = [logging.getLogger(name) for name in ("gtpmip", "hfg", "solve")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
 
 
 def _feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, spent: list):
