@@ -568,9 +568,10 @@ class Encoding:
                     for v, val in zip(self.u[t][a], u):
                         yield v, float(val), False
         for t, xt in enumerate(self.x):
+            row = states[min(t, len(states) - 1)]  # a start with fewer levels idles at its end
             for i, v in enumerate(xt):
                 if _is_var(v):
-                    yield v, float(states[t, i]), False
+                    yield v, float(row[i]), False
         atoms = self.task.init_atoms.copy()
         by_level = {t: a for t, a, _, _ in runs}
         for t, pt in enumerate(self.p):

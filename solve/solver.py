@@ -62,6 +62,10 @@ START_SETTINGS = {
     "heuristics/completesol/maxunknownrate": 1.0,
     "heuristics/completesol/ignorecont": True,
 }
+# "optimal" means proven within this relative gap (the cvxpy cross-check's tolerance too): with cone
+# constraints SCIP's incumbents sit about 1e-6 above the optimum (feasibility tolerance), and closing
+# the rest took 8 of 11 s on two boxes of the letter M.
+OPTIMALITY_GAP = 1e-5
 POLISH_TOL = 1e-5  # relative agreement of the MICP and the cvxpy re-optimisation
 
 
@@ -138,6 +142,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     if opts.gap is not None:
         m.setParam("limits/gap", opts.gap)
+    else:
+        m.setParam("limits/gap", OPTIMALITY_GAP)
     for param, value in SCIP_SETTINGS.items():
         if not (objective == "count" and comp is not None and param == "numerics/feastol"):
             m.setParam(param, value)  # a compressed count model only sizes the horizon: SCIP's default 1e-6
@@ -157,6 +163,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     seconds = m.getSolvingTime()
     scip = m.getStatus()
     has_sol = m.getNSols() > 0
+    if scip == "gaplimit" and m.getGap() <= OPTIMALITY_GAP:
+        scip = "optimal"
     status = {"optimal": "optimal", "infeasible": "infeasible", "gaplimit": "feasible"}.get(
         scip, "time_limit" if scip in ("timelimit", "userinterrupt", "nodelimit", "sollimit") else scip)
     if status == "optimal" and not has_sol:
@@ -251,7 +259,7 @@ def solve(problem, **options: Any) -> Plan:
     order = sorted(runs, key=lambda s: s[0])
     start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
     run = _run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
-               _pad(start, k + opts.extra_levels))
+               start)
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
 
 
@@ -466,14 +474,6 @@ def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
             return None, f"infeasible: {run.enc.infeasible_reason}"
         if run.status != "infeasible":
             return None, f"not solved within the time limit at horizon {T}"
-
-
-def _pad(start: tuple, T: int) -> tuple:
-    """A packed plan of k steps as a start at horizon T >= k (idle steps at the end)."""
-    states, steps = start
-    if len(states) < T + 1:
-        states = np.vstack([states] + [states[-1:]] * (T + 1 - len(states)))
-    return states, steps
 
 
 def _add_runs(timing: dict[str, float], runs: list) -> dict[str, float]:

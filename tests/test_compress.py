@@ -128,3 +128,19 @@ def test_paper_mode_orders_the_boxes_and_the_free_plan_is_never_worse():
     free = solve(letter_task("i3", boxes, LETTER_I), start=paper, time_limit=10)
     assert free.valid and free.horizon <= paper.horizon
     assert free.objective <= paper.objective + 1e-6
+
+
+def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
+    from solve.plan import build_plan
+    from solve.solver import Options, _greedy
+    from solve.validate import objective_value, validate
+
+    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    states, runs = _greedy(task, comp, "problem", Options(), None, {})
+    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in runs])
+    plan = build_plan(task, x, steps, status="feasible",
+                      objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
+    assert validate(problem.ir, plan).valid
+    assert [s.args[0] for s in plan.steps if s.action == "pick"] == ["b1", "b2", "b3"]
