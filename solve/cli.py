@@ -161,7 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--horizon", type=int, default=None, help="fix the horizon instead of searching it")
     sol.add_argument("--extra-levels", type=int, default=0, help="also allow this many more steps")
     sol.add_argument("--threads", type=int, default=1)
-    sol.add_argument("--max-levels", type=int, default=200)
+    sol.add_argument("--max-levels", type=int, default=500)
     sol.add_argument("--verbose", action="store_true", help="show SCIP's log")
     sol.add_argument("--quiet", action="store_true", help="no progress lines")
     sol.add_argument("--execute", action="store_true", help="run the plan in the pymunk warehouse simulator")

@@ -81,7 +81,7 @@ class Options:
     gap: float | None = None
     threads: int = 1
     verbose: bool = False
-    max_levels: int = 200
+    max_levels: int = 500
     backend: str = "auto"
     polish: bool = True
     compress: bool = True
@@ -296,11 +296,13 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
                        f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
     first = _greedy(task, comp, objective, opts, deadline, timing)
+    if first is not None and sum(k for *_, k in first[1]) > opts.max_levels:
+        log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
+        first = None
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
-        if sum(k for *_, k in first[1]) > K:  # the count model must hold the goal-by-goal plan
-            K = sum(k for *_, k in first[1])
-            cgraph = _compressed_graph(task, comp, K, opts, timing)
+        K = sum(k for *_, k in first[1])  # the fewest unit steps are at most the goal-by-goal plan's
+        cgraph = _compressed_graph(task, comp, K, opts, timing)
     count_deadline = None
     if deadline is not None:
         count_deadline = time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())

@@ -62,23 +62,25 @@ def test_a_run_costs_the_square_of_its_length_over_its_duration():
 
 
 HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
+EXACT_SEEDS = HYBRID_SEEDS[:3]  # with as many runs as unit steps (slower), on a few
 
 
 @pytest.mark.parametrize("seed", HYBRID_SEEDS)
 def test_compressed_optimum_equals_unit_step_optimum(seed):
-    """Same optimal objective (1e-6 relative) at the same horizons, with and without compression."""
+    """Same optimal objective (1e-5 relative: "optimal" is a proven 1e-5 gap) at the same horizons."""
     problem = random_hybrid(seed)
     unit = solve(problem, max_levels=8, backend="numpy", compress=False)
     if unit.objective is None:
         assert solve(problem, max_levels=8, backend="numpy").objective is None
         return
+    assert solve(problem, max_levels=8, backend="numpy").horizon == unit.horizon  # the fewest unit steps
+    slots = [0] + ([unit.horizon] if seed in EXACT_SEEDS else [])  # extra runs: >= T runs is exact
     for T in (unit.horizon, unit.horizon + 2):
         ref = solve(problem, horizon=T, max_levels=12, backend="numpy", compress=False)
-        runs = solve(problem, horizon=T, max_levels=12, backend="numpy")
-        exact = solve(problem, horizon=T, max_levels=12, backend="numpy", extra_slots=T)  # >= T runs
-        for plan in (runs, exact):
+        for extra in slots:
+            plan = solve(problem, horizon=T, max_levels=12, backend="numpy", extra_slots=extra)
             assert plan.valid and plan.status == "optimal", plan.message
-            assert _rel(plan.objective, ref.objective) <= 1e-6, (T, plan.table(), ref.table())
+            assert _rel(plan.objective, ref.objective) <= 1e-5, (T, extra, plan.table(), ref.table())
 
 
 def test_two_boxes_same_optimum_compressed_and_not():
