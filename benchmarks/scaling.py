@@ -13,9 +13,9 @@ HPD file) onto its letter M.  Per size:
   at the paper plan's horizon, started from the paper plan (so its first
   valid plan exists as soon as paper mode's does, and it is never worse).
 
-Columns: horizon, paper mode's objective and time, free's time to its first
-valid plan (paper mode's time plus encoding), its time to proven optimum (or
-the limit), objective, the ratio free / paper, SCIP's root and final dual
+Columns: horizon, paper mode's objective and time, the time to the first
+valid plan (the goal-by-goal plan that paper mode starts from, see
+``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, SCIP's root and final dual
 bounds and the gap.  Times are medians of ``--runs``; objectives and bounds
 are the first run's (they differ between runs only at the limit).
 """
@@ -45,8 +45,8 @@ def measure(n: int, limit: float, task: int = 2) -> dict:
         return row
     t1 = time.perf_counter()
     free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit)
-    row.update(free=free, free_s=time.perf_counter() - t1,
-               first_s=paper_s + (free.checks.get("first_incumbent_s") or 0.0) + free.timing_s.get("encode", 0.0))
+    # the free solve starts from the paper plan, which starts from the goal-by-goal plan
+    row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
 
 
@@ -63,7 +63,7 @@ def main() -> int:
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}\n")
-    print("| boxes | horizon | paper objective | paper s | paper status | free: first plan s | free s | free status "
+    print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | root bound | final bound | gap |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):

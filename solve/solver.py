@@ -138,8 +138,6 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     m = enc.model
     if opts.verbose:
         m.hideOutput(False)
-    if deadline is not None:
-        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     if opts.gap is not None:
         m.setParam("limits/gap", opts.gap)
     else:
@@ -159,6 +157,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
         enc.set_start(*start)
+    if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
+        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     m.optimize()
     seconds = m.getSolvingTime()
     scip = m.getStatus()
@@ -189,7 +189,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     for param, value in SCIP_SETTINGS.items():
         tm.setParam(param, value)
     if deadline is not None:
-        tm.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+        tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
     tm.optimize()
     if tm.getNSols() == 0:
         log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
@@ -299,6 +299,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     if first is not None and sum(k for *_, k in first[1]) > opts.max_levels:
         log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
         first = None
+    if first is not None:
+        timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
         K = sum(k for *_, k in first[1])  # the fewest unit steps are at most the goal-by-goal plan's
