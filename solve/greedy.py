@@ -35,39 +35,37 @@ log = logging.getLogger("gtpmip")
 STAGE_TRIES = 3  # run counts tried per stage: S, S + 2, S + 4
 
 
-def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None):
+def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None, cheapest: bool = False):
     """Unit-step ``(states, steps)`` of a plan for ``task``, or None when a stage fails.
 
     ``solve_stage(sub_task, sub_comp, slots, deadline)`` solves one stage and returns its unit-step
-    ``(states, steps)`` or None (the solver's own machinery, passed in to keep this module small).
+    ``(states, steps, cost)`` or None (the solver's own machinery, passed in to keep this module
+    small).  Goal atoms are taken in the listed order, or with ``cheapest`` the one whose stage costs
+    least next (every remaining one is tried: a free order, at quadratic cost in the goal's size);
+    past ``deadline`` the remaining stages follow the listed order (each stage's SCIP limit is then
+    its minimum, one second).
     """
     goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
     x, atoms = task.init_state.copy(), task.init_atoms.copy()
     states, steps = [x.copy()], []
     settled: set[str] = set()
-    for stage in range(len(goals) + 1):
-        last = stage == len(goals)
-        objects = set() if last else set(task.atoms[goals[stage]].args)
-        settled |= objects
-        target = task.goal_pos if last else np.array(goals[:stage + 1], dtype=np.int64)
-        result = None
-        for only_own in (True, False):
-            kept = [a.index for a in task.actions if not only_own or set(a.args) <= objects]
-            sub, sub_comp = _stage_task(task, comp, x, atoms, target, settled, last, kept)
-            S = 2 * len(action_landmarks(sub)) + 1
-            for extra in range(0, 2 * STAGE_TRIES, 2):
-                if deadline is not None and time.perf_counter() > deadline:
-                    return None
-                result = solve_stage(sub, sub_comp, S + extra, deadline)
-                if result is not None:
+    achieved: list[int] = []
+    while True:
+        last = len(achieved) == len(goals)
+        candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
+        best = None
+        for g in candidates:
+            if cheapest and deadline is not None and time.perf_counter() > deadline:
+                cheapest = False  # out of time for comparing: finish in the listed order
+                if best is not None:
                     break
-            if result is not None:
-                break
-        if result is None:
-            log.info("feasible first: stage %d (%s) has no plan", stage, "the whole goal" if last else
-                     task.atoms[goals[stage]])
+            found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
+            if found is not None and (best is None or found[0][2] < best[0][2]):
+                best = found
+        if best is None:
+            log.info("feasible first: no plan for the stage after %d goal atoms", len(achieved))
             return None
-        sub_states, sub_steps = result
+        (sub_states, sub_steps, _), sub, kept, g = best
         offset = len(states) - 1
         for t, a, u in sub_steps:
             act = sub.actions[a]
@@ -76,7 +74,26 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
             atoms[act.add] = True
         states.extend(sub_states[1:len(sub_steps) + 1])
         x = states[-1].copy()
-    return np.array(states), steps
+        if last:
+            return np.array(states), steps
+        achieved.append(g)
+        settled |= set(task.atoms[g].args)
+
+
+def _stage(task, comp, solve_stage, x, atoms, achieved: list[int], g: int | None, settled: set, deadline):
+    """One stage towards goal atom ``g`` (None: the whole goal): (result, stage task, kept actions, g)."""
+    last = g is None
+    objects = set() if last else set(task.atoms[g].args)
+    target = task.goal_pos if last else np.array(achieved + [g], dtype=np.int64)
+    for only_own in (True, False):
+        kept = [a.index for a in task.actions if not only_own or set(a.args) <= objects]
+        sub, sub_comp = _stage_task(task, comp, x, atoms, target, settled | objects, last, kept)
+        S = 2 * len(action_landmarks(sub)) + 1
+        for extra in range(0, 2 * STAGE_TRIES, 2):
+            result = solve_stage(sub, sub_comp, S + extra, deadline)
+            if result is not None:
+                return result, sub, kept, g
+    return None
 
 
 def _stage_task(task: GroundTask, comp: Compression, x: np.ndarray, atoms: np.ndarray, target: np.ndarray,

@@ -87,6 +87,7 @@ class Options:
     compress: bool = True
     extra_slots: int = 0
     order: str = "free"
+    greedy_free: bool = True  # with a free order, also build the cheapest-next goal-by-goal plan
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
 
 
@@ -296,11 +297,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
                        f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
     first = _greedy(task, comp, objective, opts, deadline, timing)
+    if first is not None:
+        timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
+    first = _better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
     if first is not None and sum(k for *_, k in first[1]) > opts.max_levels:
         log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
         first = None
-    if first is not None:
-        timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
         K = sum(k for *_, k in first[1])  # the fewest unit steps are at most the goal-by-goal plan's
@@ -350,6 +352,9 @@ def _read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
 def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int, S: int, start: tuple,
               reason: str, spent: list) -> Plan:
     """The problem's objective at horizon T with at most S runs, from a start (level states, runs)."""
+    if opts.start is not None:
+        start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
+        S = max(S, len(start[1]) + opts.extra_slots)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
@@ -387,19 +392,40 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
 GREEDY_SHARE = 0.25  # of the time left, for the goal-by-goal plan
 
 
-def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict):
+def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False):
     """The goal-by-goal plan (:mod:`solve.greedy`) as level states and runs, or None."""
     t0 = time.perf_counter()
     g_deadline = None if deadline is None else t0 + GREEDY_SHARE * (deadline - t0)
     with _quiet():
         result = greedy_plan(task, comp, lambda sub, sc, S, dl: _solve_stage(sub, sc, S, dl, objective, opts),
-                             g_deadline)
-    timing["greedy"] = time.perf_counter() - t0
+                             g_deadline, cheapest)
+    key = "greedy_cheapest" if cheapest else "greedy"
+    timing[key] = time.perf_counter() - t0
     if result is None:
         return None
-    log.info("feasible first: a plan of %d unit steps built goal by goal in %.2f s", len(result[1]),
-             timing["greedy"])
+    log.info("feasible first: a plan of %d unit steps built goal by goal (%s) in %.2f s, cost %.6g",
+             len(result[1]), "cheapest next" if cheapest else "listed order", timing[key],
+             objective_value(task, result[0], [(t, task.actions[a], u) for t, a, u in result[1]]))
     return runs_of(task, comp, result[0][0], result[1])
+
+
+def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int) -> tuple | None:
+    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs less."""
+    if opts.order != "free" or not opts.greedy_free:
+        return start
+    alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True)
+    if alt is None or sum(k for *_, k in alt[1]) > T:
+        return start
+    if start is None or _cost(task, alt) < _cost(task, start) - 1e-9:
+        log.info("feasible first: the cheapest-next plan is the start")
+        return alt
+    return start
+
+
+def _cost(task, start: tuple) -> float:
+    states, runs = start
+    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
+    return objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps])
 
 
 def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options):
@@ -414,10 +440,11 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     states, runs = run.enc.read_runs()
     T = sum(k for *_, k in runs)
     if T == 0 or objective == "count":
-        return run.enc.read()
+        return (*run.enc.read(), run.objective)
     cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
     best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T))
-    return (best if best.objective is not None else run).enc.read()
+    best = best if best.objective is not None else run
+    return (*best.enc.read(), best.objective)
 
 
 @contextlib.contextmanager
