@@ -99,7 +99,7 @@ def _stage(task, comp, solve_stage, x, atoms, achieved: list[int], g: int | None
 def _stage_task(task: GroundTask, comp: Compression, x: np.ndarray, atoms: np.ndarray, target: np.ndarray,
                 settled: set, last: bool, kept: list[int]):
     """The task of one stage: from ``(x, atoms)`` to ``target``, with only the ``kept`` actions."""
-    owners = [set(s.args) for s in task.state_syms]
+    owners = _owners(task)
 
     def settled_cols(cols) -> bool:
         return all(owners[c] and owners[c] <= settled for c in cols)
@@ -118,3 +118,22 @@ def _stage_task(task: GroundTask, comp: Compression, x: np.ndarray, atoms: np.nd
         pre_pos_mask=task.pre_pos_mask[kept], pre_neg_mask=task.pre_neg_mask[kept],
         add_mask=task.add_mask[kept], del_mask=task.del_mask[kept])
     return sub, dataclasses.replace(comp, compressible=comp.compressible[kept])
+
+
+def _owners(task: GroundTask) -> list[set]:
+    """The objects each state entry belongs to: those in the arguments of every action that changes it.
+
+    A box's pose is changed only by ``pick(b)``, ``move_holding(b)`` and ``place(b)``: it belongs to b,
+    whether the front end names it ``pose(b)`` or ``xb``; the robot, moved by every carry, belongs to
+    none.  Entries no action changes belong to none.
+    """
+    cached = getattr(task, "_owners", None)
+    if cached is not None:
+        return cached
+    owners: list[set | None] = [None] * task.n_state
+    for a in task.actions:
+        for col, _ in a.effects:
+            owners[col] = set(a.args) if owners[col] is None else owners[col] & set(a.args)
+    out = [o or set() for o in owners]
+    task._owners = out  # type: ignore[attr-defined]
+    return out
