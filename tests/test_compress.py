@@ -12,6 +12,7 @@ from hfg.landmarks import action_landmarks
 from solve import solve
 from solve.compress import analyse, expand, runs_of
 
+from .conftest import shared_path
 from .generators import random_hybrid
 
 
@@ -146,3 +147,20 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
                       objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
     assert validate(problem.ir, plan).valid
     assert [s.args[0] for s in plan.steps if s.action == "pick"] == ["b1", "b2", "b3"]
+
+
+def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
+    """The DSL and HPD versions of task 3 are one model: the same deterministic first plan and cost."""
+    import dsl
+    from examples.warehouse.tasks import paper_task
+    from solve.solver import Options, _cost, _greedy
+
+    folder = shared_path("hpd", "paper", "task3")
+    costs = []
+    for ir in (paper_task(3).ir, dsl.load(str(folder / "domain.hpd"), str(folder / "problem.hpd"))):
+        task = ground(ir)
+        comp, _ = analyse(task)
+        start = _greedy(task, comp, "problem", Options(), None, {})
+        costs.append((sum(k for *_, k in start[1]), _cost(task, start)))
+    assert costs[0][0] == costs[1][0]
+    assert _rel(costs[0][1], costs[1][1]) <= 1e-6, costs
