@@ -336,8 +336,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
               f"level is {graph.first_goal_level}, the compressed graph's {cgraph.first_goal_level} runs)")
     if objective == "count" and opts.extra_levels == 0 and run.objective is not None:
         return _finish(task, run, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
-    return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, t_star + opts.extra_levels, S,
-                     (states, runs), reason, spent)
+    T = t_star + opts.extra_levels
+    start = (states, runs)
+    if first is not None and first is not start and sum(k for *_, k in first[1]) <= T \
+            and _cost(task, first) < _cost(task, start):
+        start = first  # the goal-by-goal plan fits the horizon and costs less than the count model's plan
+    return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T, S, start, reason, spent)
 
 
 def _read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
