@@ -167,11 +167,11 @@ def compressed_task(task: GroundTask, comp: Compression, K: int) -> GroundTask:
     return dataclasses.replace(task, actions=actions)
 
 
-def expand(task: GroundTask, x0: np.ndarray, runs: list[tuple[int, np.ndarray, int]]):
-    """Unit-step states and steps ``(t, a, u)`` from runs ``(a, U, k)`` in order (equal sub-steps U/k)."""
+def expand(task: GroundTask, x0: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]):
+    """Unit-step states and steps ``(t, a, u)`` from runs ``(level, a, U, k)`` (equal sub-steps U/k)."""
     states = [np.asarray(x0, dtype=float)]
     steps = []
-    for a, U, k in runs:
+    for _, a, U, k in sorted(runs, key=lambda r: r[0]):
         act = task.actions[a]
         u = np.asarray(U, dtype=float) / k
         for _ in range(k):
@@ -211,3 +211,8 @@ def runs_of(task: GroundTask, comp: Compression, x0: np.ndarray, steps: list[tup
             nxt[col] = eff.value(z)
         states.append(nxt)
     return np.array(states), [(i, a, U, k) for i, (a, U, k) in enumerate(merged)]
+
+
+def length(runs: list[tuple[int, int, np.ndarray, int]]) -> int:
+    """The unit steps of a list of runs ``(level, a, U, k)``."""
+    return sum(k for *_, k in runs)

@@ -553,7 +553,7 @@ class Encoding:
         states, runs = self.read_runs(sol)
         if self.compression is None:
             return states, [(t, a, u) for t, a, u, _ in runs]
-        return expand(self.task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
+        return expand(self.task, states[0], runs)
 
     def _assignment(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]):
         """(variable, value, discrete) for a known solution of this model's shape (level states, runs)."""

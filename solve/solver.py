@@ -36,7 +36,7 @@ from hfg.graph import build_graph
 from hfg.landmarks import action_landmarks
 from hfg.ground import GroundTask, ground
 
-from .compress import Compression, analyse, compressed_task, expand, runs_of
+from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
 from .plan import Plan, build_plan
@@ -300,12 +300,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     if first is not None:
         timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
     first = _better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
-    if first is not None and sum(k for *_, k in first[1]) > opts.max_levels:
+    if first is not None and length(first[1]) > opts.max_levels:
         log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
         first = None
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
-        K = sum(k for *_, k in first[1])  # the fewest unit steps are at most the goal-by-goal plan's
+        K = length(first[1])  # the fewest unit steps are at most the goal-by-goal plan's
         cgraph = _compressed_graph(task, comp, K, opts, timing)
     count_deadline = None
     if deadline is not None:
@@ -331,14 +331,14 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         return Plan(**base, status="infeasible" if run.status == "infeasible" else "time_limit", objective=None,
                     bound=None, gap=None, horizon=0, timing_s=_total(_add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")
-    t_star = sum(k for *_, k in runs)
+    t_star = length(runs)
     reason = (f"{proven} unit steps over plans of at most {S} runs is {t_star} (the unit graph's first goal "
               f"level is {graph.first_goal_level}, the compressed graph's {cgraph.first_goal_level} runs)")
     if objective == "count" and opts.extra_levels == 0 and run.objective is not None:
         return _finish(task, run, reason, _add_runs(timing, spent[:-1]), t_start, opts, ir)
     T = t_star + opts.extra_levels
     start = (states, runs)
-    if first is not None and first is not start and sum(k for *_, k in first[1]) <= T \
+    if first is not None and first is not start and length(first[1]) <= T \
             and _cost(task, first) < _cost(task, start):
         start = first  # the goal-by-goal plan fits the horizon and costs less than the count model's plan
     return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T, S, start, reason, spent)
@@ -364,7 +364,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
     reason = f"{reason}; at most {S} runs"
     _add_runs(timing, spent)
-    if run.objective is None and run.status == "time_limit" and sum(k for *_, k in start[1]) <= T:
+    if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
         return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     return _finish(task, run, reason, timing, t_start, opts, ir)
 
@@ -377,9 +377,8 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
     bound where it has one.
     """
     _add_runs(timing, [run])
-    states, runs = start
-    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
-    objective = objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps])
+    x, steps = expand(task, start[0][0], start[1])
+    objective = _objective(task, x, steps)
     bound = run.bound if run.bound is not None and -1e19 < run.bound <= objective + 1e-9 else None
     plan = build_plan(task, x, steps, status="time_limit", objective=objective, bound=bound, model=run.size,
                       horizon_reason=reason,
@@ -409,7 +408,7 @@ def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, ti
         return None
     log.info("feasible first: a plan of %d unit steps built goal by goal (%s) in %.2f s, cost %.6g",
              len(result[1]), "cheapest next" if cheapest else "listed order", timing[key],
-             objective_value(task, result[0], [(t, task.actions[a], u) for t, a, u in result[1]]))
+             _objective(task, *result))
     return runs_of(task, comp, result[0][0], result[1])
 
 
@@ -418,7 +417,7 @@ def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | 
     if opts.order != "free" or not opts.greedy_free:
         return start
     alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True)
-    if alt is None or sum(k for *_, k in alt[1]) > T:
+    if alt is None or length(alt[1]) > T:
         return start
     if start is None or _cost(task, alt) < _cost(task, start) - 1e-9:
         log.info("feasible first: the cheapest-next plan is the start")
@@ -427,9 +426,13 @@ def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | 
 
 
 def _cost(task, start: tuple) -> float:
-    states, runs = start
-    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in sorted(runs, key=lambda r: r[0])])
-    return objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps])
+    """The objective of a start (level states, runs) once expanded into unit steps."""
+    return _objective(task, *expand(task, start[0][0], start[1]))
+
+
+def _objective(task, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]]) -> float:
+    """The plan objective of unit-step states and steps ``(t, action index, u)``."""
+    return objective_value(task, states, [(t, task.actions[a], u) for t, a, u in steps])
 
 
 def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options):
@@ -442,7 +445,7 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     if run.objective is None:
         return None
     states, runs = run.enc.read_runs()
-    T = sum(k for *_, k in runs)
+    T = length(runs)
     if T == 0 or objective == "count":
         return (*run.enc.read(), run.objective)
     cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
@@ -488,11 +491,15 @@ COUNT_SHARE = 0.3  # of the time left, for finding the fewest unit steps before 
 
 
 def _compressed_graph(task, comp: Compression, K: int, opts: Options, timing: dict):
-    ctask = compressed_task(task, comp, K)
-    cgraph = build_graph(ctask, max_levels=opts.max_levels, backend=_backend(task, opts.backend))
-    timing["graph"] = timing.get("graph", 0.0) + cgraph.seconds
-    log.info("compressed graph (runs of up to %d steps): first goal level %s", K, cgraph.first_goal_level)
-    return cgraph
+    """The graph of runs of up to K unit steps, built once per K in a solve (the policy asks for the
+    goal-by-goal plan's length, then for the horizon, often the same)."""
+    built = task.__dict__.setdefault("_compressed_graphs", {})
+    if K not in built:
+        built[K] = build_graph(compressed_task(task, comp, K), max_levels=opts.max_levels,
+                               backend=_backend(task, opts.backend))
+        timing["graph"] = timing.get("graph", 0.0) + built[K].seconds
+        log.info("compressed graph (runs of up to %d steps): first goal level %s", K, built[K].first_goal_level)
+    return built[K]
 
 
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
@@ -530,7 +537,7 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     states, steps = run.enc.read()
     states, horizon = _trim(states, steps, run.enc._idle_is_free())
     # the reported cost is that of the returned trajectory (SCIP's value can differ in the 7th digit)
-    objective = objective_value(task, states, [(t, task.actions[a], u) for t, a, u in steps])
+    objective = _objective(task, states, steps)
     plan = build_plan(task, states, steps, status=run.status, objective=objective, bound=run.bound,
                       horizon=horizon, model=size, horizon_reason=reason)
     check = validate(ir, plan)

@@ -10,7 +10,7 @@ from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, 
 from hfg.ground import ground
 from hfg.landmarks import action_landmarks
 from solve import solve
-from solve.compress import analyse, expand, runs_of
+from solve.compress import analyse, expand, length, runs_of
 
 from .conftest import shared_path
 from .generators import random_hybrid
@@ -96,7 +96,7 @@ def test_expand_and_runs_of_are_inverse():
     comp, _ = analyse(task)
     move = next(a.index for a in task.actions if a.name == "move")
     pick = next(a.index for a in task.actions if a.name == "pick(b2)")
-    runs = [(move, np.array([0.0, 3.0]), 2), (pick, np.zeros(0), 1), (move, np.array([-1.0, 0.0]), 1)]
+    runs = [(0, move, np.array([0.0, 3.0]), 2), (1, pick, np.zeros(0), 1), (2, move, np.array([-1.0, 0.0]), 1)]
     states, steps = expand(task, task.init_state, runs)
     assert len(steps) == 4 and [t for t, _, _ in steps] == [0, 1, 2, 3]
     assert np.allclose(steps[0][2], [0.0, 1.5]) and np.allclose(states[2][:2], [0.0, 3.0])
@@ -142,7 +142,7 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
     task = ground(problem.ir)
     comp, _ = analyse(task)
     states, runs = _greedy(task, comp, "problem", Options(), None, {})
-    x, steps = expand(task, states[0], [(a, u, k) for _, a, u, k in runs])
+    x, steps = expand(task, states[0], runs)
     plan = build_plan(task, x, steps, status="feasible",
                       objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
     assert validate(problem.ir, plan).valid
@@ -161,6 +161,6 @@ def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
         task = ground(ir)
         comp, _ = analyse(task)
         start = _greedy(task, comp, "problem", Options(), None, {})
-        costs.append((sum(k for *_, k in start[1]), _cost(task, start)))
+        costs.append((length(start[1]), _cost(task, start)))
     assert costs[0][0] == costs[1][0]
     assert _rel(costs[0][1], costs[1][1]) <= 1e-6, costs
