@@ -40,6 +40,8 @@ from .compress import Compression, analyse, compressed_task, expand, length, run
 from .encode import Encoding
 from .greedy import greedy_plan
 from .plan import Plan, build_plan
+from .strips import is_strips
+from .strips import search as strips_search
 from .validate import objective_value, read_steps, validate
 
 log = logging.getLogger("gtpmip")
@@ -229,6 +231,8 @@ def solve(problem, **options: Any) -> Plan:
         return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
                     timing_s=_total(timing, t_start), message=f"no plan: {graph.unsolvable_reason}",
                     validation={"valid": False, "errors": []})
+    if is_strips(task) and opts.horizon is None and opts.extra_levels == 0:
+        return _solve_strips(task, graph, opts, deadline, timing, t_start, ir)
     main_objective = "count" if ir.objective.stage is None and not _has_costs(task) else "problem"
     comp, why = analyse(task) if opts.compress else (None, "compression turned off")
     if comp is not None:
@@ -262,6 +266,34 @@ def solve(problem, **options: Any) -> Plan:
     run = _run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
                start)
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+
+
+def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> Plan:
+    """Pure STRIPS tasks: ascending feasibility tests (:mod:`solve.strips`), the plan validated."""
+    found = strips_search(task, graph, deadline, opts.max_levels, opts.verbose)
+    timing["greedy"] = round(found.greedy_seconds, 4)
+    timing["encode"] = sum(t.encode_seconds for t in found.tests)
+    timing["solve"] = sum(t.solve_seconds for t in found.tests)
+    size = found.tests[-1].size if found.tests else None
+    log.info("strips: %d feasibility tests (horizons %s), %s", len(found.tests),
+             ", ".join(f"{t.T} {t.status}" for t in found.tests), found.reason)
+    base = dict(domain=ir.domain.name, problem=ir.name)
+    if found.actions is None:
+        return Plan(**base, status=found.status, objective=None, bound=float(found.lower), gap=None,
+                    horizon=found.lower, timing_s=_total(timing, t_start), model=size,
+                    message=f"no plan: {found.reason}", horizon_reason=found.reason)
+    T = len(found.actions)
+    states = np.zeros((T + 1, 0))
+    steps = [(t, a, np.zeros(0)) for t, a in enumerate(found.actions)]
+    plan = build_plan(task, states, steps, status=found.status, objective=float(T), bound=float(found.lower),
+                      horizon=T, model=size, horizon_reason=found.reason)
+    plan.checks["feasibility_tests"] = [[t.T, t.status] for t in found.tests]
+    check = validate(ir, plan)
+    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
+    if not check.valid:
+        raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
+    plan.timing_s = _total(timing, t_start)
+    return plan
 
 
 def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, deadline, timing, t_start, ir) -> Plan:

@@ -1,0 +1,77 @@
+"""A quick plan for a pure STRIPS task: greedy best-first search on the additive heuristic.
+
+The plan is not optimal.  It gives the horizon policy of :mod:`solve.strips`
+an upper bound (once every shorter horizon is proven infeasible the greedy
+plan is optimal, with no solve at its own horizon) and a valid plan to return
+when the time limit ends the proof.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+
+import numpy as np
+
+from hfg.ground import GroundTask
+
+BIG = 1e9  # an atom the relaxed problem cannot reach
+
+
+def _h_add(task: GroundTask, state: np.ndarray, pre: np.ndarray, n_pre: np.ndarray) -> float:
+    """Sum over the goal atoms of their additive relaxed cost from ``state`` (delete effects ignored)."""
+    cost = np.where(state, 0.0, BIG)
+    while True:
+        reach = np.where(n_pre, pre @ np.minimum(cost, BIG), 0.0)
+        act = 1.0 + np.where(reach >= BIG, BIG, reach)
+        best = np.where(task.add_mask, act[:, None], BIG).min(axis=0)
+        new = np.minimum(cost, best)
+        if np.array_equal(new, cost):
+            break
+        cost = new
+    goal = cost[task.goal_pos]
+    return float(goal.sum()) if np.all(goal < BIG) else np.inf
+
+
+def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 20000) -> list[int] | None:
+    """Action indices of a plan from the initial state to the goal, or None (none found in the budget)."""
+    pre = task.pre_pos_mask.astype(float)
+    n_pre = task.pre_pos_mask.any(axis=1)
+    pos, neg = task.pre_pos_mask, task.pre_neg_mask
+    add, dele = task.add_mask, task.del_mask & ~task.add_mask
+
+    def is_goal(s: np.ndarray) -> bool:
+        return bool(s[task.goal_pos].all() and not s[task.goal_neg].any())
+
+    start = task.init_atoms.astype(bool)
+    tie = itertools.count()
+    parent: dict[bytes, tuple[bytes | None, int]] = {start.tobytes(): (None, -1)}
+    heap = [(_h_add(task, start, pre, n_pre), next(tie), start)]
+    while heap and len(parent) <= max_nodes:
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
+        _, _, s = heapq.heappop(heap)
+        if is_goal(s):
+            return _path(parent, s.tobytes())
+        ok = np.flatnonzero((~pos | s).all(axis=1) & ~(neg & s).any(axis=1))
+        for a in ok:
+            nxt = (s & ~dele[a]) | add[a]
+            key = nxt.tobytes()
+            if key in parent:
+                continue
+            parent[key] = (s.tobytes(), int(a))
+            h = _h_add(task, nxt, pre, n_pre)
+            if np.isfinite(h):
+                heapq.heappush(heap, (h, next(tie), nxt))
+    return None
+
+
+def _path(parent: dict, key: bytes) -> list[int]:
+    out = []
+    while True:
+        prev, a = parent[key]
+        if prev is None:
+            return out[::-1]
+        out.append(a)
+        key = prev
