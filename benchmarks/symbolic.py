@@ -37,6 +37,7 @@ def _timed(cmd: list[str], limit: float, cwd: str) -> tuple[float | None, str]:
 
 
 def ours(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
+    """Seconds and plan length when the plan is proven optimal within the limit, else (None, None)."""
     plan = os.path.join(cwd, "plan.json")
     secs, _ = _timed([sys.executable, "-m", "solve.cli", "solve", str(domain), str(problem), "--quiet",
                       "--time-limit", str(limit), "--json", plan], limit + 30, str(ROOT))
@@ -45,7 +46,7 @@ def ours(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | N
     with open(plan) as fh:
         data = json.load(fh)
     os.remove(plan)
-    return (secs, len(data["steps"])) if data["objective"] is not None else (None, None)
+    return (secs, len(data["steps"])) if data["status"] == "optimal" else (None, None)
 
 
 def pyperplan(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
@@ -71,17 +72,19 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--limit", type=float, default=120.0)
-    parser.add_argument("--only", default="", help="instance name prefix, e.g. blocks/probBLOCKS-7")
+    parser.add_argument("--only", default="", help="instance name prefixes, comma-separated, e.g. "
+                        "blocks/probBLOCKS-7,gripper")
     args = parser.parse_args()
     with open(SHARED / "benchmarks" / "optimal.csv") as fh:
         optimal = {r["instance"]: int(r["optimal_length"]) for r in csv.DictReader(fh)}
     planners = {"ours": ours, "pyperplan": pyperplan, "fd": fast_downward}
-    print(f"time limit {args.limit:g} s per instance and planner, median of {args.runs} runs, wall clock")
+    print(f"time limit {args.limit:g} s per instance and planner, median of {args.runs} runs, wall clock; "
+          f"'>{args.limit:g}': not solved (ours: not proven optimal) within the limit")
     print()
     print("| instance | optimal | ours | ours s | pyperplan s | FD s | ours / pyperplan | ours / FD |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for inst in sorted(optimal, key=_natural):
-        if not inst.startswith(args.only):
+        if not inst.startswith(tuple(args.only.split(","))):
             continue
         folder, name = inst.split("/")
         domain = SHARED / "benchmarks" / "pddl" / folder / "domain.pddl"
@@ -98,12 +101,22 @@ def main() -> int:
                     if key == "ours":
                         length = n
                 med[key] = statistics.median(times) if len(times) == args.runs else None
-        cell = lambda v: f"{v:.2f}" if v is not None else "-"  # noqa: E731
-        ratio = lambda a, b: f"{a / b:.2f}" if a is not None and b else "-"  # noqa: E731
-        print(f"| {inst} | {optimal[inst]} | {length if length is not None else '-'} | {cell(med['ours'])} | "
-              f"{cell(med['pyperplan'])} | {cell(med['fd'])} | {ratio(med['ours'], med['pyperplan'])} | "
-              f"{ratio(med['ours'], med['fd'])} |", flush=True)
+        print(f"| {inst} | {optimal[inst]} | {length if length is not None else '-'} | {_cell(med['ours'], args.limit)} | "
+              f"{_cell(med['pyperplan'], args.limit)} | {_cell(med['fd'], args.limit)} | "
+              f"{_ratio(med['ours'], med['pyperplan'], args.limit)} | {_ratio(med['ours'], med['fd'], args.limit)} |",
+              flush=True)
     return 0
+
+
+def _cell(v: float | None, limit: float) -> str:
+    return f"{v:.2f}" if v is not None else f">{limit:g}"
+
+
+def _ratio(a: float | None, b: float | None, limit: float) -> str:
+    """ours / peer; a peer that timed out counts as the limit, so the ratio is an upper bound."""
+    if a is None:
+        return "-"
+    return f"{a / b:.2f}" if b is not None else f"<{a / limit:.2f}"
 
 
 def _natural(s: str):

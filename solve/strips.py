@@ -278,7 +278,7 @@ class Search:
 def search(task: GroundTask, graph, deadline: float | None, max_levels: int, verbose: bool = False) -> Search:
     """Ascending feasibility tests from the graph's first goal level, capped by a greedy plan."""
     t0 = time.perf_counter()
-    greedy = greedy_strips(task, _share(deadline, 0.2))
+    greedy = greedy_strips(task, _share(deadline, 0.5))  # a plan matters most under a short limit
     g_secs = time.perf_counter() - t0
     L = graph.first_goal_level
     cap = min(len(greedy), max_levels + 1) if greedy is not None else max_levels + 1

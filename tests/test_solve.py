@@ -94,13 +94,14 @@ def _optimal_lengths():
         return {row["instance"]: int(row["optimal_length"]) for row in csv.DictReader(fh)}
 
 
-BLOCKS = [f"blocks/probBLOCKS-{n}-{k}.pddl" for n in (4, 5, 6) for k in (0, 1, 2)]
+SYMBOLIC = [f"blocks/probBLOCKS-{n}-{k}.pddl" for n in (4, 5, 6) for k in (0, 1, 2)] + [
+    "gripper/prob01.pddl", "gripper/prob02.pddl"]
 
 
-@pytest.mark.parametrize("instance", BLOCKS)
-def test_blocks_plans_have_the_optimal_length(instance):
+@pytest.mark.parametrize("instance", SYMBOLIC)
+def test_competition_plans_have_the_optimal_length(instance):
     optimal = _optimal_lengths()[instance]
-    domain = shared_path("benchmarks", "pddl", "blocks", "domain.pddl")
+    domain = shared_path("benchmarks", "pddl", instance.split("/")[0], "domain.pddl")
     problem = shared_path("benchmarks", "pddl", *instance.split("/"))
     plan = solve(dsl.load(str(domain), str(problem)), time_limit=120)
     assert plan.valid and plan.status == "optimal"
