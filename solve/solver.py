@@ -279,7 +279,8 @@ def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> 
              ", ".join(f"{t.T} {t.status}" for t in found.tests), found.reason)
     base = dict(domain=ir.domain.name, problem=ir.name)
     if found.actions is None:
-        return Plan(**base, status=found.status, objective=None, bound=float(found.lower), gap=None,
+        return Plan(**base, status=found.status, objective=None, gap=None,
+                    bound=None if found.status == "infeasible" else float(found.lower),
                     horizon=found.lower, timing_s=_total(timing, t_start), model=size,
                     message=f"no plan: {found.reason}", horizon_reason=found.reason)
     T = len(found.actions)

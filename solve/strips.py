@@ -46,7 +46,7 @@ from pyscipopt.scip import CONST
 from hfg.ground import GroundTask
 from hfg.landmarks import action_landmarks
 
-from .strips_greedy import greedy_strips
+from .strips_greedy import NoPlan, greedy_strips
 
 
 def is_strips(task: GroundTask) -> bool:
@@ -278,7 +278,10 @@ class Search:
 def search(task: GroundTask, graph, deadline: float | None, max_levels: int, verbose: bool = False) -> Search:
     """Ascending feasibility tests from the graph's first goal level, capped by a greedy plan."""
     t0 = time.perf_counter()
-    greedy = greedy_strips(task, _share(deadline, 0.5))  # a plan matters most under a short limit
+    try:
+        greedy = greedy_strips(task, _share(deadline, 0.5))  # a plan matters most under a short limit
+    except NoPlan as none:
+        return Search(None, "infeasible", 0, f"the greedy search proved it: {none}", [], time.perf_counter() - t0)
     g_secs = time.perf_counter() - t0
     L = graph.first_goal_level
     cap = min(len(greedy), max_levels + 1) if greedy is not None else max_levels + 1

@@ -34,8 +34,15 @@ def _h_add(task: GroundTask, state: np.ndarray, pre: np.ndarray, n_pre: np.ndarr
     return float(goal.sum()) if np.all(goal < BIG) else np.inf
 
 
+class NoPlan(Exception):
+    """The search saw every reachable state (less those whose relaxed goal is unreachable): no plan."""
+
+
 def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 20000) -> list[int] | None:
-    """Action indices of a plan from the initial state to the goal, or None (none found in the budget)."""
+    """Action indices of a plan from the initial state to the goal, or None (none found in the budget).
+
+    Raises :class:`NoPlan` when the search ran out of states before its budget: the task is unsolvable.
+    """
     pre = task.pre_pos_mask.astype(float)
     n_pre = task.pre_pos_mask.any(axis=1)
     pos, neg = task.pre_pos_mask, task.pre_neg_mask
@@ -45,6 +52,8 @@ def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 200
         return bool(s[task.goal_pos].all() and not s[task.goal_neg].any())
 
     start = task.init_atoms.astype(bool)
+    if not np.isfinite(_h_add(task, start, pre, n_pre)):
+        raise NoPlan("the goal is unreachable even when delete effects are ignored")
     tie = itertools.count()
     parent: dict[bytes, tuple[bytes | None, int]] = {start.tobytes(): (None, -1)}
     heap = [(_h_add(task, start, pre, n_pre), next(tie), start)]
@@ -64,6 +73,8 @@ def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 200
             h = _h_add(task, nxt, pre, n_pre)
             if np.isfinite(h):
                 heapq.heappush(heap, (h, next(tie), nxt))
+    if not heap:
+        raise NoPlan(f"none of the {len(parent)} reachable states is a goal state")
     return None
 
 

@@ -9,7 +9,7 @@ from hfg.graph import build_graph
 from hfg.ground import ground
 from solve import solve
 from solve.strips import Steps, StripsModel, is_strips
-from solve.strips_greedy import greedy_strips
+from solve.strips_greedy import NoPlan, greedy_strips
 from solve.validate import validate
 
 from .brute import _applicable, _apply, _goal
@@ -55,13 +55,15 @@ def test_each_horizon_is_feasible_exactly_when_a_plan_of_that_length_exists(seed
 
 
 @pytest.mark.parametrize("seed", range(40))
-def test_greedy_plan_reaches_the_goal(seed):
+def test_greedy_plan_reaches_the_goal_or_proves_there_is_none(seed):
     task = ground(random_symbolic(seed).ir)
-    plan = greedy_strips(task, None)
-    lengths = _exact_lengths(task, 8)
-    if plan is None:
-        assert not lengths  # these problems are small: the greedy search only fails where no plan exists
+    reachable = _exact_lengths(task, 2 ** 7)  # at most 2^7 states: every plan length within that
+    try:
+        plan = greedy_strips(task, None)
+    except NoPlan:
+        assert not reachable
         return
+    assert plan is not None and reachable  # these problems are small: the search never runs out of budget
     s = task.init_atoms
     for a in plan:
         assert a in _applicable(task, s)
