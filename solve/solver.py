@@ -275,8 +275,7 @@ def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> 
     timing["encode"] = sum(t.encode_seconds for t in found.tests)
     timing["solve"] = sum(t.solve_seconds for t in found.tests)
     size = found.tests[-1].size if found.tests else None
-    log.info("strips: %d feasibility tests (horizons %s), %s", len(found.tests),
-             ", ".join(f"{t.T} {t.status}" for t in found.tests), found.reason)
+    log.info("strips: %d feasibility tests, %s", len(found.tests), found.reason)
     base = dict(domain=ir.domain.name, problem=ir.name)
     if found.actions is None:
         return Plan(**base, status=found.status, objective=None, gap=None,

@@ -36,6 +36,7 @@ limit ends the proof it is returned with the proven lower bound.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 
@@ -47,6 +48,8 @@ from hfg.ground import GroundTask
 from hfg.landmarks import action_landmarks
 
 from .strips_greedy import NoPlan, greedy_strips
+
+log = logging.getLogger("gtpmip")
 
 
 def is_strips(task: GroundTask) -> bool:
@@ -286,6 +289,7 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
     except NoPlan as none:
         return Search(None, "infeasible", 0, f"the greedy search proved it: {none}", [], time.perf_counter() - t0)
     g_secs = time.perf_counter() - t0
+    log.info("greedy plan: %s (%.2f s)", f"{len(greedy)} actions" if greedy is not None else "none", g_secs)
     L = graph.first_goal_level
     cap = min(len(greedy), max_levels + 1) if greedy is not None else max_levels + 1
     steps = Steps(task, graph)
@@ -294,6 +298,8 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
     while T < cap:
         test = test_horizon(task, steps, T, deadline, verbose)
         tests.append(test)
+        log.info("horizon %d: %s (%d binaries; encode %.2f s, solve %.2f s)", T, test.status,
+                 test.size["binaries"], test.encode_seconds, test.solve_seconds)
         if test.status == "feasible":
             return Search(test.actions, "optimal", T, _why(L, T, "feasible at"), tests, g_secs)
         if test.status == "time_limit":
