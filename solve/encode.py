@@ -28,6 +28,7 @@ rotated cone ``c * k >= Q(delta)``.  The graph is then the compressed task's
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -83,6 +84,8 @@ class Encoding:
     compression: Compression | None = None
     slots: int | None = None  # levels of a compressed model (runs); T is then the unit horizon
     order: str = "free"  # "fixed": the goal's atoms become true in the order the goal lists them (paper mode)
+    # switched disc guards as the inscribed regular polygon with this many sides (None: the exact disc)
+    disc_sides: int | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -171,6 +174,8 @@ class Encoding:
             lo, hi = _form(low).range(*box)
             self._switch_linear(self._affine(low, zs), lo, hi, c.sense, on)
             return
+        if self.disc_sides and self._inner_polygon(low, zs, box, on):
+            return
         _, big = _form(low).range(*box)
         if not np.isfinite(big):
             unbounded = [self._name(k) for k in low.cols if not (np.isfinite(box[0][k]) and np.isfinite(box[1][k]))]
@@ -178,6 +183,28 @@ class Encoding:
                                 f"{', '.join(unbounded) or 'its range'} is unbounded at this step")
         self.model.addCons(self._convex(low, zs) <= max(big, 0.0) * (1 - on))
         self._implied_cuts(low, zs, box, on)
+
+    def _inner_polygon(self, low: Lowered, zs: list, box, on) -> bool:
+        """A disc guard ``(m1 + V1 z)^2 + (m2 + V2 z)^2 <= R^2`` as the inscribed regular polygon, switched.
+
+        The polygon's vertices lie on the circle, so every point it allows meets the exact guard: a
+        plan found with it is valid as it stands (the cost is at most that of shrinking the reach by
+        the factor cos(pi / sides)).  Its rows are linear, switched by big-M from the graph's box.
+        Guards of another shape (a linear part, norms, more squares) keep the exact form: False.
+        """
+        form = _form(low)
+        if form.concave or len(form.V) != 2 or np.any(form.n) or low.norms or form.c >= 0:
+            return False
+        sides = self.disc_sides
+        inner = math.sqrt(-form.c) * math.cos(math.pi / sides)
+        lo, hi = box[0][form.cols], box[1][form.cols]
+        for k in range(sides):
+            cos, sin = math.cos(2 * math.pi * k / sides), math.sin(2 * math.pi * k / sides)
+            a = cos * form.V[0] + sin * form.V[1]
+            c0 = cos * form.m[0] + sin * form.m[1] - inner
+            e = c0 + quicksum(float(c) * zs[j] for j, c in zip(form.cols, a) if abs(c) > 1e-15)
+            self._switch_linear(e, *affine_range(a, c0, lo, hi), "<=", on)
+        return True
 
     def _implied_cuts(self, low: Lowered, zs: list, box, on) -> None:
         """Linear consequences of a switched convex guard (``|xr - xb| <= r`` from a disc), switched too.

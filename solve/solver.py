@@ -91,6 +91,7 @@ class Options:
     order: str = "free"
     greedy_free: bool = True  # with a free order, also build the cheapest-next goal-by-goal plan
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
+    disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
 
 
 class _Progress(Eventhdlr):
@@ -130,7 +131,7 @@ class _Run:
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None) -> _Run:
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective, comp, slots, opts.order)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides)
     t1 = time.perf_counter()
     size = enc.size()
     log.info("horizon %d%s (%s objective): %d binaries, %d continuous, %d constraints", T,
@@ -186,7 +187,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
     plan from its first second.
     """
-    twin = Encoding(task, graph, T, objective, comp, slots, opts.order)
+    twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides)
     twin.fix_discrete(*start)
     tm = twin.model
     for param, value in SCIP_SETTINGS.items():
@@ -218,6 +219,13 @@ def solve(problem, **options: Any) -> Plan:
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
     opts = Options(**options)
+    if opts.disc_sides is not None and opts.disc_sides < 3:
+        raise ValueError(f"disc_sides={opts.disc_sides}: an inscribed polygon needs at least 3 sides")
+    plan = _solve(ir, opts)
+    return _exact_guards(ir, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
+
+
+def _solve(ir: ProblemIR, opts: Options) -> Plan:
     t_start = time.perf_counter()
     deadline = t_start + opts.time_limit if opts.time_limit else None
     timing: dict[str, float] = {}
@@ -266,6 +274,35 @@ def solve(problem, **options: Any) -> Plan:
     run = _run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
                start)
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
+
+
+def _exact_guards(ir: ProblemIR, plan: Plan, sides: int) -> Plan:
+    """A plan solved with inscribed polygons: re-optimise its sequence with the exact discs (cvxpy).
+
+    SCIP's status and bound are those of the polygon problem, whose optimum is at or above the exact
+    one, so they certify nothing about the exact problem: the plan is ``feasible`` with no bound, and
+    ``checks["polygon"]`` keeps what SCIP proved.  The sequence's exact continuous optimum replaces the
+    plan's when it validates (never dearer: the polygon plan is feasible for the exact problem).
+    """
+    from .polish import polish_plan
+
+    task = ground(ir)
+    inner = dict(sides=sides, status=plan.status, objective=plan.objective, bound=plan.bound)
+    pol = polish_plan(task, plan)
+    if pol.status == "optimal" and pol.objective < plan.objective:
+        read, _ = read_steps(task, plan)
+        sequence = [(s.t, s.action.index) for s in read.steps]
+        better = build_plan(task, pol.states, pol.steps(sequence), status="feasible", objective=pol.objective,
+                            horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason)
+        check = validate(ir, better)
+        if check.valid:
+            better.validation = {"valid": True, "errors": []}
+            better.timing_s, better.checks = plan.timing_s, dict(plan.checks)
+            plan = better
+    plan.status = "feasible" if plan.status == "optimal" else plan.status
+    plan.bound = plan.gap = None
+    plan.checks["polygon"] = inner
+    return plan
 
 
 def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> Plan:
@@ -579,7 +616,7 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
     if not check.valid:
         raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
-    if opts.polish and run.status == "optimal" and steps and task.n_state:  # nothing to re-optimise otherwise
+    if opts.polish and run.status == "optimal" and steps and task.n_state and not opts.disc_sides:
         _cross_check(task, plan)
     plan.timing_s = _total(timing, t_start)
     return plan

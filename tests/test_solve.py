@@ -135,3 +135,17 @@ def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
     plan = Plan.from_dict(json.loads(out.read_text()))
     assert validate(dsl.load(str(d), p), plan).valid
     assert main(["validate", str(d), p, str(out)]) == 0
+
+
+def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs():
+    exact = two_boxes().solve(horizon=11)
+    inner = two_boxes().solve(horizon=11, disc_sides=16)
+    assert exact.status == "optimal" and inner.valid and validate(two_boxes().ir, inner).valid
+    # SCIP's optimum with polygons certifies nothing about the discs: feasible, no bound
+    assert inner.status == "feasible" and inner.bound is None and inner.checks["polygon"]["sides"] == 16
+    polygon = inner.checks["polygon"]["objective"]
+    # polygons inside the discs: their optimum is dearer; the exact re-optimisation of its sequence
+    # lies between the two
+    assert exact.objective <= inner.objective + 1e-6 and inner.objective <= polygon + 1e-6
+    with pytest.raises(ValueError, match="at least 3 sides"):
+        two_boxes().solve(disc_sides=2)
