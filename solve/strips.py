@@ -131,35 +131,55 @@ class Steps:
 
 
 class StripsModel:
-    """The pyscipopt feasibility model of a STRIPS task with exactly ``T`` actions."""
+    """The pyscipopt feasibility model "exactly ``T`` actions", grown one step at a time.
 
-    def __init__(self, task: GroundTask, steps: Steps, T: int) -> None:
-        self.task, self.T = task, T
-        m = self.model = Model(f"{task.problem.name}_strips_T{T}")
+    The horizon policy tests T, T+1, ...: each test adds one step (its actions, atoms, preconditions,
+    state change and cliques) to the model of the previous one, and moves the goal from the old last
+    level to the new one (as variable bounds), instead of building every model anew.
+    """
+
+    def __init__(self, task: GroundTask, steps: Steps) -> None:
+        self.task, self.steps, self.T = task, steps, 0
+        m = self.model = Model(f"{task.problem.name}_strips")
         m.hideOutput()
+        # no objective, so cutting planes only slow the search down (gripper 1: 1.8 s -> 0.25 s at 11),
+        # and finding a plan is the work of heuristics (logistics 4-0 at 20: 35 s -> 6.5 s; never worse
+        # on blocks 7-1, 9-0, gripper 2 or miconic 5)
+        m.setSeparating(SCIP_PARAMSETTING.OFF)
+        m.setHeuristics(SCIP_PARAMSETTING.AGGRESSIVE)
         self.q: list[dict[int, object]] = []
-        self.infeasible = False
-        p = [self._atoms(steps[0], 0)]
-        for t in range(T):
-            st = steps[t]
-            if not st.actions:
-                self.infeasible = True
-                return
-            qt = {a: m.addVar(vtype="B", name=f"q_{t}_{a}") for a in st.actions}
-            self.q.append(qt)
+        self.p = [self._atoms(steps[0], 0)]
+        self.dead = False  # no plan passes the steps built so far, whatever the horizon
+        self._landmarks = {a: None for a in action_landmarks(task)}  # action -> its "occurs" row
+        self._cliques(0)
+
+    def extend(self) -> None:
+        """Add step ``T`` (level ``T + 1``): the model of exactly ``T + 1`` actions."""
+        m, t = self.model, self.T
+        if m.getStage() != 1:  # SCIP_STAGE_PROBLEM: after a solve, back to the original problem
+            m.freeTransform()
+        st = self.steps[t]
+        if not st.actions:
+            self.dead = True
+        qt = {a: m.addVar(vtype="B", name=f"q_{t}_{a}") for a in st.actions}
+        self.q.append(qt)
+        if qt:
             m.addCons(quicksum(qt.values()) == 1)
-            p.append(self._atoms(steps[t + 1], t + 1))
-            self._step(st, qt, p[t], p[t + 1])
-        for t in range(T + 1):
-            for clique in steps[t].cliques:
-                m.addCons(quicksum(p[t][f] for f in clique) <= 1)
-        self._goal(p[T])
-        for a in action_landmarks(task):
-            taken = [qt[a] for qt in self.q if a in qt]
-            if not taken:
-                self.infeasible = True
-                return
-            m.addCons(quicksum(taken) >= 1)
+        self.p.append(self._atoms(self.steps[t + 1], t + 1))
+        self._step(st, qt, self.p[t], self.p[t + 1])
+        self._cliques(t + 1)
+        for a, row in self._landmarks.items():
+            if a not in qt:
+                continue
+            if row is None:
+                self._landmarks[a] = m.addCons(qt[a] >= 1)
+            else:
+                m.addConsCoeff(row, qt[a], 1.0)
+        self.T = t + 1
+
+    def _cliques(self, t: int) -> None:
+        for clique in self.steps[t].cliques:
+            self.model.addCons(quicksum(self.p[t][f] for f in clique) <= 1)
 
     def _atoms(self, st: Step, t: int) -> list:
         """Level ``t``'s atoms: 0.0 / 1.0 where the graph decides them, else a binary."""
@@ -197,37 +217,48 @@ class StripsModel:
             return
         value = e.terms.get(CONST, 0.0)
         if value > 1e-9 or (sense == "==" and value < -1e-9):
-            self.infeasible = True
+            self.dead = True
 
-    def _goal(self, pT: list) -> None:
+    def _goal(self, value: float | None) -> bool:
+        """Fix the goal atoms of the last level (``value`` None: release them); False if a constant misses."""
+        met = True
         for ids, want in ((self.task.goal_pos, 1.0), (self.task.goal_neg, 0.0)):
             for f in ids:
-                v = pT[int(f)]
-                if _open(v):
-                    self.model.addCons(v == want)
-                elif v != want:
-                    self.infeasible = True
+                v = self.p[self.T][int(f)]
+                if not _open(v):
+                    met = met and v == want
+                elif value is None:
+                    self.model.chgVarLb(v, 0.0)
+                    self.model.chgVarUb(v, 1.0)
+                elif want == 1.0:
+                    self.model.chgVarLb(v, 1.0)
+                else:
+                    self.model.chgVarUb(v, 0.0)
+        return met
 
     def size(self) -> dict[str, int]:
         m = self.model
         return dict(binaries=m.getNBinVars(), continuous=0, constraints=m.getNConss())
 
     def solve(self, deadline: float | None) -> tuple[str, list[int] | None]:
-        if self.infeasible:
+        """Is there a plan of exactly ``T`` actions?  ("feasible" with its actions, "infeasible", "time_limit")."""
+        if self.dead or any(row is None for row in self._landmarks.values()):
+            return "infeasible", None
+        if not self._goal(1.0):  # a goal atom the graph decides the wrong way at this level
+            self._goal(None)
             return "infeasible", None
         m = self.model
-        # no objective, so cutting planes only slow the search down (gripper 1: 1.8 s -> 0.25 s at 11),
-        # and finding a plan is the work of heuristics (logistics 4-0 at 20: 35 s -> 6.5 s; never worse
-        # on blocks 7-1, 9-0, gripper 2 or miconic 5)
-        m.setSeparating(SCIP_PARAMSETTING.OFF)
-        m.setHeuristics(SCIP_PARAMSETTING.AGGRESSIVE)
         if deadline is not None:
             m.setParam("limits/time", max(0.1, deadline - time.perf_counter()))
         m.optimize()
-        if m.getNSols() > 0:
+        status = "feasible" if m.getNSols() > 0 else "infeasible" if m.getStatus() == "infeasible" else "time_limit"
+        actions = None
+        if status == "feasible":
             sol = m.getBestSol()
-            return "feasible", [next(a for a, qa in qt.items() if m.getSolVal(sol, qa) > 0.5) for qt in self.q]
-        return ("infeasible", None) if m.getStatus() == "infeasible" else ("time_limit", None)
+            actions = [next(a for a, qa in qt.items() if m.getSolVal(sol, qa) > 0.5) for qt in self.q]
+        m.freeTransform()
+        self._goal(None)
+        return status, actions
 
 
 def _open(v) -> bool:
@@ -257,18 +288,6 @@ def _cliques(mutex: np.ndarray, atoms: list[int]) -> list[list[int]]:
     return out
 
 
-def test_horizon(task: GroundTask, steps: Steps, T: int, deadline: float | None, verbose: bool = False) -> Test:
-    """Build and solve the model with exactly ``T`` actions."""
-    t0 = time.perf_counter()
-    model = StripsModel(task, steps, T)
-    if verbose:
-        model.model.hideOutput(False)
-    size = model.size()
-    t1 = time.perf_counter()
-    status, actions = model.solve(deadline)
-    return Test(T, status, actions, t1 - t0, time.perf_counter() - t1, size)
-
-
 @dataclass
 class Search:
     """The outcome of the horizon policy: a plan's actions (or None) and what is proven about them."""
@@ -292,11 +311,19 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
     log.info("greedy plan: %s (%.2f s)", f"{len(greedy)} actions" if greedy is not None else "none", g_secs)
     L = graph.first_goal_level
     cap = min(len(greedy), max_levels + 1) if greedy is not None else max_levels + 1
-    steps = Steps(task, graph)
+    model = StripsModel(task, Steps(task, graph))
+    if verbose:
+        model.model.hideOutput(False)
     tests: list[Test] = []
     T = L
     while T < cap:
-        test = test_horizon(task, steps, T, deadline, verbose)
+        t1 = time.perf_counter()
+        while model.T < T:
+            model.extend()
+        size = model.size()
+        t2 = time.perf_counter()
+        status, actions = model.solve(deadline)
+        test = Test(T, status, actions, t2 - t1, time.perf_counter() - t2, size)
         tests.append(test)
         log.info("horizon %d: %s (%d binaries; encode %.2f s, solve %.2f s)", T, test.status,
                  test.size["binaries"], test.encode_seconds, test.solve_seconds)

@@ -41,9 +41,10 @@ def test_each_horizon_is_feasible_exactly_when_a_plan_of_that_length_exists(seed
     assert is_strips(task)
     graph = build_graph(task, max_levels=8, backend="numpy")
     lengths = _exact_lengths(task, 8)
-    steps = Steps(task, graph)
+    model = StripsModel(task, Steps(task, graph))  # grown one step per horizon, as the policy does
     for T in range(9):
-        model = StripsModel(task, steps, T)
+        while model.T < T:
+            model.extend()
         status, actions = model.solve(None)
         assert (status == "feasible") == (T in lengths), (seed, T, status, sorted(lengths))
         if actions is not None:
