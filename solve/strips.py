@@ -61,7 +61,7 @@ def is_strips(task: GroundTask) -> bool:
 
 
 @dataclass
-class Test:
+class Trial:
     """One feasibility test: the horizon, SCIP's answer, the plan's actions when feasible, seconds."""
 
     T: int
@@ -74,7 +74,7 @@ class Test:
 
 @dataclass
 class Step:
-    """What every model needs of step ``t`` (from level t and the task), computed once for all horizons.
+    """What the model needs of step ``t``: from level t of the graph and the task.
 
     ``need[f]`` / ``avoid[f]``: the step's actions with f as a positive / negative precondition.
     ``plus``, ``minus``: exact +1 / -1 changes of f; ``sets``, ``clears``: actions that make f true /
@@ -93,7 +93,7 @@ class Step:
 
 
 class Steps:
-    """Per-step structure of a task's graph, cached: the horizon policy builds many models of one task."""
+    """The steps of a task's graph, built on first use; steps past the graph's fixed point share one."""
 
     def __init__(self, task: GroundTask, graph) -> None:
         self.task, self.graph = task, graph
@@ -296,7 +296,7 @@ class Search:
     status: str  # "optimal", "time_limit" (a plan not proven optimal, or none), "infeasible"
     lower: int  # every plan has at least this many actions
     reason: str
-    tests: list[Test]
+    tests: list[Trial]
     greedy_seconds: float
 
 
@@ -314,7 +314,7 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
     model = StripsModel(task, Steps(task, graph))
     if verbose:
         model.model.hideOutput(False)
-    tests: list[Test] = []
+    tests: list[Trial] = []
     T = L
     while T < cap:
         t1 = time.perf_counter()
@@ -323,7 +323,7 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
         size = model.size()
         t2 = time.perf_counter()
         status, actions = model.solve(deadline)
-        test = Test(T, status, actions, t2 - t1, time.perf_counter() - t2, size)
+        test = Trial(T, status, actions, t2 - t1, time.perf_counter() - t2, size)
         tests.append(test)
         log.info("horizon %d: %s (%d binaries; encode %.2f s, solve %.2f s)", T, test.status,
                  test.size["binaries"], test.encode_seconds, test.solve_seconds)
