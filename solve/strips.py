@@ -41,7 +41,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from pyscipopt import SCIP_PARAMSETTING, Expr, Model, quicksum
+from pyscipopt import SCIP_PARAMSETTING, SCIP_STAGE, Expr, Model, quicksum
 from pyscipopt.scip import CONST
 
 from hfg.ground import GroundTask
@@ -156,7 +156,7 @@ class StripsModel:
     def extend(self) -> None:
         """Add step ``T`` (level ``T + 1``): the model of exactly ``T + 1`` actions."""
         m, t = self.model, self.T
-        if m.getStage() != 1:  # SCIP_STAGE_PROBLEM: after a solve, back to the original problem
+        if m.getStage() != SCIP_STAGE.PROBLEM:  # after a solve, back to the original problem
             m.freeTransform()
         st = self.steps[t]
         if not st.actions:
