@@ -79,8 +79,7 @@ class Encoding:
     task: GroundTask
     graph: object
     T: int
-    # "problem" (the task's objective), "count" (number of actions) or "feasible" (none: is there a plan?)
-    objective: str = "problem"
+    objective: str = "problem"  # "problem" (the task's objective) or "count" (number of actions)
     compression: Compression | None = None
     slots: int | None = None  # levels of a compressed model (runs); T is then the unit horizon
     order: str = "free"  # "fixed": the goal's atoms become true in the order the goal lists them (paper mode)
@@ -533,8 +532,6 @@ class Encoding:
     def _objective(self) -> None:
         task, m = self.task, self.model
         count = quicksum(self.dur)
-        if self.objective == "feasible":  # any plan within the horizon: a feasibility test
-            return
         if self.objective == "count":
             m.setObjective(count, "minimize")
             return

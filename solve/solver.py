@@ -226,16 +226,15 @@ def solve(problem, **options: Any) -> Plan:
     opts = Options(**options)
     if opts.disc_sides is not None and opts.disc_sides < 3:
         raise ValueError(f"disc_sides={opts.disc_sides}: an inscribed polygon needs at least 3 sides")
-    plan = _solve(ir, opts)
-    return _exact_guards(ir, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
-
-
-def _solve(ir: ProblemIR, opts: Options) -> Plan:
     t_start = time.perf_counter()
-    deadline = t_start + opts.time_limit if opts.time_limit else None
-    timing: dict[str, float] = {}
     task = ground(ir)
-    timing["ground"] = task.seconds
+    plan = _solve(ir, task, opts, t_start)
+    return _exact_guards(ir, task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
+
+
+def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Plan:
+    deadline = t_start + opts.time_limit if opts.time_limit else None
+    timing: dict[str, float] = {"ground": task.seconds}
     graph = build_graph(task, max_levels=opts.max_levels, backend=_backend(task, opts.backend))
     timing["graph"] = graph.seconds
     log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
@@ -281,7 +280,7 @@ def _solve(ir: ProblemIR, opts: Options) -> Plan:
     return _finish(task, run, reason, _add_runs(timing, spent), t_start, opts, ir)
 
 
-def _exact_guards(ir: ProblemIR, plan: Plan, sides: int) -> Plan:
+def _exact_guards(ir: ProblemIR, task: GroundTask, plan: Plan, sides: int) -> Plan:
     """A plan solved with inscribed polygons: re-optimise its sequence with the exact discs (cvxpy).
 
     SCIP's status and bound are those of the polygon problem, whose optimum is at or above the exact
@@ -289,21 +288,13 @@ def _exact_guards(ir: ProblemIR, plan: Plan, sides: int) -> Plan:
     ``checks["polygon"]`` keeps what SCIP proved.  The sequence's exact continuous optimum replaces the
     plan's when it validates (never dearer: the polygon plan is feasible for the exact problem).
     """
-    from .polish import polish_plan
-
-    task = ground(ir)
     inner = dict(sides=sides, status=plan.status, objective=plan.objective, bound=plan.bound)
-    pol = polish_plan(task, plan)
-    if pol.status == "optimal" and pol.objective < plan.objective:
-        read, _ = read_steps(task, plan)
-        sequence = [(s.t, s.action.index) for s in read.steps]
-        better = build_plan(task, pol.states, pol.steps(sequence), status="feasible", objective=pol.objective,
-                            horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason)
-        check = validate(ir, better)
-        if check.valid:
-            better.validation = {"valid": True, "errors": []}
-            better.timing_s, better.checks = plan.timing_s, dict(plan.checks)
-            plan = better
+    got = _reoptimised(task, ir, plan, status="feasible", bound=None)
+    if got is not None and got[1].valid and got[0].objective < plan.objective:
+        better = got[0]
+        better.validation = {"valid": True, "errors": []}
+        better.timing_s, better.checks = plan.timing_s, dict(plan.checks)
+        plan = better
     plan.status = "feasible" if plan.status == "optimal" else plan.status
     plan.bound = plan.gap = None
     plan.checks["polygon"] = inner
@@ -330,10 +321,7 @@ def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> 
     plan = build_plan(task, states, steps, status=found.status, objective=float(T), bound=float(found.lower),
                       horizon=T, model=size, horizon_reason=found.reason)
     plan.checks["feasibility_tests"] = [[t.T, t.status] for t in found.tests]
-    check = validate(ir, plan)
-    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
-    if not check.valid:
-        raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
+    _record_check(plan, validate(ir, plan))
     plan.timing_s = _total(timing, t_start)
     return plan
 
@@ -457,10 +445,7 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
     plan = build_plan(task, x, steps, status="time_limit", objective=objective, bound=bound, model=run.size,
                       horizon_reason=reason,
                       message="SCIP found no plan of its own within the time limit: the start plan is returned")
-    check = validate(ir, plan)
-    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
-    if not check.valid:
-        raise SolverError("the start plan does not validate:\n  " + "\n  ".join(check.errors))
+    _record_check(plan, validate(ir, plan), "the start plan")
     plan.checks = {"root_bound": run.root_bound}
     plan.timing_s = _total(timing, t_start)
     return plan
@@ -616,42 +601,55 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
                       horizon=horizon, model=size, horizon_reason=reason)
     check = validate(ir, plan)
     if not check.valid:
-        plan, check = _repair(task, ir, plan, check, steps, horizon, size, reason)
-    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
+        plan, check = _repair(task, ir, plan, check)
+    _record_check(plan, check)
     plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
-    if not check.valid:
-        raise SolverError("the solver's plan does not validate:\n  " + "\n  ".join(check.errors))
     if opts.polish and run.status == "optimal" and steps and task.n_state and not opts.disc_sides:
         _cross_check(task, plan)
     plan.timing_s = _total(timing, t_start)
     return plan
 
 
-def _repair(task: GroundTask, ir, plan: Plan, check, steps, horizon: int, size, reason: str):
+def _repair(task: GroundTask, ir, plan: Plan, check):
     """Re-solve the continuous part of a plan that misses a guard by a hair, for the same discrete choices.
 
     A switched guard ``g <= M (1 - q)`` leaks ``M`` times SCIP's integrality tolerance when ``q`` is
     1 - 1e-8 rather than 1: with the graph's bounds ten units wide that is about 1e-4.  cvxpy, given the
     plan's action sequence and region choices, returns the exact continuous optimum for them.
     """
+    got = _reoptimised(task, ir, plan, status=plan.status, bound=plan.bound)
+    if got is None or not got[1].valid:
+        return plan, check
+    fixed, fixed_check = got
+    log.info("the MICP's plan missed %d check(s) by solver tolerance; its continuous part was re-solved "
+             "with cvxpy (objective %.6g -> %.6g)", len(check.errors), plan.objective, fixed.objective)
+    fixed.checks["repaired"] = list(check.errors)
+    if plan.bound is not None and fixed.objective < plan.bound:
+        fixed.bound = fixed.objective
+    fixed.gap = None if fixed.bound is None else abs(fixed.objective - fixed.bound) / max(abs(fixed.objective), 1e-9)
+    return fixed, fixed_check
+
+
+def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | None):
+    """The plan's own action sequence with cvxpy's exact continuous optimum, and the validator's check
+    of it; None when cvxpy finds no optimum."""
     from .polish import polish_plan
 
     pol = polish_plan(task, plan)
     if pol.status != "optimal":
-        return plan, check
-    sequence = [(t, a) for t, a, _ in sorted(steps, key=lambda s: s[0])]
-    fixed = build_plan(task, pol.states, pol.steps(sequence), status=plan.status, objective=pol.objective,
-                       bound=plan.bound, horizon=horizon, model=size, horizon_reason=reason)
-    fixed_check = validate(ir, fixed)
-    if not fixed_check.valid:
-        return plan, check
-    log.info("the MICP's plan missed %d check(s) by solver tolerance; its continuous part was re-solved "
-             "with cvxpy (objective %.6g -> %.6g)", len(check.errors), plan.objective, pol.objective)
-    fixed.checks["repaired"] = list(check.errors)
-    if plan.bound is not None and pol.objective < plan.bound:
-        fixed.bound = pol.objective
-    fixed.gap = None if fixed.bound is None else abs(fixed.objective - fixed.bound) / max(abs(fixed.objective), 1e-9)
-    return fixed, fixed_check
+        return None
+    read, _ = read_steps(task, plan)
+    sequence = [(s.t, s.action.index) for s in read.steps]
+    new = build_plan(task, pol.states, pol.steps(sequence), status=status, objective=pol.objective, bound=bound,
+                     horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason)
+    return new, validate(ir, new)
+
+
+def _record_check(plan: Plan, check, what: str = "the solver's plan") -> None:
+    """Keep the validator's verdict on the plan; a plan that fails it is a bug, raised loudly."""
+    plan.validation = {"valid": check.valid, "errors": list(check.errors)}
+    if not check.valid:
+        raise SolverError(f"{what} does not validate:\n  " + "\n  ".join(check.errors))
 
 
 def _cross_check(task: GroundTask, plan: Plan) -> None:

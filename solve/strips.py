@@ -193,10 +193,10 @@ class StripsModel:
         def total(groups: dict[int, list[int]], f: int):
             return quicksum(qt[a] for a in groups.get(f, ()))
 
-        for f, acts in st.need.items():
-            m.addCons(quicksum(qt[a] for a in acts) <= pt[f])
-        for f, acts in st.avoid.items():
-            m.addCons(quicksum(qt[a] for a in acts) <= 1 - pt[f])
+        for f in st.need:
+            m.addCons(total(st.need, f) <= pt[f])
+        for f in st.avoid:
+            m.addCons(total(st.avoid, f) <= 1 - pt[f])
         for f in range(len(pt)):
             up, down = total(st.plus, f), total(st.minus, f)
             change = nxt[f] - pt[f]
