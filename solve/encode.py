@@ -85,6 +85,9 @@ class Encoding:
     order: str = "free"  # "fixed": the goal's atoms become true in the order the goal lists them (paper mode)
     # switched disc guards as the inscribed regular polygon with this many sides (None: the exact disc)
     disc_sides: int | None = None
+    # a forced sequence (:mod:`solve.skeleton`): level s may take only skeleton[s]'s action, and must
+    # when it is required; its levels are then the runs, so ``slots`` is its length
+    skeleton: list[tuple[int, bool]] | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -270,7 +273,10 @@ class Encoding:
         for t in range(self.L):
             lvl, nxt = g.level(t), g.level(t + 1)
             acts = [int(a) for a in lvl.actions]
-            qt = {a: m.addVar(vtype="B", name=f"q_{t}_{a}") for a in acts}
+            if self.skeleton is not None:
+                acts = self._skeleton_level(t, acts)
+            qt = {a: m.addVar(vtype="B", lb=1.0 if self.skeleton and self.skeleton[t][1] else 0.0,
+                              name=f"q_{t}_{a}") for a in acts}
             self.q.append(qt)
             if qt:
                 m.addCons(quicksum(qt.values()) <= 1)
@@ -368,6 +374,16 @@ class Encoding:
         self._goal()
         self._objective()
 
+    def _skeleton_level(self, t: int, acts: list[int]) -> list[int]:
+        """The one action the skeleton allows at level t, if the graph allows it there."""
+        a, required = self.skeleton[t]
+        if a in acts:
+            return [a]
+        if required:
+            self.infeasible_reason = self.infeasible_reason or (
+                f"the graph rules out {self.task.actions[a].name} at level {t}, where the forced sequence takes it")
+        return []
+
     def _durations(self, t: int, qt: dict) -> None:
         """Run lengths of compressible actions (perspective control box ``k lo <= U <= k hi``), level duration."""
         m, comp = self.model, self.compression
@@ -461,8 +477,9 @@ class Encoding:
                 pi, pj = self.p[t][i], self.p[t][j]
                 if _is_var(pi) or _is_var(pj):
                     self.model.addCons(pi + pj <= 1)
-        # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing)
-        if self._idle_is_free():
+        # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing);
+        # a skeleton's levels are fixed in order (an empty run sits between its actions), no rule needed
+        if self._idle_is_free() and self.skeleton is None:
             for t in range(self.L - 1):
                 if self.q[t] and self.q[t + 1]:
                     self.model.addCons(quicksum(self.q[t].values()) >= quicksum(self.q[t + 1].values()))

@@ -43,6 +43,7 @@ from .compress import Compression, analyse, compressed_task, expand, length, run
 from .encode import Encoding
 from .greedy import greedy_plan
 from .plan import Plan, build_plan
+from .skeleton import Skeleton, forced_skeleton
 from .strips import is_strips
 from .strips import search as strips_search
 from .validate import objective_value, read_steps, validate
@@ -95,6 +96,7 @@ class Options:
     greedy_free: bool = True  # with a free order, also build the cheapest-next goal-by-goal plan
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
+    skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
 
 
 class _Progress(Eventhdlr):
@@ -132,9 +134,10 @@ class _Run:
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
-         start: tuple | None = None, comp: Compression | None = None, slots: int | None = None) -> _Run:
+         start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
+         skeleton: list | None = None) -> _Run:
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
     t1 = time.perf_counter()
     size = enc.size()
     log.info("horizon %d%s (%s objective): %d binaries, %d continuous, %d constraints", T,
@@ -150,8 +153,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     else:
         m.setParam("limits/gap", OPTIMALITY_GAP)
     for param, value in SCIP_SETTINGS.items():
-        if not (objective == "count" and comp is not None and param == "numerics/feastol"):
-            m.setParam(param, value)  # a compressed count model only sizes the horizon: SCIP's default 1e-6
+        if not (param == "numerics/feastol" and _loose(objective, comp, skeleton)):
+            m.setParam(param, value)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
     m.setSeparating(SCIP_PARAMSETTING.FAST)
@@ -160,7 +163,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     progress = _Progress()
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
     if start is not None and not _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots,
-                                                 start):
+                                                 start, skeleton):
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
         enc.set_start(*start)
@@ -183,14 +186,30 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first)
 
 
-def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start) -> bool:
+def _loose(objective: str, comp, skeleton) -> bool:
+    """Models solved at SCIP's default feasibility tolerance (1e-6) rather than 1e-8.
+
+    A compressed count model only sizes the horizon: at 1e-8 its LP tolerance thrashed (10 s and
+    thousands of SoPlex lines on two boxes).  A skeleton's objective model is a handful of run
+    lengths under cones, and at 1e-8 SCIP's LP ran into numerical trouble at every node (task 1:
+    gap 0.75 % after 40 s, against optimal in 0.4 s at 1e-6); its plan still goes through the
+    validator, the tolerance repair and the cvxpy cross-check.  A skeleton's count model stays at
+    1e-8, so that its horizon also holds in the looser objective model.
+    """
+    if skeleton is not None:
+        return objective != "count"
+    return objective == "count" and comp is not None
+
+
+def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
+                    skeleton) -> bool:
     """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
 
     SCIP's own completion of a partial start runs after presolving, which on large models can use
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
     plan from its first second.
     """
-    twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides)
+    twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
     twin.fix_discrete(*start)
     tm = twin.model
     for param, value in SCIP_SETTINGS.items():
@@ -345,6 +364,9 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     if cgraph.first_goal_level is None:
         return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
                     timing_s=_total(timing, t_start), message=f"no plan: {cgraph.unsolvable_reason}")
+    sk = forced_skeleton(task, comp, opts.order) if opts.skeleton else None
+    if sk is not None:
+        return _solve_skeleton(task, comp, sk, objective, opts, deadline, timing, t_start, ir)
     # a run of motion before each landmark action and one at the end, unless the graph needs more levels
     S = max(cgraph.first_goal_level, 2 * len(action_landmarks(task)) + 1) + opts.extra_slots
     if opts.start is not None:
@@ -404,6 +426,51 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
             and _cost(task, first) < _cost(task, start):
         start = first  # the goal-by-goal plan fits the horizon and costs less than the count model's plan
     return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T, S, start, reason, spent)
+
+
+def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts: Options, deadline, timing, t_start,
+                    ir) -> Plan:
+    """A forced sequence (:mod:`solve.skeleton`): its model alone, exact for the whole problem.
+
+    The fewest unit steps come from its count model (a few integers: the run lengths), then the
+    objective is minimised at that horizon from the count model's plan.  ``horizon=T`` (or a
+    ``start`` plan's horizon) skips the count model; the start itself is not needed as a MIP start.
+    """
+    S, why, spent = len(sk.levels), sk.describe(task), []
+    log.info("forced skeleton: %s (%d levels)", why, S)
+    start = None
+    if opts.horizon is not None or opts.start is not None:
+        T = opts.horizon or _read_start(task, comp, opts.start)[1]
+        reason = f"{why}; horizon {T} " + ("fixed by the caller" if opts.horizon else "of the start plan")
+    else:
+        K = opts.max_levels
+        count = _run(task, _compressed_graph(task, comp, K, opts, timing), K, "count", opts, deadline,
+                     comp=comp, slots=S, skeleton=sk.levels)
+        reason = f"{why}; the fewest unit steps"
+        if count.objective is None or (objective == "count" and opts.extra_levels == 0):
+            return _finish(task, count, reason, timing, t_start, opts, ir)
+        spent.append(count)
+        start = count.enc.read_runs()
+        T = length(start[1]) + opts.extra_levels
+        proven = "the fewest" if count.status == "optimal" else "at most (the count model stopped at its limit)"
+        reason = f"{why}; {proven} unit steps is {length(start[1])}" + (
+            f", + {opts.extra_levels} extra" if opts.extra_levels else "")
+    # The graph of runs of at most T steps first (its bounds are tighter; on task 1 SCIP proves the
+    # optimum in 0.4 s with it and not in 120 s with the count model's); then the count model's graph:
+    # with the first, SCIP declared task 5's objective model infeasible although the count model's
+    # plan, validated, lies within its bounds and its actions are all allowed (a numerical failure)
+    for K in dict.fromkeys((T, opts.max_levels)):
+        run = _run(task, _compressed_graph(task, comp, K, opts, timing), T, objective, opts, deadline, start, comp,
+                   S, sk.levels)
+        spent.append(run)
+        if run.objective is not None or run.status != "infeasible" or start is None:
+            break
+        log.warning("SCIP declared the forced sequence's model infeasible at horizon %d, where the count model "
+                    "found a plan; solving it again with the looser bounds of runs up to %d steps", T, opts.max_levels)
+    _add_runs(timing, spent[:-1])
+    if run.objective is None and start is not None and length(start[1]) <= T:
+        return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
+    return _finish(task, run, reason, timing, t_start, opts, ir)
 
 
 def _read_start(task, comp: Compression, plan) -> tuple[tuple, int]:

@@ -1,0 +1,161 @@
+"""Forced skeletons: when the symbols leave a task one sequence of actions, solve only its continuous part.
+
+In paper mode (``order="fixed"``) of the warehouse, every plan picks b1,
+places it, picks b2, ... in that order: the symbolic part is decided, and
+what is left is where the robot goes, how long each run of motion lasts and
+where each box is set down.  The full compressed model still carries every
+action binary at every level, which on 19 boxes leaves SCIP in presolve for
+the whole time limit; the model of the one sequence has a handful of
+integers (run lengths) and solves in about a second.
+
+The argument is made on the task's *symbolic abstraction*, generically:
+
+- compressible actions (:mod:`solve.compress`) must not change atoms
+  (they add only what they require and delete only what they forbid), so a
+  plan's atoms change only at its other actions;
+- a plan's sequence of other actions is then a path in the graph whose
+  states are atom sets and whose edges are those actions, taken where their
+  preconditions hold (guards ignored: a relaxation), from the initial atoms
+  to a state that meets the goal's atoms; with ``order="fixed"`` an edge
+  must also keep the goal atoms monotone and in their listed order;
+- if that graph, cut down to states from which the goal can be reached,
+  has exactly one such path, every valid plan takes its actions in its order;
+- between two of those actions the atoms are fixed, so the compressible
+  actions applicable there are known; when at most one is, one run of it
+  (possibly empty) covers every plan, because two consecutive runs of one
+  compressible action merge into one that costs no more (the dominance rule
+  of :mod:`solve.encode`).
+
+So the skeleton's model (one optional run in each gap, each of the forced
+actions once) has the same optimum as the full problem at every horizon,
+and "optimal" means what it always means.  Anything else (several paths, a
+cycle, a gap where two motions are possible, more states than the budget)
+returns None and the general policy runs.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from hfg.ground import GroundTask
+
+from .compress import Compression
+
+MAX_STATES = 10_000  # abstract states explored before giving up (free orders explode combinatorially)
+
+
+@dataclass
+class Skeleton:
+    """The levels of the forced sequence: ``(action, required)``; optional levels are motion runs."""
+
+    levels: list[tuple[int, bool]]
+    forced: list[int]  # the non-motion actions, in order
+
+    def describe(self, task: GroundTask) -> str:
+        names = [task.actions[a].name for a in self.forced]
+        shown = ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
+        return f"every plan takes {len(names)} actions in one order ({shown}), with a run of motion between"
+
+
+def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") -> Skeleton | None:
+    """The skeleton every plan of ``task`` follows (see the module docstring), or None."""
+    moving = np.flatnonzero(comp.compressible)
+    if not all(_keeps_atoms(task, a) for a in moving):
+        return None
+    others = np.flatnonzero(~comp.compressible)
+    graph = _abstract_graph(task, others, order)
+    if graph is None:
+        return None
+    edges, start = graph
+    alive = _co_reachable(task, edges)
+    if start not in alive:
+        return None
+    forced, states, state = [], [start], start
+    while True:
+        outs = [(a, nxt) for a, nxt in edges[state] if nxt in alive]
+        if _meets_goal(task, state):
+            if outs:
+                return None  # a plan may stop here or go on
+            break
+        if len(outs) != 1:
+            return None
+        a, state = outs[0]
+        if state in states:
+            return None
+        forced.append(int(a))
+        states.append(state)
+    levels: list[tuple[int, bool]] = []
+    for i, s in enumerate(states):
+        atoms = np.frombuffer(s, dtype=bool)
+        motion = [int(a) for a in moving if _applicable(task, a, atoms)]
+        if len(motion) > 1:
+            return None  # runs of different motions may alternate: no bound on the runs per gap
+        levels.extend((a, False) for a in motion)
+        if i < len(forced):
+            levels.append((forced[i], True))
+    return Skeleton(levels, forced)
+
+
+def _keeps_atoms(task: GroundTask, a: int) -> bool:
+    act = task.actions[a]
+    return set(act.add) <= set(act.pre_pos) and set(act.delete) - set(act.add) <= set(act.pre_neg)
+
+
+def _applicable(task: GroundTask, a: int, atoms: np.ndarray) -> bool:
+    return bool(atoms[task.pre_pos_mask[a]].all() and not atoms[task.pre_neg_mask[a]].any())
+
+
+def _meets_goal(task: GroundTask, state: bytes) -> bool:
+    atoms = np.frombuffer(state, dtype=bool)
+    return bool(atoms[task.goal_pos].all() and not atoms[task.goal_neg].any())
+
+
+def _abstract_graph(task: GroundTask, actions: np.ndarray, order: str):
+    """Reachable atom sets and their edges ``state -> [(action, next state)]``; None past the budget."""
+    pos, neg = task.pre_pos_mask[actions], task.pre_neg_mask[actions]
+    add, dele = task.add_mask[actions], task.del_mask[actions] & ~task.add_mask[actions]
+    goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]] if order == "fixed" else []
+    start = task.init_atoms.astype(bool)
+    edges: dict[bytes, list] = {start.tobytes(): []}
+    todo = deque([start])
+    while todo:
+        s = todo.popleft()
+        ok = ~((pos & ~s).any(axis=1) | (neg & s).any(axis=1))
+        nexts = (s & ~dele[ok]) | add[ok]
+        out = edges[s.tobytes()]
+        for a, nxt in zip(actions[ok], nexts):
+            if goals and not _keeps_order(s, nxt, goals):
+                continue
+            key = nxt.tobytes()
+            out.append((int(a), key))
+            if key not in edges:
+                if len(edges) >= MAX_STATES:
+                    return None
+                edges[key] = []
+                todo.append(nxt)
+    return edges, start.tobytes()
+
+
+def _keeps_order(before: np.ndarray, after: np.ndarray, goals: list[int]) -> bool:
+    """Paper mode's rule (``Encoding._fixed_order``): goal atoms stay true, and become true in order."""
+    g_before, g_after = before[goals], after[goals]
+    return bool(np.all(g_after >= g_before) and np.all(g_after[1:] <= g_after[:-1]))
+
+
+def _co_reachable(task: GroundTask, edges: dict) -> set:
+    """The states from which some path reaches the goal's atoms."""
+    back: dict[bytes, list] = {s: [] for s in edges}
+    for s, outs in edges.items():
+        for _, nxt in outs:
+            back[nxt].append(s)
+    alive = {s for s in edges if _meets_goal(task, s)}
+    todo = deque(alive)
+    while todo:
+        for prev in back[todo.popleft()]:
+            if prev not in alive:
+                alive.add(prev)
+                todo.append(prev)
+    return alive
