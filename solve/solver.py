@@ -16,8 +16,9 @@ level T0 is a lower bound on the number of actions, so:
 ``extra_levels=k`` solves the last model at k* + k instead, which can only
 lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
 
-Compressed motion has its own policy (:func:`_solve_runs`), and so do pure
-STRIPS tasks (:mod:`solve.strips`: ascending feasibility tests).
+Compressed motion has its own policy (:func:`_solve_runs`; when the symbols
+force one action sequence, :func:`_solve_skeleton`), and so do pure STRIPS
+tasks (:mod:`solve.strips`: ascending feasibility tests).
 """
 
 from __future__ import annotations
@@ -238,7 +239,8 @@ def solve(problem, **options: Any) -> Plan:
     Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, whole process), ``gap``,
     ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
-    ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified).
+    ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
+    ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on).
     Returns a validated :class:`Plan`.
     """
     ir: ProblemIR = getattr(problem, "ir", problem)

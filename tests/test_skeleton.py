@@ -1,0 +1,89 @@
+"""Forced skeletons: found only where the symbols force one sequence, and exact where they are used."""
+
+from __future__ import annotations
+
+import pytest
+
+from dsl import Domain, delta, sum_squares
+from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
+from hfg.ground import ground
+from solve import solve
+from solve.compress import analyse
+from solve.skeleton import forced_skeleton
+
+from .generators import random_hybrid
+
+HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
+
+
+def _skeleton(problem, order):
+    task = ground(problem.ir)
+    comp, why = analyse(task)
+    assert comp is not None, why
+    return task, forced_skeleton(task, comp, order)
+
+
+def test_paper_mode_forces_the_sequence_and_a_free_order_does_not():
+    task, sk = _skeleton(two_boxes(), "fixed")
+    assert [task.actions[a].name for a in sk.forced] == ["pick(b1)", "place(b1)", "pick(b2)", "place(b2)"]
+    # an optional run of the one motion possible before each forced action and at the end
+    assert [(task.actions[a].name, required) for a, required in sk.levels] == [
+        ("move", False), ("pick(b1)", True), ("move_holding(b1)", False), ("place(b1)", True),
+        ("move", False), ("pick(b2)", True), ("move_holding(b2)", False), ("place(b2)", True), ("move", False)]
+    assert _skeleton(two_boxes(), "free")[1] is None  # two orders, and a laid box may be picked again
+
+
+def test_two_motions_in_one_gap_are_not_forced():
+    """Runs of two different motions may alternate any number of times: no bound on a gap's runs."""
+    d = Domain("two_motions")
+    x = d.variable("x", shape=2)
+    ready, done = d.predicate("ready"), d.predicate("done")
+
+    @d.action
+    def east(a):
+        v = a.control("v", lower=0.0, upper=1.0)
+        a.requires(ready)
+        a.sets(x[0], x[0] + v)
+
+    @d.action
+    def north(a):
+        v = a.control("v", lower=0.0, upper=1.0)
+        a.requires(ready)
+        a.sets(x[1], x[1] + v)
+
+    @d.action
+    def finish(a):
+        a.requires(ready, sum_squares(x - [2.0, 2.0]) <= 0.25)
+        a.causes(done, ~ready)
+
+    p = d.problem("corner")
+    p.init(ready, x == [0.0, 0.0])
+    p.goal(done)
+    p.minimize(sum_squares(delta(x)))
+    assert _skeleton(p, "fixed")[1] is None
+    plan = solve(p)
+    assert plan.valid and [s.action for s in plan.steps][-1] == "finish"
+
+
+@pytest.mark.parametrize("seed", HYBRID_SEEDS)
+def test_forced_skeleton_gives_the_unit_step_optimum_in_paper_mode(seed):
+    """Same smallest horizon and optimum (1e-5, the optimality gap) as the unit-step encoding, which the
+    brute-force tests check; every one of these random problems has a forced skeleton in paper mode."""
+    problem = random_hybrid(seed)
+    assert _skeleton(problem, "fixed")[1] is not None
+    ref = solve(problem, order="fixed", max_levels=12, backend="numpy", compress=False)
+    plan = solve(problem, order="fixed", max_levels=12, backend="numpy")
+    assert plan.horizon_reason.startswith("every plan takes")
+    assert plan.valid and plan.status == ref.status == "optimal", plan.message
+    assert plan.horizon == ref.horizon
+    assert abs(plan.objective - ref.objective) <= 1e-5 * max(1.0, ref.objective), (plan.table(), ref.table())
+
+
+def test_skeleton_and_full_paper_model_agree_on_three_boxes():
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
+    full = solve(problem, order="fixed", skeleton=False, time_limit=60)
+    plan = solve(problem, order="fixed", time_limit=60)
+    assert plan.status == full.status == "optimal" and plan.valid
+    assert plan.horizon == full.horizon
+    assert abs(plan.objective - full.objective) <= 1e-5 * full.objective
+    assert plan.model["binaries"] < full.model["binaries"] / 3
