@@ -104,6 +104,8 @@ class Encoding:
         self.x: list[list] = []
         self.p: list[list] = []
         self._costs: list = []
+        # disjunctions: (on, zs, [(pick, constraints that hold when it is 1)]), for fix_choices
+        self._choices: list = []
         self._build()
 
     # ------------------------------------------------------------------ helpers
@@ -256,6 +258,7 @@ class Encoding:
             return
         picks = [self.model.addVar(vtype="B", name="region") for _ in union]
         self.model.addCons(quicksum(picks) == on)
+        self._choices.append((on, zs, list(zip(picks, union))))
         for r, region in zip(picks, union):
             for c in region:
                 self._add_switched(c, zs, box, r, where)
@@ -517,7 +520,7 @@ class Encoding:
 
     def _separate(self, ci: np.ndarray, cj: np.ndarray, d: float) -> None:
         """``|x_i[k] - x_j[k]| >= d`` for some dimension k: one binary per side and dimension."""
-        picks = []
+        picks, sides = [], []
         xT = self.x[self.L]
         for a, b in zip(ci, cj):
             for sign in (1.0, -1.0):
@@ -528,6 +531,7 @@ class Encoding:
                 pick = self.model.addVar(vtype="B", name="sep")
                 self.model.addConsIndicator(sign * (xT[b] - xT[a]) + d <= 0, pick)
                 picks.append(pick)
+                sides.append((pick, a, b, sign, d))
         if not picks:
             names = self.task.state_names
             self.infeasible_reason = self.infeasible_reason or (
@@ -535,6 +539,7 @@ class Encoding:
             self.permanent = True
             return
         self.model.addCons(quicksum(picks) >= 1)
+        self._choices.append((1.0, xT, sides))
 
     def _action_cost(self, cost: Lowered, zs, box, qa) -> None:
         lo, hi = _form(cost).range(*box)
@@ -641,6 +646,28 @@ class Encoding:
             if discrete:
                 self.model.fixVar(v, val)
 
+    def fix_choices(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
+        """Fix every disjunction (which region a placement uses, which side separates two objects) to
+        the one a known solution meets: a restriction around it (used to re-optimise a start's own
+        sequence, :func:`solve.solver._sequence_optimised`), never a relaxation."""
+        known = {id(v): val for v, val, _ in self._assignment(states, runs)}
+
+        def value(z) -> float:
+            return known.get(id(z), np.nan) if _is_var(z) else float(z)
+
+        for on, zs, options in self._choices:
+            if value(on) < 0.5:
+                for pick, *_ in options:
+                    self.model.fixVar(pick, 0.0)
+                continue
+            z = np.array([value(v) for v in zs])
+            held = [_meets(option, z) for option in options]
+            if True not in held:
+                continue  # not decided by the known values: left free
+            chosen = held.index(True)
+            for i, (pick, *_) in enumerate(options):
+                self.model.fixVar(pick, 1.0 if i == chosen else 0.0)
+
     def set_complete_start(self, values: list[float]) -> bool:
         """A complete solution, given as the values of a twin encoding's variables in creation order."""
         m = self.model
@@ -648,6 +675,16 @@ class Encoding:
         for v, val in zip(m.getVars(), values):
             m.setSolVal(sol, v, val)
         return bool(m.addSol(sol))
+
+
+def _meets(option: tuple, z: np.ndarray) -> bool:
+    """A disjunct of ``Encoding._choices`` holds on known values ``z`` (NaN where unknown: it does not)."""
+    if len(option) == 2:  # a region: its constraints on [x_t, u]
+        region = option[1]
+        return all(not np.isnan(z[c.lowered.cols]).any() and not _violated(c.sense, c.lowered.value(z))
+                   for c in region)
+    _, a, b, sign, d = option  # a separation side: sign * (x_b - x_a) + d <= 0
+    return bool(sign * (z[b] - z[a]) + d <= 1e-6)
 
 
 def _violated(sense: str, v: float) -> bool:

@@ -54,6 +54,20 @@ class Skeleton:
     levels: list[tuple[int, bool]]
     forced: list[int]  # the non-motion actions, in order
 
+    def place(self, states: np.ndarray, runs: list) -> tuple[np.ndarray, list] | None:
+        """A plan of this sequence (level states, runs ``(level, a, U, k)``) laid out on these levels
+        (an empty optional level repeats the state), or None when it follows another sequence."""
+        runs = sorted(runs, key=lambda r: r[0])
+        rows, placed, i = [states[0]], [], 0
+        for t, (a, required) in enumerate(self.levels):
+            if i < len(runs) and runs[i][1] == a:
+                placed.append((t, *runs[i][1:]))
+                i += 1
+            elif required:
+                return None
+            rows.append(states[i])
+        return (np.array(rows), placed) if i == len(runs) else None
+
     def describe(self, task: GroundTask) -> str:
         names = [task.actions[a].name for a in self.forced]
         shown = ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
@@ -62,8 +76,7 @@ class Skeleton:
 
 def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") -> Skeleton | None:
     """The skeleton every plan of ``task`` follows (see the module docstring), or None."""
-    moving = np.flatnonzero(comp.compressible)
-    if not all(_keeps_atoms(task, a) for a in moving):
+    if not all(_keeps_atoms(task, a) for a in np.flatnonzero(comp.compressible)):
         return None
     others = np.flatnonzero(~comp.compressible)
     graph = _abstract_graph(task, others, order)
@@ -73,7 +86,7 @@ def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") ->
     alive = _co_reachable(task, edges)
     if start not in alive:
         return None
-    forced, states, state = [], [start], start
+    forced, seen, state = [], {start}, start
     while True:
         outs = [(a, nxt) for a, nxt in edges[state] if nxt in alive]
         if _meets_goal(task, state):
@@ -83,20 +96,34 @@ def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") ->
         if len(outs) != 1:
             return None
         a, state = outs[0]
-        if state in states:
+        if state in seen:
             return None
         forced.append(int(a))
-        states.append(state)
+        seen.add(state)
+    return skeleton_along(task, comp, forced)
+
+
+def skeleton_along(task: GroundTask, comp: Compression, actions: list[int]) -> Skeleton | None:
+    """The levels of a given sequence of non-motion actions: each one required, and before each one
+    and at the end an optional run of the one motion its atoms allow (None where two are allowed, or
+    where a motion changes atoms).  A forced sequence makes this the whole problem; any other
+    sequence (a start plan's) makes it a restriction, whose plans are valid but prove nothing."""
+    moving = np.flatnonzero(comp.compressible)
+    if not all(_keeps_atoms(task, a) for a in moving):
+        return None
+    atoms = task.init_atoms.astype(bool).copy()
     levels: list[tuple[int, bool]] = []
-    for i, s in enumerate(states):
-        atoms = np.frombuffer(s, dtype=bool)
+    for i in range(len(actions) + 1):
         motion = [int(a) for a in moving if _applicable(task, a, atoms)]
         if len(motion) > 1:
             return None  # runs of different motions may alternate: no bound on the runs per gap
         levels.extend((a, False) for a in motion)
-        if i < len(forced):
-            levels.append((forced[i], True))
-    return Skeleton(levels, forced)
+        if i < len(actions):
+            a = actions[i]
+            levels.append((a, True))
+            atoms[task.del_mask[a] & ~task.add_mask[a]] = False
+            atoms[task.add_mask[a]] = True
+    return Skeleton(levels, list(actions))
 
 
 def _keeps_atoms(task: GroundTask, a: int) -> bool:

@@ -44,7 +44,7 @@ from .compress import Compression, analyse, compressed_task, expand, length, run
 from .encode import Encoding
 from .greedy import greedy_plan
 from .plan import Plan, build_plan
-from .skeleton import Skeleton, forced_skeleton
+from .skeleton import Skeleton, forced_skeleton, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
 from .validate import objective_value, read_steps, validate
@@ -136,9 +136,13 @@ class _Run:
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
-         skeleton: list | None = None) -> _Run:
+         skeleton: list | None = None, around: tuple | None = None) -> _Run:
+    """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
+    to the ones that solution meets (:meth:`Encoding.fix_choices`)."""
     t0 = time.perf_counter()
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+    if around is not None:
+        enc.fix_choices(*around)
     t1 = time.perf_counter()
     size = enc.size()
     log.info("horizon %d%s (%s objective): %d binaries, %d continuous, %d constraints", T,
@@ -164,7 +168,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     progress = _Progress()
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
     if start is not None and not _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots,
-                                                 start, skeleton):
+                                                 start, skeleton, around):
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
         enc.set_start(*start)
@@ -203,7 +207,7 @@ def _loose(objective: str, comp, skeleton) -> bool:
 
 
 def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
-                    skeleton) -> bool:
+                    skeleton, around) -> bool:
     """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
 
     SCIP's own completion of a partial start runs after presolving, which on large models can use
@@ -211,6 +215,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     plan from its first second.
     """
     twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+    if around is not None:
+        twin.fix_choices(*around)
     twin.fix_discrete(*start)
     tm = twin.model
     for param, value in SCIP_SETTINGS.items():
@@ -490,6 +496,9 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if opts.start is not None:
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
+    if opts.skeleton and objective != "count":
+        start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
+        S = max(S, len(start[1]))
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
@@ -498,6 +507,43 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
         return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     return _finish(task, run, reason, timing, t_start, opts, ir)
+
+
+SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence
+
+
+def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
+                        start: tuple, spent: list) -> tuple:
+    """The start's own sequence of non-motion actions, everything else free, at horizon T.
+
+    With a free order the start (the goal-by-goal plan, or paper mode's) fixes which object comes
+    next, and stage by stage where the robot stands and where each object goes.  The model of its
+    sequence alone (:func:`solve.skeleton.skeleton_along`), with its disjunctions (which segment
+    of the letter, which side of each other two boxes keep) fixed to the start's, leaves only the
+    run lengths integer: it re-optimises the timing and every continuous choice jointly, in
+    seconds, where the full model at 19 or 30 boxes does not finish presolving.  Its plan is never
+    dearer than the start (its MIP start) and becomes the full model's start; it proves nothing
+    about the full problem, whose bound stays the full model's.
+    """
+    sk = skeleton_along(task, comp, [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0])
+                                     if not comp.compressible[a]])
+    laid = None if sk is None else sk.place(*start)
+    if laid is None:
+        return start
+    share = None if deadline is None else time.perf_counter() + SEQUENCE_SHARE * (deadline - time.perf_counter())
+    run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
+               len(sk.levels), sk.levels, around=laid)
+    spent.append(run)
+    if run.objective is None:
+        return start
+    states, runs = run.enc.read_runs()
+    x, steps = expand(task, states[0], runs)
+    better = runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
+    if _cost(task, better) >= _cost(task, start) - 1e-9:
+        return start
+    log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, _cost(task, start),
+             _cost(task, better))
+    return better
 
 
 def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_start) -> Plan:

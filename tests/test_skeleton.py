@@ -87,3 +87,28 @@ def test_skeleton_and_full_paper_model_agree_on_three_boxes():
     assert plan.horizon == full.horizon
     assert abs(plan.objective - full.objective) <= 1e-5 * full.objective
     assert plan.model["binaries"] < full.model["binaries"] / 3
+
+
+def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
+    """Free order: the start's own sequence, re-optimised with its disjunctions fixed, is valid, keeps
+    the start's non-motion actions in order and costs no more (here strictly less: placements move)."""
+    from solve.compress import expand
+    from solve.plan import build_plan
+    from solve.solver import Options, _cost, _greedy, _objective, _sequence_optimised
+    from solve.validate import validate
+
+    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start = _greedy(task, comp, "problem", Options(), None, {})
+    T = sum(k for *_, k in start[1])
+    better = _sequence_optimised(task, comp, "problem", Options(), None, {}, T, start, [])
+    assert _cost(task, better) < _cost(task, start) - 1e-6
+
+    def sequence(runs):
+        return [a for _, a, _, _ in sorted(runs, key=lambda r: r[0]) if not comp.compressible[a]]
+
+    assert sequence(better[1]) == sequence(start[1])
+    x, steps = expand(task, better[0][0], better[1])
+    plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
+    assert len(plan.steps) <= T and validate(problem.ir, plan).valid
