@@ -24,9 +24,13 @@ tasks (:mod:`solve.strips`: ascending feasibility tests).
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import logging
 import math
+import os
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -174,7 +178,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         enc.set_start(*start)
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
-    m.optimize()
+    with _soplex_filtered(not opts.verbose):
+        m.optimize()
     seconds = m.getSolvingTime()
     scip = m.getStatus()
     has_sol = m.getNSols() > 0
@@ -187,6 +192,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     obj = m.getObjVal() if has_sol else None
     bound = m.getDualbound() if has_sol or status == "time_limit" else None
     root = m.getDualboundRoot() if m.getNNodes() > 0 else None
+    root = root if root is not None and abs(root) < 1e19 else None  # SCIP's infinity: solved in presolve
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first)
 
@@ -223,7 +229,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         tm.setParam(param, value)
     if deadline is not None:
         tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
-    tm.optimize()
+    with _soplex_filtered():
+        tm.optimize()
     if tm.getNSols() == 0:
         log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
         return False
@@ -626,6 +633,46 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T))
     best = best if best.objective is not None else run
     return (*best.enc.read(), best.objective)
+
+
+SOPLEX_NOISE = b"Cannot set feasibility tolerance"
+
+
+@contextlib.contextmanager
+def _soplex_filtered(active: bool = True):
+    """Drop SoPlex's tolerance complaints from stderr while SCIP solves; everything else passes.
+
+    SoPlex, built without GMP, prints "Cannot set feasibility tolerance to small value 1e-11 ..."
+    each time SCIP tightens the LP tolerance to resolve numerical trouble: 169 lines in the
+    README's main command.  File descriptor 2 is pointed at a pipe for the call, and a thread copies
+    every other line (our own log of incumbents included) to the real stderr, in order.
+    ``verbose=True`` keeps everything.
+    """
+    if not active:
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    read_end, write_end = os.pipe()
+    os.dup2(write_end, 2)
+    os.close(write_end)
+
+    def forward() -> None:
+        with os.fdopen(read_end, "rb") as pipe:
+            for line in pipe:
+                if not line.startswith(SOPLEX_NOISE):
+                    os.write(saved, line)
+
+    copier = threading.Thread(target=forward, daemon=True)
+    copier.start()
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        ctypes.CDLL(None).fflush(None)
+        os.dup2(saved, 2)  # closes the pipe's last write end: the copier drains it and stops
+        copier.join()
+        os.close(saved)
 
 
 @contextlib.contextmanager
