@@ -112,3 +112,4 @@ def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
     x, steps = expand(task, better[0][0], better[1])
     plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
     assert len(plan.steps) <= T and validate(problem.ir, plan).valid
+

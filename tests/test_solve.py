@@ -149,3 +149,17 @@ def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs(
     assert exact.objective <= inner.objective + 1e-6 and inner.objective <= polygon + 1e-6
     with pytest.raises(ValueError, match="at least 3 sides"):
         two_boxes().solve(disc_sides=2)
+
+
+def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
+    import os
+
+    from solve.solver import _soplex_filtered
+
+    with _soplex_filtered():
+        os.write(2, b"Cannot set feasibility tolerance to small value 1e-11 without GMP - using 1e-10.\n")
+        os.write(2, b"incumbent 1.5\n")
+    with _soplex_filtered(active=False):
+        os.write(2, b"Cannot set feasibility tolerance (verbose keeps it)\n")
+    err = capfd.readouterr().err
+    assert err == "incumbent 1.5\nCannot set feasibility tolerance (verbose keeps it)\n"
