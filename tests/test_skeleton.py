@@ -113,3 +113,13 @@ def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
     plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
     assert len(plan.steps) <= T and validate(problem.ir, plan).valid
 
+
+
+def test_fixed_horizon_in_paper_mode_matches_the_full_model():
+    problem = two_boxes()
+    T = solve(problem, order="fixed").horizon + 2
+    full = solve(problem, order="fixed", horizon=T, skeleton=False)
+    plan = solve(problem, order="fixed", horizon=T)
+    assert plan.status == full.status == "optimal" and plan.valid
+    assert "fixed by the caller" in plan.horizon_reason
+    assert abs(plan.objective - full.objective) <= 1e-5 * full.objective
