@@ -226,7 +226,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     twin.fix_discrete(*start)
     tm = twin.model
     for param, value in SCIP_SETTINGS.items():
-        tm.setParam(param, value)
+        if not (param == "numerics/feastol" and _loose(objective, comp, skeleton)):
+            tm.setParam(param, value)  # the model's own tolerance: a start it accepts must complete here
     if deadline is not None:
         tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
     with _soplex_filtered():
@@ -530,7 +531,10 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     run lengths integer: it re-optimises the timing and every continuous choice jointly, in
     seconds, where the full model at 19 or 30 boxes does not finish presolving.  Its plan is never
     dearer than the start (its MIP start) and becomes the full model's start; it proves nothing
-    about the full problem, whose bound stays the full model's.
+    about the full problem, whose bound stays the full model's.  At paper mode's smallest horizon
+    SCIP may declare this model infeasible although the start lies in it (task 1: with the run
+    lengths continuous it solves, with its propagation off it does not conclude); the start is then
+    kept as it is.
     """
     sk = skeleton_along(task, comp, [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0])
                                      if not comp.compressible[a]])
