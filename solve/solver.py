@@ -466,6 +466,7 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         if count.objective is None or (objective == "count" and opts.extra_levels == 0):
             return _finish(task, count, reason, timing, t_start, opts, ir)
         spent.append(count)
+        timing["first_plan"] = time.perf_counter() - t_start  # the count model's plan: valid, not yet cheap
         start = count.enc.read_runs()
         T = length(start[1]) + opts.extra_levels
         proven = "the fewest" if count.status == "optimal" else "at most (the count model stopped at its limit)"
