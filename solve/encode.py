@@ -85,8 +85,8 @@ class Encoding:
     order: str = "free"  # "fixed": the goal's atoms become true in the order the goal lists them (paper mode)
     # switched disc guards as the inscribed regular polygon with this many sides (None: the exact disc)
     disc_sides: int | None = None
-    # a forced sequence (:mod:`solve.skeleton`): level s may take only skeleton[s]'s action, and must
-    # when it is required; its levels are then the runs, so ``slots`` is its length
+    # a fixed sequence (:mod:`solve.skeleton`, forced or a start's): level s may take only skeleton[s]'s
+    # action, and must when it is required; its levels are then the runs, so ``slots`` is its length
     skeleton: list[tuple[int, bool]] | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
