@@ -14,7 +14,8 @@ HPD file) onto its letter M.  Per size:
   valid plan exists as soon as paper mode's does, and it is never worse).
 
 Columns: horizon, paper mode's objective and time, the time to the first
-valid plan (the goal-by-goal plan that paper mode starts from, see
+valid plan (paper mode's first: the count model's plan of its forced
+sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, SCIP's root and final dual
 bounds and the gap.  Times are medians of ``--runs``; objectives and bounds
 are the first run's (they differ between runs only at the limit).
@@ -45,7 +46,7 @@ def measure(n: int, limit: float, task: int = 2) -> dict:
         return row
     t1 = time.perf_counter()
     free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit)
-    # the free solve starts from the paper plan, which starts from the goal-by-goal plan
+    # the free solve starts from the paper plan
     row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
 
