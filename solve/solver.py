@@ -136,6 +136,7 @@ class _Run:
     size: dict[str, int]
     root_bound: float | None = None
     first_incumbent_s: float | None = None
+    completed: tuple | None = None  # the start completed by the twin (level states, runs), if it was
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
@@ -171,11 +172,14 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("lp/threads", opts.threads)
     progress = _Progress()
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
-    if start is not None and not _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots,
-                                                 start, skeleton, around):
-        for param, value in START_SETTINGS.items():
-            m.setParam(param, value)
-        enc.set_start(*start)
+    completed = None
+    if start is not None:
+        completed = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start, skeleton,
+                                    around)
+        if completed is None:
+            for param, value in START_SETTINGS.items():
+                m.setParam(param, value)
+            enc.set_start(*start)
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with _soplex_filtered(not opts.verbose):
@@ -194,7 +198,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     root = m.getDualboundRoot() if m.getNNodes() > 0 else None
     root = root if root is not None and abs(root) < 1e19 else None  # SCIP's infinity: solved in presolve
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
-    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first)
+    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed)
 
 
 def _loose(objective: str, comp, skeleton) -> bool:
@@ -213,12 +217,16 @@ def _loose(objective: str, comp, skeleton) -> bool:
 
 
 def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
-                    skeleton, around) -> bool:
+                    skeleton, around) -> tuple | None:
     """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
 
     SCIP's own completion of a partial start runs after presolving, which on large models can use
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
-    plan from its first second.
+    plan from its first second.  Returns the completed plan (level states, runs), or None.
+
+    A skeleton's twin keeps SCIP's default bound relaxation: with the absolute one of
+    ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
+    found nothing in 20 s, against its optimum in 0.22 s without.
     """
     twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
     if around is not None:
@@ -226,17 +234,22 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     twin.fix_discrete(*start)
     tm = twin.model
     for param, value in SCIP_SETTINGS.items():
-        if not (param == "numerics/feastol" and _loose(objective, comp, skeleton)):
-            tm.setParam(param, value)  # the model's own tolerance: a start it accepts must complete here
+        if param == "numerics/feastol" and _loose(objective, comp, skeleton):
+            continue  # the model's own tolerance: a start it accepts must complete here
+        if param == "constraints/nonlinear/varboundrelax" and skeleton is not None:
+            continue
+        tm.setParam(param, value)
     if deadline is not None:
         tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
     with _soplex_filtered():
         tm.optimize()
     if tm.getNSols() == 0:
         log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
-        return False
+        return None
     best = tm.getBestSol()
-    return enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()])
+    if not enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
+        return None
+    return twin.read_runs(best)
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
@@ -533,9 +546,10 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     seconds, where the full model at 19 or 30 boxes does not finish presolving.  Its plan is never
     dearer than the start (its MIP start) and becomes the full model's start; it proves nothing
     about the full problem, whose bound stays the full model's.  At paper mode's smallest horizon
-    SCIP may declare this model infeasible although the start lies in it (task 1: with the run
-    lengths continuous it solves, with its propagation off it does not conclude); the start is then
-    kept as it is.
+    SCIP may declare this model infeasible although the start lies in it, even after accepting the
+    start completed by its twin (task 1: with the run lengths continuous it solves, with its
+    propagation off it does not conclude); that completed start (the start's run lengths, every
+    continuous choice re-optimised) is then the result.
     """
     sk = skeleton_along(task, comp, [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0])
                                      if not comp.compressible[a]])
@@ -546,9 +560,12 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
                len(sk.levels), sk.levels, around=laid)
     spent.append(run)
-    if run.objective is None:
+    # SCIP can end 'infeasible' even after accepting the completed start (task 1, free order): that
+    # start, the start's own run lengths with every continuous choice re-optimised, is then the result
+    got = run.enc.read_runs() if run.objective is not None else run.completed
+    if got is None:
         return start
-    states, runs = run.enc.read_runs()
+    states, runs = got
     x, steps = expand(task, states[0], runs)
     better = runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
     if _cost(task, better) >= _cost(task, start) - 1e-9:
