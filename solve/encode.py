@@ -104,7 +104,7 @@ class Encoding:
         self.x: list[list] = []
         self.p: list[list] = []
         self._costs: list = []
-        # disjunctions: (on, zs, [(pick, constraints that hold when it is 1)]), for fix_choices
+        # disjunctions for fix_choices: (on, zs, [(pick, test of known values of zs: its disjunct holds)])
         self._choices: list = []
         self._build()
 
@@ -258,7 +258,8 @@ class Encoding:
             return
         picks = [self.model.addVar(vtype="B", name="region") for _ in union]
         self.model.addCons(quicksum(picks) == on)
-        self._choices.append((on, zs, list(zip(picks, union))))
+        self._choices.append((on, zs, [(pick, lambda z, region=region: _region_holds(region, z))
+                                       for pick, region in zip(picks, union)]))
         for r, region in zip(picks, union):
             for c in region:
                 self._add_switched(c, zs, box, r, where)
@@ -531,7 +532,7 @@ class Encoding:
                 pick = self.model.addVar(vtype="B", name="sep")
                 self.model.addConsIndicator(sign * (xT[b] - xT[a]) + d <= 0, pick)
                 picks.append(pick)
-                sides.append((pick, a, b, sign, d))
+                sides.append((pick, lambda z, a=a, b=b, sign=sign: bool(sign * (z[b] - z[a]) + d <= 1e-6)))
         if not picks:
             names = self.task.state_names
             self.infeasible_reason = self.infeasible_reason or (
@@ -657,15 +658,15 @@ class Encoding:
 
         for on, zs, options in self._choices:
             if value(on) < 0.5:
-                for pick, *_ in options:
+                for pick, _ in options:
                     self.model.fixVar(pick, 0.0)
                 continue
             z = np.array([value(v) for v in zs])
-            held = [_meets(option, z) for option in options]
+            held = [holds(z) for _, holds in options]
             if True not in held:
                 continue  # not decided by the known values: left free
             chosen = held.index(True)
-            for i, (pick, *_) in enumerate(options):
+            for i, (pick, _) in enumerate(options):
                 self.model.fixVar(pick, 1.0 if i == chosen else 0.0)
 
     def set_complete_start(self, values: list[float]) -> bool:
@@ -677,14 +678,9 @@ class Encoding:
         return bool(m.addSol(sol))
 
 
-def _meets(option: tuple, z: np.ndarray) -> bool:
-    """A disjunct of ``Encoding._choices`` holds on known values ``z`` (NaN where unknown: it does not)."""
-    if len(option) == 2:  # a region: its constraints on [x_t, u]
-        region = option[1]
-        return all(not np.isnan(z[c.lowered.cols]).any() and not _violated(c.sense, c.lowered.value(z))
-                   for c in region)
-    _, a, b, sign, d = option  # a separation side: sign * (x_b - x_a) + d <= 0
-    return bool(sign * (z[b] - z[a]) + d <= 1e-6)
+def _region_holds(region: list[GroundConstraint], z: np.ndarray) -> bool:
+    """Every constraint of a region holds on known values ``z`` (NaN where unknown: it does not)."""
+    return all(not np.isnan(z[c.lowered.cols]).any() and not _violated(c.sense, c.lowered.value(z)) for c in region)
 
 
 def _violated(sense: str, v: float) -> bool:

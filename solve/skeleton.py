@@ -121,7 +121,7 @@ def skeleton_along(task: GroundTask, comp: Compression, actions: list[int]) -> S
         if i < len(actions):
             a = actions[i]
             levels.append((a, True))
-            atoms[task.del_mask[a] & ~task.add_mask[a]] = False
+            atoms[task.del_mask[a]] = False
             atoms[task.add_mask[a]] = True
     return Skeleton(levels, list(actions))
 

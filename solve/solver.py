@@ -162,9 +162,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("limits/gap", opts.gap)
     else:
         m.setParam("limits/gap", OPTIMALITY_GAP)
-    for param, value in SCIP_SETTINGS.items():
-        if not (param == "numerics/feastol" and _loose(objective, comp, skeleton)):
-            m.setParam(param, value)
+    _set_tolerances(m, objective, comp, skeleton)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
     m.setSeparating(SCIP_PARAMSETTING.FAST)
@@ -201,6 +199,17 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed)
 
 
+def _set_tolerances(m, objective: str, comp, skeleton, twin: bool = False) -> None:
+    """``SCIP_SETTINGS`` on a model, less what :func:`_loose` models and a skeleton's twin leave at
+    SCIP's defaults (see :func:`_complete_start`)."""
+    for param, value in SCIP_SETTINGS.items():
+        if param == "numerics/feastol" and _loose(objective, comp, skeleton):
+            continue
+        if param == "constraints/nonlinear/varboundrelax" and twin and skeleton is not None:
+            continue
+        m.setParam(param, value)
+
+
 def _loose(objective: str, comp, skeleton) -> bool:
     """Models solved at SCIP's default feasibility tolerance (1e-6) rather than 1e-8.
 
@@ -233,12 +242,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         twin.fix_choices(*around)
     twin.fix_discrete(*start)
     tm = twin.model
-    for param, value in SCIP_SETTINGS.items():
-        if param == "numerics/feastol" and _loose(objective, comp, skeleton):
-            continue  # the model's own tolerance: a start it accepts must complete here
-        if param == "constraints/nonlinear/varboundrelax" and skeleton is not None:
-            continue
-        tm.setParam(param, value)
+    _set_tolerances(tm, objective, comp, skeleton, twin=True)  # the model's own: a start it accepts completes
     if deadline is not None:
         tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
     with _soplex_filtered():
@@ -568,10 +572,10 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     states, runs = got
     x, steps = expand(task, states[0], runs)
     better = runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
-    if _cost(task, better) >= _cost(task, start) - 1e-9:
+    before, after = _cost(task, start), _objective(task, x, steps)
+    if after >= before - 1e-9:
         return start
-    log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, _cost(task, start),
-             _cost(task, better))
+    log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, before, after)
     return better
 
 
