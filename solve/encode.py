@@ -86,8 +86,10 @@ class Encoding:
     # switched disc guards as the inscribed regular polygon with this many sides (None: the exact disc)
     disc_sides: int | None = None
     # a fixed sequence (:mod:`solve.skeleton`, forced or a start's): level s may take only skeleton[s]'s
-    # action, and must when it is required; its levels are then the runs, so ``slots`` is its length
+    # action (or one of its group), and must when it is required; its levels are the runs (``slots``)
     skeleton: list[tuple[int, bool]] | None = None
+    # a group skeleton's counted groups and hull cuts (_counted_groups, _hull_guards): valid, tighter
+    hull: bool = True
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -255,7 +257,7 @@ class Encoding:
         if len(union) == 1:
             for c in union[0]:
                 self._add_switched(c, zs, box, on, where)
-            return
+            return None
         picks = [self.model.addVar(vtype="B", name="region") for _ in union]
         self.model.addCons(quicksum(picks) == on)
         self._choices.append((on, zs, [(pick, lambda z, region=region: _region_holds(region, z))
@@ -263,6 +265,7 @@ class Encoding:
         for r, region in zip(picks, union):
             for c in region:
                 self._add_switched(c, zs, box, r, where)
+        return picks
 
     # ------------------------------------------------------------------ the model
     def _build(self) -> None:
@@ -274,16 +277,18 @@ class Encoding:
         self.x.append([float(v) for v in task.init_state])
         self.p.append([1.0 if b else 0.0 for b in task.init_atoms])
         setters = [set() for _ in range(n)]  # filled per step
+        self._once, never = self._counted_groups()
         for t in range(self.L):
             lvl, nxt = g.level(t), g.level(t + 1)
             acts = [int(a) for a in lvl.actions]
             if self.skeleton is not None:
-                acts = self._skeleton_level(t, acts)
-            qt = {a: m.addVar(vtype="B", lb=1.0 if self.skeleton and self.skeleton[t][1] else 0.0,
+                acts = [a for a in self._skeleton_level(t, acts) if a not in never]
+            required = self.skeleton is not None and self.skeleton[t][1]
+            qt = {a: m.addVar(vtype="B", lb=1.0 if required and len(acts) == 1 else 0.0,
                               name=f"q_{t}_{a}") for a in acts}
             self.q.append(qt)
             if qt:
-                m.addCons(quicksum(qt.values()) <= 1)
+                m.addCons(quicksum(qt.values()) == 1 if required else quicksum(qt.values()) <= 1)
             self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
                                for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
                            for a in acts})
@@ -356,21 +361,34 @@ class Encoding:
                     m.addConsIndicator(x_next[i] - self.x[t][i] <= 0, still)
                     m.addConsIndicator(self.x[t][i] - x_next[i] <= 0, still)
             # ---- guards and action-conditioned task constraints
+            disjuncts = {}  # action -> [(its binary or a region's, the constraints that then hold)]
             for a, qa in qt.items():
                 act = task.actions[a]
                 zs, lo, hi = self._z(t, a)
                 where = f"step {t} {act.name}"
+                plain = []
                 for gc in act.guards:
                     if a in self.k[t] and is_control_guard(gc, n):
                         self._mean_control_guard(gc, zs, self.k[t][a])
                     else:
                         self._add_switched(gc, zs, (lo, hi), qa, where)
+                        plain.append(gc)
+                split = None
                 for union in act.conditioned:
-                    self._union(union, zs, (lo, hi), qa, where)
+                    picks = self._union(union, zs, (lo, hi), qa, where)
+                    if picks is None:
+                        plain.extend(union[0])
+                    elif split is None:  # the first union of several regions splits the disjunct
+                        split = [(pick, list(region)) for pick, region in zip(picks, union)]
+                disjuncts[a] = [(pick, plain + region) for pick, region in split] if split else [(qa, plain)]
                 if act.cost is not None:
                     self._action_cost(act.cost, zs, (lo, hi), qa)
+            if self.hull and self.skeleton is not None and self.skeleton[t][1] and len(qt) > 1:
+                self._hull_guards(t, qt, disjuncts)
         if self.compression is not None:
             m.addCons(quicksum(self.dur) <= self.T)
+        for a in self._once:
+            m.addCons(quicksum(qt[a] for qt in self.q if a in qt) == 1)
         self._landmarks()
         if self.order == "fixed":
             self._fixed_order()
@@ -379,14 +397,116 @@ class Encoding:
         self._objective()
 
     def _skeleton_level(self, t: int, acts: list[int]) -> list[int]:
-        """The one action the skeleton allows at level t, if the graph allows it there."""
-        a, required = self.skeleton[t]
-        if a in acts:
-            return [a]
-        if required:
+        """The actions the skeleton allows at level t (one, or a group: one of them), where the graph does."""
+        allowed, required = self.skeleton[t]
+        group = (allowed,) if isinstance(allowed, (int, np.integer)) else tuple(allowed)
+        kept = [a for a in acts if a in group]
+        if required and not kept:
+            names = " or ".join(self.task.actions[a].name for a in group[:3]) + (" ..." if len(group) > 3 else "")
             self.infeasible_reason = self.infeasible_reason or (
-                f"the graph rules out {self.task.actions[a].name} at level {t}, where the forced sequence takes it")
-        return []
+                f"the graph rules out {names} at level {t}, where the sequence takes it")
+        return kept
+
+    def _hull_guards(self, t: int, qt: dict, disjuncts: dict) -> None:
+        """The convex hull of a group level's disjunction (exactly one of its actions is taken): valid cuts.
+
+        Big-M switching lets a fractional relaxation take "a tenth of a pick" of every box from
+        wherever the robot is, so it never needs to move.  Here every disjunct (an action of the
+        group, or an action and one region of its conditioned union: a place onto one segment of
+        the letter) gets a copy ``y`` of the columns its constraints read (state entries and the
+        action's controls), ``y`` in ``w`` times the graph's box for the disjunct's binary ``w``;
+        its constraints hold in perspective form on ``(y, w)`` (``g(y / w) w <= 0``), and each
+        column's value is the sum of its users' copies plus a rest in the other disjuncts' share
+        of the box.  At an integer point the chosen disjunct's copy is the state itself, so no plan
+        is cut off; at a fractional one the robot must stand in the convex hull of the reach discs
+        of the boxes (and of the letter at a place), the constraint issue 5's hand-written model
+        measured.  Disjunctive programming (Balas); norms keep their big-M form only.
+        """
+        m = self.model
+        users: dict[int, tuple] = {}  # id of a column's SCIP variable -> it, and [(weight, copy, lo, hi)]
+        weights = []
+        for a, parts in disjuncts.items():
+            zs, lo, hi = self._z(t, a)
+            for w, constraints in parts:
+                weights.append(w)
+                copies: dict[int, object] = {}
+                for gc in constraints:
+                    low = gc.lowered
+                    form = _form(low)
+                    if low.norms or form.concave:
+                        continue
+                    ys = [self._hull_copy(t, zs, lo, hi, int(k), w, copies, users, a) for k in form.cols]
+                    lin = quicksum(float(c) * y for c, y in zip(form.n, ys) if c)
+                    if low.is_affine:
+                        e = form.c * w + lin
+                        m.addCons(e == 0 if gc.sense == "==" else e <= 0)
+                        continue
+                    squares = [mk * w + quicksum(float(c) * y for c, y in zip(row, ys) if abs(c) > 1e-15)
+                               for row, mk in zip(form.V, form.m)]
+                    if not np.any(form.n):  # a ball: ||m w + V y|| <= sqrt(-c) w, a second-order cone
+                        m.addCons(quicksum(e * e for e in squares) <= -form.c * w * w)
+                        continue
+                    slack = m.addVar(lb=0.0, name=f"hull_s_{t}_{a}")
+                    m.addCons(slack == -(form.c * w + lin))
+                    m.addCons(quicksum(e * e for e in squares) <= w * slack)
+        for var, used in users.values():
+            mine = {id(w) for w, *_ in used}
+            rest = quicksum(w for w in weights if id(w) not in mine)
+            e = var - quicksum(y for _, y, _, _ in used)
+            m.addCons(e <= max(hi for *_, hi in used) * rest)
+            m.addCons(e >= min(lo for *_, lo, _ in used) * rest)
+
+    def _counted_groups(self) -> tuple[set[int], set[int]]:
+        """Actions a group skeleton takes exactly once, and actions it never takes, by counting.
+
+        When a group of actions fills c required levels and no other level, and c of its actions
+        are landmarks (every plan takes each of them, :mod:`hfg.landmarks`), each landmark takes
+        exactly one of those levels and the group's other actions none (the warehouse's n pick
+        levels over n boxes: every box is picked once).
+        """
+        once: set[int] = set()
+        never: set[int] = set()
+        if self.skeleton is None or not self.hull:
+            return once, never
+        groups = [tuple(sorted(g)) if not isinstance(g, (int, np.integer)) else (int(g),) for g, _ in self.skeleton]
+        marks = set(action_landmarks(self.task))
+        for group in set(groups):
+            levels = [t for t, g in enumerate(groups) if g == group]
+            alone = all(self.skeleton[t][1] for t in levels) and not any(
+                set(g) & set(group) for g in groups if g != group)
+            hits = marks & set(group)
+            if alone and len(hits) == len(levels):
+                once |= hits
+                never |= set(group) - hits
+        return once, never
+
+    def _untouched(self, a: int) -> set[int]:
+        """State entries that keep their initial value up to the (single) time ``a`` is taken: every
+        other action that sets one needs an atom, false at first, that only ``a`` adds (a box's pose
+        before its one pick: carrying and placing it need ``holding``)."""
+        task, known = self.task, getattr(self, "_untouched_of", {})
+        self._untouched_of = known
+        if a not in known:
+            gated = {int(f) for f in task.actions[a].add if not task.init_atoms[f]
+                     and not any(f in b.add for b in task.actions if b.index != a)}
+            known[a] = {col for col in range(task.n_state)
+                        if all(b.index == a or gated & set(int(f) for f in b.pre_pos)
+                               for b in task.actions if any(c == col for c, _ in b.effects))}
+        return known[a]
+
+    def _hull_copy(self, t: int, zs: list, lo, hi, k: int, w, copies: dict, users: dict, a: int):
+        """Column k of a disjunct (binary ``w``) of action ``a`` in the hull: ``w`` times a constant, or its copy."""
+        if k < self.task.n_state and a in self._once and k in self._untouched(a):
+            return float(self.task.init_state[k]) * w
+        if not _is_var(zs[k]):
+            return float(zs[k]) * w
+        if k not in copies:
+            y = self.model.addVar(lb=None, ub=None, name=f"hull_{t}_{k}")
+            self.model.addCons(y <= float(hi[k]) * w)
+            self.model.addCons(y >= float(lo[k]) * w)
+            copies[k] = y
+            users.setdefault(id(zs[k]), (zs[k], []))[1].append((w, y, float(lo[k]), float(hi[k])))
+        return copies[k]
 
     def _durations(self, t: int, qt: dict) -> None:
         """Run lengths of compressible actions (perspective control box ``k lo <= U <= k hi``), level duration."""
@@ -483,6 +603,13 @@ class Encoding:
                     self.model.addCons(pi + pj <= 1)
         # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing);
         # a skeleton's levels are fixed in order (an empty run sits between its actions), no rule needed
+        if self.skeleton is not None and self.compression is not None:
+            # optional non-motion levels (a merged skeleton's tail) are taken in order: a plan with
+            # fewer actions leaves the last ones empty
+            tail = [t for t, (_, required) in enumerate(self.skeleton)
+                    if not required and self.q[t] and not any(self.compression.compressible[a] for a in self.q[t])]
+            for t, t2 in zip(tail, tail[1:]):
+                self.model.addCons(quicksum(self.q[t2].values()) <= quicksum(self.q[t].values()))
         if self._idle_is_free() and self.skeleton is None:
             for t in range(self.L - 1):
                 if self.q[t] and self.q[t + 1]:

@@ -49,10 +49,11 @@ MAX_STATES = 10_000  # abstract states explored before giving up (free orders ex
 
 @dataclass
 class Skeleton:
-    """The levels of the forced sequence: ``(action, required)``; optional levels are motion runs."""
+    """Levels ``(action or group of actions, required)``: a required level takes its action (one of
+    its group), an optional one at most one (motion runs, possibly empty)."""
 
-    levels: list[tuple[int, bool]]
-    forced: list[int]  # the non-motion actions, in order
+    levels: list[tuple[int | tuple[int, ...], bool]]
+    forced: list[int]  # the non-motion actions, in order (empty for a group skeleton)
 
     def place(self, states: np.ndarray, runs: list) -> tuple[np.ndarray, list] | None:
         """A plan of this sequence (level states, runs ``(level, a, U, k)``) laid out on these levels
@@ -60,7 +61,7 @@ class Skeleton:
         runs = sorted(runs, key=lambda r: r[0])
         rows, placed, i = [states[0]], [], 0
         for t, (a, required) in enumerate(self.levels):
-            if i < len(runs) and runs[i][1] == a:
+            if i < len(runs) and runs[i][1] in _group(a):
                 placed.append((t, *runs[i][1:]))
                 i += 1
             elif required:
@@ -72,6 +73,10 @@ class Skeleton:
         names = [task.actions[a].name for a in self.forced]
         shown = ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
         return f"every plan takes {len(names)} actions in one order ({shown}), with a run of motion between"
+
+
+def _group(allowed) -> tuple[int, ...]:
+    return (int(allowed),) if isinstance(allowed, (int, np.integer)) else tuple(allowed)
 
 
 def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") -> Skeleton | None:
@@ -186,3 +191,66 @@ def _co_reachable(task: GroundTask, edges: dict) -> set:
                 alive.add(prev)
                 todo.append(prev)
     return alive
+
+
+def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: int) -> dict[int, Skeleton] | None:
+    """For every number L of non-motion actions a plan can take (L <= ``max_len``), the group
+    skeleton that holds every such plan; None when some L has no single one.
+
+    On the symbolic abstraction of :func:`forced_skeleton` a free order has many paths, but often
+    one *schema* sequence per length: in the warehouse, every plan with 2n non-motion actions is
+    pick, place, pick, place, ... with the boxes free.  For each L the states at depth i of a
+    goal-reaching path of exactly L edges are those reachable in i edges from the start and able
+    to reach the goal in L - i more; when the edges between depth i and i + 1 all share one
+    schema, level i is the group of those actions (required), and the gap before it the group of
+    motions applicable there (optional, at most one: each state allows at most one motion, and
+    two runs of one motion merge).  Every plan with L non-motion actions then lies in the
+    skeleton of L, so these models together hold every plan of the horizon (each non-motion
+    action takes a unit step, so L <= the horizon).  None also where a motion changes atoms, a
+    state allows two motions, or the abstraction passes ``MAX_STATES``.
+    """
+    moving = np.flatnonzero(comp.compressible)
+    if not all(_keeps_atoms(task, a) for a in moving):
+        return None
+    graph = _abstract_graph(task, np.flatnonzero(~comp.compressible), order)
+    if graph is None:
+        return None
+    edges, start = graph
+    keys = list(edges)
+    index = {k: i for i, k in enumerate(keys)}
+    atoms = [np.frombuffer(k, dtype=bool) for k in keys]
+    motions = [[int(a) for a in moving if _applicable(task, a, s)] for s in atoms]
+    if any(len(ms) > 1 for ms in motions):
+        return None
+    src = np.array([index[k] for k in keys for _ in edges[k]], dtype=int)
+    dst = np.array([index[nxt] for k in keys for _, nxt in edges[k]], dtype=int)
+    act = np.array([a for k in keys for a, _ in edges[k]], dtype=int)
+    goal = np.array([_meets_goal(task, k) for k in keys])
+    n = len(keys)
+    ahead, behind = [np.zeros(n, dtype=bool)], [goal]  # reachable in exactly i edges; goal in exactly i more
+    ahead[0][index[start]] = True
+    for _ in range(max_len):
+        f, b = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        f[dst[ahead[-1][src]]] = True
+        b[src[behind[-1][dst]]] = True
+        ahead.append(f)
+        behind.append(b)
+    found: dict[int, Skeleton] = {}
+    for L in range(max_len + 1):
+        if not (ahead[L] & goal).any():
+            continue
+        levels: list = []
+        for i in range(L + 1):
+            here = ahead[i] & behind[L - i]
+            gap = sorted({a for s in np.flatnonzero(here) for a in motions[s]})
+            if gap:
+                levels.append((tuple(gap), False))
+            if i == L:
+                break
+            taken = act[here[src] & (ahead[i + 1] & behind[L - i - 1])[dst]]
+            if len({task.actions[a].schema.name for a in taken}) != 1:
+                return None
+            levels.append((tuple(sorted(set(int(a) for a in taken))), True))
+        found[L] = Skeleton(levels, [])
+    return found
+

@@ -48,7 +48,7 @@ from .compress import Compression, analyse, compressed_task, expand, length, run
 from .encode import Encoding
 from .greedy import greedy_plan
 from .plan import Plan, build_plan
-from .skeleton import Skeleton, forced_skeleton, skeleton_along
+from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
 from .validate import objective_value, read_steps, validate
@@ -522,7 +522,9 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if opts.start is not None:
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
+    record = None
     if opts.skeleton and objective != "count":
+        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent)
         start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
         S = max(S, len(start[1]))
     S = min(S, T)
@@ -531,8 +533,61 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     reason = f"{reason}; at most {S} runs"
     _add_runs(timing, spent)
     if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
-        return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
-    return _finish(task, run, reason, timing, t_start, opts, ir)
+        plan = _plan_of_runs(task, ir, start, run, reason, timing, t_start)
+    else:
+        plan = _finish(task, run, reason, timing, t_start, opts, ir)
+    if record is not None:
+        plan.checks["schema_skeleton"] = record
+    return plan
+
+
+SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
+
+
+def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
+                spent: list) -> tuple[tuple, dict | None]:
+    """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`) solved from the start:
+    a better start, and what it proved.
+
+    Every plan of the horizon takes some number L of non-motion actions, and for each L one group
+    skeleton holds all of them.  The shortest one (the warehouse: each box picked and placed once,
+    in any order, anywhere on the letter) has counted groups and hull cuts
+    (:meth:`Encoding._hull_guards`) that make its bound strong: three boxes solve to optimality in
+    about 4 s, where the full model's gap is still 0.9 after 60 s.  Its plan is the best among
+    plans that handle each object once, not yet the problem's optimum: longer plans (a box laid
+    down and fetched again) may fit the horizon, and proving their skeletons hold nothing cheaper,
+    one model per L with the plan as cutoff, took 476 s on three boxes.  So the plan becomes the
+    start of the general policy, whose bound stays the full model's; this model's status, cost
+    and bound go into the plan's checks as ``schema_skeleton``.  ``(start, None)`` when the
+    symbols give no such skeletons.
+    """
+    sks = schema_skeletons(task, comp, opts.order, T)
+    if not sks:
+        return start, None
+    lengths = sorted(sks)
+    shortest = sks[lengths[0]]
+    share = None if deadline is None else time.perf_counter() + SCHEMA_SHARE * (deadline - time.perf_counter())
+    laid = shortest.place(*start)
+    run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
+               len(shortest.levels), shortest.levels)
+    spent.append(run)
+    if run.objective is None:
+        return start, None
+    x, steps = run.enc.read()
+    cost = _objective(task, x, steps)
+    better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
+    log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s", lengths[0],
+             _schemas(task, shortest), run.status, cost, run.bound)
+    return better, {"non_motion_actions": lengths[0], "status": run.status, "objective": cost, "bound": run.bound}
+
+
+def _schemas(task, sk: Skeleton) -> str:
+    names = [task.actions[_group_first(g)].schema.name for g, required in sk.levels if required]
+    return ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
+
+
+def _group_first(g) -> int:
+    return int(g) if isinstance(g, (int, np.integer)) else int(g[0])
 
 
 SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence
