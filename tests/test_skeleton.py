@@ -9,7 +9,7 @@ from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_box
 from hfg.ground import ground
 from solve import solve
 from solve.compress import analyse
-from solve.skeleton import forced_skeleton
+from solve.skeleton import forced_skeleton, schema_skeletons
 
 from .generators import random_hybrid
 
@@ -123,3 +123,64 @@ def test_fixed_horizon_in_paper_mode_matches_the_full_model():
     assert plan.status == full.status == "optimal" and plan.valid
     assert "fixed by the caller" in plan.horizon_reason
     assert abs(plan.objective - full.objective) <= 1e-5 * full.objective
+
+
+def _names(task, group):
+    return sorted(task.actions[a].name for a in group)
+
+
+def test_schema_skeletons_of_a_free_order_group_the_boxes():
+    """Two boxes, free order: every plan with 4 non-motion actions is pick, place, pick, place, boxes free;
+    longer plans (a box laid and fetched again) have their own skeletons, 2 actions apart."""
+    task = ground(two_boxes().ir)
+    comp, _ = analyse(task)
+    sks = schema_skeletons(task, comp, "free", 10)
+    assert sorted(sks) == [4, 6, 8, 10]
+    picks, carries, places = ["pick(b1)", "pick(b2)"], ["move_holding(b1)", "move_holding(b2)"], \
+        ["place(b1)", "place(b2)"]
+    assert [(_names(task, g), required) for g, required in sks[4].levels] == [
+        (["move"], False), (picks, True), (carries, False), (places, True),
+        (["move"], False), (picks, True), (carries, False), (places, True), (["move"], False)]
+    assert schema_skeletons(task, comp, "free", 3) == {}  # no plan has 3 or fewer
+
+
+MULTI_BOX_SEEDS = [s for s in HYBRID_SEEDS if len(random_hybrid(s).ir.objects) > 1][:5]
+
+
+@pytest.mark.parametrize("seed", MULTI_BOX_SEEDS)
+def test_counted_groups_and_hull_cuts_keep_the_schema_optimum(seed):
+    """The cuts are valid: the shortest schema skeleton's optimum is the same with and without them
+    (1e-4: at SCIP's tolerance the two models' incumbents sit differently near tangent points), and
+    never below the full problem's optimum (the skeleton is a restriction)."""
+    from solve.encode import Encoding
+    from solve.solver import SCIP_SETTINGS, Options, _compressed_graph
+
+    problem = random_hybrid(seed)
+    full = solve(problem, max_levels=12, backend="numpy")
+    assert full.status == "optimal", full.message
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    sks = schema_skeletons(task, comp, "free", full.horizon)
+    sk = sks[min(sks)]
+    graph = _compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
+    values = []
+    for hull in (True, False):
+        enc = Encoding(task, graph, full.horizon, "problem", comp, len(sk.levels), "free", None, sk.levels, hull=hull)
+        enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
+        enc.model.optimize()
+        assert enc.model.getStatus() == "optimal"
+        values.append(enc.model.getObjVal())
+    assert abs(values[0] - values[1]) <= 1e-4 * max(1.0, values[1]), values
+    assert min(values) >= full.objective - 1e-5 * max(1.0, full.objective)
+
+
+def test_free_order_start_goes_through_the_schema_skeleton():
+    """Three boxes onto the I from paper mode's plan: the schema model (each box once, any order) is
+    solved to optimality within the solve and the returned plan costs no more than its plan (up to
+    1e-5: the full model, at a tighter feasibility tolerance, re-solves the start it is given)."""
+    paper = solve(letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True), order="fixed", time_limit=30)
+    plan = solve(letter_task("i3", paper_boxes(3), LETTER_I), start=paper, time_limit=30)
+    record = plan.checks["schema_skeleton"]
+    assert record["non_motion_actions"] == 6 and record["status"] == "optimal"
+    assert record["bound"] <= record["objective"] * (1 + 1e-5)
+    assert plan.valid and plan.objective <= record["objective"] * (1 + 1e-5) <= paper.objective
