@@ -571,8 +571,8 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
                len(shortest.levels), shortest.levels)
     spent.append(run)
-    if run.objective is None:
-        return start, None
+    if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
+        return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None}
     x, steps = run.enc.read()
     cost = _objective(task, x, steps)
     better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
