@@ -42,6 +42,7 @@ from hfg.intervals import IntervalForm, affine_range
 from hfg.landmarks import action_landmarks
 
 from .compress import Compression, expand, is_control_guard
+from .skeleton import group_of
 
 log = logging.getLogger(__name__)
 
@@ -108,6 +109,7 @@ class Encoding:
         self._costs: list = []
         # disjunctions for fix_choices: (on, zs, [(pick, test of known values of zs: its disjunct holds)])
         self._choices: list = []
+        self._untouched_of: dict[int, set[int]] = {}  # _untouched's answers, per action
         self._build()
 
     # ------------------------------------------------------------------ helpers
@@ -277,7 +279,8 @@ class Encoding:
         self.x.append([float(v) for v in task.init_state])
         self.p.append([1.0 if b else 0.0 for b in task.init_atoms])
         setters = [set() for _ in range(n)]  # filled per step
-        self._once, never = self._counted_groups()
+        marks = action_landmarks(task)
+        self._once, never = self._counted_groups(set(marks))
         for t in range(self.L):
             lvl, nxt = g.level(t), g.level(t + 1)
             acts = [int(a) for a in lvl.actions]
@@ -389,7 +392,7 @@ class Encoding:
             m.addCons(quicksum(self.dur) <= self.T)
         for a in self._once:
             m.addCons(quicksum(qt[a] for qt in self.q if a in qt) == 1)
-        self._landmarks()
+        self._landmarks(marks)
         if self.order == "fixed":
             self._fixed_order()
         self._levels_constraints()
@@ -399,7 +402,7 @@ class Encoding:
     def _skeleton_level(self, t: int, acts: list[int]) -> list[int]:
         """The actions the skeleton allows at level t (one, or a group: one of them), where the graph does."""
         allowed, required = self.skeleton[t]
-        group = (allowed,) if isinstance(allowed, (int, np.integer)) else tuple(allowed)
+        group = group_of(allowed)
         kept = [a for a in acts if a in group]
         if required and not kept:
             names = " or ".join(self.task.actions[a].name for a in group[:3]) + (" ..." if len(group) > 3 else "")
@@ -456,7 +459,7 @@ class Encoding:
             m.addCons(e <= max(hi for *_, hi in used) * rest)
             m.addCons(e >= min(lo for *_, lo, _ in used) * rest)
 
-    def _counted_groups(self) -> tuple[set[int], set[int]]:
+    def _counted_groups(self, marks: set[int]) -> tuple[set[int], set[int]]:
         """Actions a group skeleton takes exactly once, and actions it never takes, by counting.
 
         When a group of actions fills c required levels and no other level, and c of its actions
@@ -468,8 +471,7 @@ class Encoding:
         never: set[int] = set()
         if self.skeleton is None or not self.hull:
             return once, never
-        groups = [tuple(sorted(g)) if not isinstance(g, (int, np.integer)) else (int(g),) for g, _ in self.skeleton]
-        marks = set(action_landmarks(self.task))
+        groups = [tuple(sorted(group_of(g))) for g, _ in self.skeleton]
         for group in set(groups):
             levels = [t for t, g in enumerate(groups) if g == group]
             alone = all(self.skeleton[t][1] for t in levels) and not any(
@@ -484,8 +486,7 @@ class Encoding:
         """State entries that keep their initial value up to the (single) time ``a`` is taken: every
         other action that sets one needs an atom, false at first, that only ``a`` adds (a box's pose
         before its one pick: carrying and placing it need ``holding``)."""
-        task, known = self.task, getattr(self, "_untouched_of", {})
-        self._untouched_of = known
+        task, known = self.task, self._untouched_of
         if a not in known:
             gated = {int(f) for f in task.actions[a].add if not task.init_atoms[f]
                      and not any(f in b.add for b in task.actions if b.index != a)}
@@ -556,9 +557,9 @@ class Encoding:
         m.addCons(quicksum(e * e for e in terms) <= c * d)
         return c
 
-    def _landmarks(self) -> None:
+    def _landmarks(self, marks: list[int]) -> None:
         """Every action landmark (:mod:`hfg.landmarks`) is taken at some step: a valid inequality."""
-        for a in action_landmarks(self.task):
+        for a in marks:
             taken = [qt[a] for qt in self.q if a in qt]
             if taken:
                 self.model.addCons(quicksum(taken) >= 1)
@@ -603,13 +604,6 @@ class Encoding:
                     self.model.addCons(pi + pj <= 1)
         # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing);
         # a skeleton's levels are fixed in order (an empty run sits between its actions), no rule needed
-        if self.skeleton is not None and self.compression is not None:
-            # optional non-motion levels (a merged skeleton's tail) are taken in order: a plan with
-            # fewer actions leaves the last ones empty
-            tail = [t for t, (_, required) in enumerate(self.skeleton)
-                    if not required and self.q[t] and not any(self.compression.compressible[a] for a in self.q[t])]
-            for t, t2 in zip(tail, tail[1:]):
-                self.model.addCons(quicksum(self.q[t2].values()) <= quicksum(self.q[t].values()))
         if self._idle_is_free() and self.skeleton is None:
             for t in range(self.L - 1):
                 if self.q[t] and self.q[t + 1]:

@@ -61,7 +61,7 @@ class Skeleton:
         runs = sorted(runs, key=lambda r: r[0])
         rows, placed, i = [states[0]], [], 0
         for t, (a, required) in enumerate(self.levels):
-            if i < len(runs) and runs[i][1] in _group(a):
+            if i < len(runs) and runs[i][1] in group_of(a):
                 placed.append((t, *runs[i][1:]))
                 i += 1
             elif required:
@@ -71,12 +71,20 @@ class Skeleton:
 
     def describe(self, task: GroundTask) -> str:
         names = [task.actions[a].name for a in self.forced]
-        shown = ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
-        return f"every plan takes {len(names)} actions in one order ({shown}), with a run of motion between"
+        return f"every plan takes {len(names)} actions in one order ({_shown(names)}), with a run of motion between"
+
+    def schemas(self, task: GroundTask) -> str:
+        """The schemas of the required levels, in order (a group skeleton's sequence)."""
+        return _shown([task.actions[group_of(g)[0]].schema.name for g, required in self.levels if required])
 
 
-def _group(allowed) -> tuple[int, ...]:
-    return (int(allowed),) if isinstance(allowed, (int, np.integer)) else tuple(allowed)
+def _shown(names: list[str]) -> str:
+    return ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
+
+
+def group_of(allowed) -> tuple[int, ...]:
+    """A skeleton level's allowed actions as a tuple (a level holds one action or a group)."""
+    return (int(allowed),) if isinstance(allowed, (int, np.integer)) else tuple(int(a) for a in allowed)
 
 
 def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") -> Skeleton | None:
@@ -222,9 +230,12 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
     motions = [[int(a) for a in moving if _applicable(task, a, s)] for s in atoms]
     if any(len(ms) > 1 for ms in motions):
         return None
+    motion = np.array([ms[0] if ms else -1 for ms in motions], dtype=int)  # each state's one motion, or -1
     src = np.array([index[k] for k in keys for _ in edges[k]], dtype=int)
     dst = np.array([index[nxt] for k in keys for _, nxt in edges[k]], dtype=int)
     act = np.array([a for k in keys for a, _ in edges[k]], dtype=int)
+    names = sorted({task.actions[a].schema.name for a in act})
+    schema = np.array([names.index(task.actions[a].schema.name) for a in act], dtype=int)  # per edge
     goal = np.array([_meets_goal(task, k) for k in keys])
     n = len(keys)
     ahead, behind = [np.zeros(n, dtype=bool)], [goal]  # reachable in exactly i edges; goal in exactly i more
@@ -242,15 +253,15 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
         levels: list = []
         for i in range(L + 1):
             here = ahead[i] & behind[L - i]
-            gap = sorted({a for s in np.flatnonzero(here) for a in motions[s]})
-            if gap:
-                levels.append((tuple(gap), False))
+            gap = np.unique(motion[here])
+            if gap[-1] >= 0:
+                levels.append((tuple(int(a) for a in gap if a >= 0), False))
             if i == L:
                 break
-            taken = act[here[src] & (ahead[i + 1] & behind[L - i - 1])[dst]]
-            if len({task.actions[a].schema.name for a in taken}) != 1:
+            taken = here[src] & (ahead[i + 1] & behind[L - i - 1])[dst]
+            if len(np.unique(schema[taken])) != 1:
                 return None
-            levels.append((tuple(sorted(set(int(a) for a in taken))), True))
+            levels.append((tuple(int(a) for a in np.unique(act[taken])), True))
         found[L] = Skeleton(levels, [])
     return found
 

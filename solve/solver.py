@@ -577,17 +577,8 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     cost = _objective(task, x, steps)
     better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
     log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s", lengths[0],
-             _schemas(task, shortest), run.status, cost, run.bound)
+             shortest.schemas(task), run.status, cost, run.bound)
     return better, {"non_motion_actions": lengths[0], "status": run.status, "objective": cost, "bound": run.bound}
-
-
-def _schemas(task, sk: Skeleton) -> str:
-    names = [task.actions[_group_first(g)].schema.name for g, required in sk.levels if required]
-    return ", ".join(names if len(names) <= 6 else names[:4] + ["...", names[-1]])
-
-
-def _group_first(g) -> int:
-    return int(g) if isinstance(g, (int, np.integer)) else int(g[0])
 
 
 SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence
