@@ -37,3 +37,18 @@ def action_landmarks(task: GroundTask) -> list[int]:
             found.append(a)
             todo.extend(int(g) for g in np.flatnonzero(pre[a]) if not init[g])
     return sorted(found)
+
+
+def untouched_before(task: GroundTask, a: int) -> set[int]:
+    """State entries that hold their initial value until ``a`` is first taken.
+
+    Every other action that sets one needs an atom, false at first, that only ``a`` makes true
+    (others add it only where they require it): a box's pose before its first pick, since carrying
+    and placing it need ``holding``, which only the pick adds anew.  And ``a`` has not been taken yet.
+    """
+    add, pre = task.add_mask, task.pre_pos_mask
+    gated = {int(f) for f in task.actions[a].add if not task.init_atoms[f]
+             and not any(add[b, f] and not pre[b, f] for b in range(len(task.actions)) if b != a)}
+    return {col for col in range(task.n_state)
+            if all(b.index == a or gated & set(int(f) for f in b.pre_pos)
+                   for b in task.actions if any(c == col for c, _ in b.effects))}

@@ -39,7 +39,7 @@ from dsl.expr import Lowered
 from hfg.ground import GroundConstraint, GroundTask, UnionOfRegions
 from hfg.intervals import IntervalForm, affine_range
 
-from hfg.landmarks import action_landmarks
+from hfg.landmarks import action_landmarks, untouched_before
 
 from .compress import Compression, expand, is_control_guard
 from .skeleton import group_of
@@ -91,6 +91,9 @@ class Encoding:
     skeleton: list[tuple[int, bool]] | None = None
     # a group skeleton's counted groups and hull cuts (_counted_groups, _hull_guards): valid, tighter
     hull: bool = True
+    # a lower bound on the objective valid for every plan of the horizon (:mod:`solve.path_bound`),
+    # added as ``objective >= floor``: the dual bound a free order's relaxation cannot find
+    floor: float | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -483,17 +486,11 @@ class Encoding:
         return once, never
 
     def _untouched(self, a: int) -> set[int]:
-        """State entries that keep their initial value up to the (single) time ``a`` is taken: every
-        other action that sets one needs an atom, false at first, that only ``a`` adds (a box's pose
-        before its one pick: carrying and placing it need ``holding``)."""
-        task, known = self.task, self._untouched_of
-        if a not in known:
-            gated = {int(f) for f in task.actions[a].add if not task.init_atoms[f]
-                     and not any(f in b.add for b in task.actions if b.index != a)}
-            known[a] = {col for col in range(task.n_state)
-                        if all(b.index == a or gated & set(int(f) for f in b.pre_pos)
-                               for b in task.actions if any(c == col for c, _ in b.effects))}
-        return known[a]
+        """State entries at their initial value when ``a`` is taken (:func:`hfg.landmarks.untouched_before`:
+        ``a`` is taken once here, so its first time is its only one)."""
+        if a not in self._untouched_of:
+            self._untouched_of[a] = untouched_before(self.task, a)
+        return self._untouched_of[a]
 
     def _hull_copy(self, t: int, zs: list, lo, hi, k: int, w, copies: dict, users: dict, a: int):
         """Column k of a disjunct (binary ``w``) of action ``a`` in the hull: ``w`` times a constant, or its copy."""
@@ -700,6 +697,8 @@ class Encoding:
                     m.addCons(self._convex(st, zs) <= e)
                     terms.append(e)
         m.setObjective(quicksum(terms), "minimize")
+        if self.floor is not None:
+            m.addCons(quicksum(terms) >= self.floor, name="path_floor")
 
     # ------------------------------------------------------------------ reading back
     def size(self) -> ModelSize:

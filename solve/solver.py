@@ -47,6 +47,7 @@ from hfg.ground import GroundTask, ground
 from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
+from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
@@ -141,11 +142,12 @@ class _Run:
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
-         skeleton: list | None = None, around: tuple | None = None) -> _Run:
+         skeleton: list | None = None, around: tuple | None = None, floor: float | None = None) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
-    to the ones that solution meets (:meth:`Encoding.fix_choices`)."""
+    to the ones that solution meets (:meth:`Encoding.fix_choices`); ``floor`` is a valid lower bound
+    on the objective (:mod:`solve.path_bound`)."""
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton, floor=floor)
     if around is not None:
         enc.fix_choices(*around)
     t1 = time.perf_counter()
@@ -410,9 +412,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T,
                          max(S, len(start[1]) + opts.extra_slots), start, reason, spent)
     if opts.horizon is not None:
-        run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
-        return _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
+        floor = _path_floor(task, comp, objective, opts, opts.horizon)
+        run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S,
+                   floor=floor and floor.floor)
+        plan = _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
                        f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
+        return _with_floor(plan, floor)
     first = _greedy(task, comp, objective, opts, deadline, timing)
     if first is not None:
         timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
@@ -523,13 +528,15 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
     record = None
+    floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
-        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent)
+        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent,
+                                    floor and floor.floor)
         start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
         S = max(S, len(start[1]))
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
-    run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
+    run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S, floor=floor and floor.floor)
     reason = f"{reason}; at most {S} runs"
     _add_runs(timing, spent)
     if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
@@ -538,6 +545,19 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         plan = _finish(task, run, reason, timing, t_start, opts, ir)
     if record is not None:
         plan.checks["schema_skeleton"] = record
+    return _with_floor(plan, floor)
+
+
+def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:
+    """The path bound at horizon T (:mod:`solve.path_bound`) for a free order's own objective (paper
+    mode's relaxation needs no help: its order fixes which box each step handles)."""
+    return path_bound(task, comp, T) if objective == "problem" and opts.order == "free" else None
+
+
+def _with_floor(plan: Plan, floor: PathBound | None) -> Plan:
+    """The plan with the path bound it was solved under in its checks (``checks["path_bound"]``)."""
+    if floor is not None:
+        plan.checks["path_bound"] = floor.as_dict()
     return plan
 
 
@@ -545,7 +565,7 @@ SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
 
 
 def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list) -> tuple[tuple, dict | None]:
+                spent: list, floor: float | None = None) -> tuple[tuple, dict | None]:
     """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`) solved from the start:
     a better start, and what it proved.
 
@@ -569,7 +589,7 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     share = None if deadline is None else time.perf_counter() + SCHEMA_SHARE * (deadline - time.perf_counter())
     laid = shortest.place(*start)
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-               len(shortest.levels), shortest.levels)
+               len(shortest.levels), shortest.levels, floor=floor)
     spent.append(run)
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
         return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None}

@@ -1,0 +1,227 @@
+"""A lower bound on the objective from where the moving part must go (issue 5's "real bounds").
+
+The full model's relaxation proves almost nothing on a free order (bound 0 at six boxes): a
+fractional pick of every box can be taken from wherever the robot stands.  This bound comes from
+the task's structure instead, and enters the MICP as the valid inequality ``objective >= floor``.
+
+When the stage cost is ``||S delta||^2`` (the rows of :class:`~solve.compress.Compression`) and
+nothing else costs, a plan of horizon T whose path ``y_t = S x_t`` has length ``D`` and changes in
+at most ``T_m`` steps costs at least ``D^2 / T_m`` (Cauchy-Schwarz: equal steps along the path).
+``D`` is bounded below by legs between sets the path meets in order:
+
+- it starts at ``S x_0`` and ends in the goal's set ``G``;
+- every action landmark ``a`` (:func:`hfg.landmarks.action_landmarks`) is taken, and when it is
+  first taken the entries of :func:`~hfg.landmarks.untouched_before` still hold their initial
+  values, so ``y`` lies in ``P(a)``, the projection of ``a``'s guards with those values (the reach
+  disc around a box's initial position);
+- a *pivot* atom ``f`` that a group A of those landmarks all require and delete, that the goal
+  needs, and that only the actions B make true (they add it without requiring it): after the
+  first time of each landmark of A, some action of B is taken before the next one of A and before
+  the end, so ``y`` lies in ``Q``, the union of B's sets (guards and conditioned regions: within
+  reach of the letter).
+
+With A ordered by first times ``a_1, ..., a_n``:
+``D >= d(y_0, P(a_1)) + sum_k d(P(a_k), Q) + sum_{k>=2} d(Q, P(a_k)) + d(Q, G)``, least over the
+first ``a_1``.  Those 2n steps do not move ``y`` when A and B write no entry that S reads, so
+``T_m = T - 2n``.  Without a pivot, ``D >= max_a d(y_0, P(a)) + d(P(a), G)``; with no landmark,
+``D >= d(y_0, G)``.  Each distance is a small convex program (cvxpy); sets with the same
+constraints (every box's place onto one segment of the letter) are solved once.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from dsl.expr import Lowered
+from hfg.ground import GroundAction, GroundTask
+from hfg.intervals import IntervalForm
+from hfg.landmarks import action_landmarks, untouched_before
+
+from .compress import Compression
+
+log = logging.getLogger(__name__)
+
+SLACK = 1e-3  # relative: below the bound by more than SCIP's tolerances can move a tangent optimum
+
+
+@dataclass
+class PathBound:
+    """``floor = (1 - SLACK) * length^2 / moving_steps``, and how it was found."""
+
+    floor: float
+    length: float
+    moving_steps: int
+    pivot: str | None  # the pivot atom's name, if one was used
+    landmarks: int  # visited landmarks (the pivot's group, or all of them)
+    seconds: float
+
+    def as_dict(self) -> dict:
+        return {"floor": self.floor, "length": self.length, "moving_steps": self.moving_steps,
+                "pivot": self.pivot, "landmarks": self.landmarks, "seconds": self.seconds}
+
+
+@dataclass(frozen=True)
+class _Set:
+    """A convex set of vectors ``z`` (``size`` entries, the state first): constraints and fixed entries."""
+
+    size: int
+    rows: tuple  # (Lowered, sense)
+    fixed: tuple  # (column, value)
+    bounds: tuple  # (column, lower, upper), finite ends only
+
+    def key(self, reads: set[int]) -> tuple:
+        """Equal keys, equal projections onto the columns ``reads`` (the motion's entries): the other
+        columns are renamed in order of first use."""
+        names: dict[int, object] = {c: ("s", c) for c in reads}
+        names.update({c: ("f", v) for c, v in self.fixed})
+
+        def name(c: int):
+            return names.setdefault(int(c), ("o", len(names)))
+        rows = tuple((sense, low.const, tuple(name(c) for c in low.cols), low.lin.tobytes(), low.quad.tobytes(),
+                      tuple((w, A.tobytes(), b.tobytes()) for w, A, b in low.norms)) for low, sense in self.rows)
+        bounds = tuple(sorted((name(c), lo, hi) for c, lo, hi in self.bounds if c in names))
+        return rows, bounds
+
+    def constraints(self, z: cp.Variable) -> list:
+        out = [z[c] == v for c, v in self.fixed]
+        out += [z[c] >= lo for c, lo, _ in self.bounds if lo is not None]
+        out += [z[c] <= hi for c, _, hi in self.bounds if hi is not None]
+        for low, sense in self.rows:
+            e = _expr(low, z)
+            if e is not None:
+                out.append(e == 0 if sense == "==" else e <= 0)
+        return out
+
+
+def _expr(low: Lowered, z: cp.Variable):
+    """``low`` as a cvxpy expression, or None where it is not convex (left out: a relaxation)."""
+    form = IntervalForm.of(low)
+    if form.concave:
+        return None
+    v = z[low.cols] if len(low.cols) else None
+    e = form.c + (form.n @ v if v is not None and np.any(form.n) else 0.0)
+    if len(form.m):
+        e = e + cp.sum_squares(form.V @ v + form.m)
+    for w, A, b in low.norms:
+        e = e + w * cp.norm(A @ v + b, 2)
+    return e
+
+
+def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound | None:
+    """The bound at unit horizon ``T``, or None where the objective is not a motion's squared steps."""
+    if comp is None or not len(comp.stage_rows) or task.count_actions or any(a.cost is not None for a in task.actions):
+        return None
+    t0 = time.perf_counter()
+    S = comp.stage_rows
+    reads = {int(c) for c in np.flatnonzero(np.any(S != 0, axis=0))}
+    n = task.n_state
+    dist = _Distances(S, reads)
+    start = _Set(n, (), tuple((c, float(task.init_state[c])) for c in range(n) if not np.isnan(task.init_state[c])),
+                 ())
+    goal = _goal_sets(task)
+    marks = action_landmarks(task)
+    firsts = {a: _first_sets(task, a) for a in marks}
+    pivot, group, adders = _pivot(task, marks)
+    if group:
+        places = [s for b in adders for s in _action_sets(task, b, {})]
+        to_q = {a: dist.between(firsts[a], places) for a in group}
+        via = [dist.between([start], firsts[a]) - to_q[a] for a in group]
+        length = min(via) + 2 * sum(to_q.values()) + dist.between(places, goal)
+        moving = T - len(group) * (_still(task.actions[group[0]], reads) + all(_still(task.actions[b], reads)
+                                                                                for b in adders))
+    elif marks:
+        length = max(dist.between([start], firsts[a]) + dist.between(firsts[a], goal) for a in marks)
+        moving = T - sum(_still(task.actions[a], reads) for a in marks)
+    else:
+        length, moving = dist.between([start], goal), T
+    if moving <= 0 or length <= 0:
+        return None
+    floor = (1.0 - SLACK) * length ** 2 / moving
+    log.info("path bound: length %.6g over %d moving steps, floor %.6g (%d distances)", length, moving, floor,
+             len(dist.known))
+    return PathBound(floor, length, moving, task.atom_name(pivot) if group else None, len(group) or len(marks),
+                     time.perf_counter() - t0)
+
+
+def _still(act: GroundAction, reads: set[int]) -> int:
+    """1 when ``act`` writes no entry of the motion (its step leaves ``y`` where it is)."""
+    return int(not any(c in reads for c, _ in act.effects))
+
+
+def _pivot(task: GroundTask, marks: list[int]) -> tuple[int | None, list[int], list[int]]:
+    """The goal atom that the most landmarks require and delete, those landmarks, and its adders."""
+    best: tuple[int | None, list[int], list[int]] = (None, [], [])
+    for f in (int(f) for f in task.goal_pos):
+        group = [a for a in marks if task.pre_pos_mask[a, f] and task.del_mask[a, f]]
+        adders = [int(b) for b in np.flatnonzero(task.add_mask[:, f] & ~task.pre_pos_mask[:, f])]
+        if len(group) > len(best[1]) and adders:
+            best = (f, group, adders)
+    return best
+
+
+def _first_sets(task: GroundTask, a: int) -> list[_Set]:
+    """Where ``a`` may be taken the first time: its guards and conditioned regions, untouched entries fixed."""
+    fixed = {c: float(task.init_state[c]) for c in untouched_before(task, a) if not np.isnan(task.init_state[c])}
+    return _action_sets(task, a, fixed)
+
+
+def _action_sets(task: GroundTask, a: int, fixed: dict[int, float]) -> list[_Set]:
+    """``a``'s sets over ``z = [x, u]``, one per choice of a region in each conditioned union."""
+    act, n = task.actions[a], task.n_state
+    bounds = [(c, _fin(task.state_lower[c]), _fin(task.state_upper[c])) for c in range(n) if c not in fixed]
+    bounds += [(n + k, _fin(lo), _fin(hi)) for k, (lo, hi) in enumerate(zip(act.control_lower, act.control_upper))]
+    bounds = tuple(b for b in bounds if b[1] is not None or b[2] is not None)
+    guards = [(g.lowered, g.sense) for g in act.guards]
+    return [_Set(n + act.n_controls, tuple(guards + [(g.lowered, g.sense) for region in choice for g in region]),
+                 tuple(sorted(fixed.items())), bounds)
+            for choice in itertools.product(*act.conditioned)]
+
+
+def _goal_sets(task: GroundTask) -> list[_Set]:
+    """The final state's sets: goal constraints and one region of each ``final`` union."""
+    n = task.n_state
+    goal = [(g.lowered, g.sense) for g in task.goal_constraints]
+    return [_Set(n, tuple(goal + [(g.lowered, g.sense) for region in choice for g in region]), (), ())
+            for choice in itertools.product(*task.final)]
+
+
+def _fin(v) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+class _Distances:
+    """Least ``||S x - S x'||`` between sets, each pair of distinct sets solved once."""
+
+    def __init__(self, S: np.ndarray, reads: set[int]):
+        self.S, self.reads = S, reads
+        self.known: dict[tuple, float] = {}
+
+    def between(self, these: list[_Set], those: list[_Set]) -> float:
+        """The least distance from a set of ``these`` to one of ``those`` (0 when either is empty)."""
+        return min((self.pair(a, b) for a in these for b in those), default=0.0)
+
+    def pair(self, a: _Set, b: _Set) -> float:
+        key = (a.key(self.reads), b.key(self.reads))
+        if key not in self.known:
+            self.known[key] = self._solve(a, b)
+        return self.known[key]
+
+    def _solve(self, a: _Set, b: _Set) -> float:
+        n = self.S.shape[1]
+        za, zb = cp.Variable(a.size), cp.Variable(b.size)
+        problem = cp.Problem(cp.Minimize(cp.norm(self.S @ (za[:n] - zb[:n]), 2)),
+                             a.constraints(za) + b.constraints(zb))
+        try:
+            problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return 0.0
+        if problem.status == cp.OPTIMAL:
+            return max(0.0, float(problem.value))
+        # an empty pair of sets (the guard cannot hold there) proves nothing here: the MICP decides
+        return 0.0
