@@ -201,11 +201,18 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed)
 
 
+TWIN_FEASTOL = 1e-7  # a loose model's twin: its completed start must pass the model's own 1e-6 check
+
+
 def _set_tolerances(m, objective: str, comp, skeleton, twin: bool = False) -> None:
     """``SCIP_SETTINGS`` on a model, less what :func:`_loose` models and a skeleton's twin leave at
-    SCIP's defaults (see :func:`_complete_start`)."""
+    SCIP's defaults (see :func:`_complete_start`).  A loose model's twin runs at ``TWIN_FEASTOL``:
+    at the same 1e-6, six boxes' completed start had a run's control 1.0e-6 over ``1.5 k``, and
+    SCIP discarded it when the schema model's solve began (no plan in 25 s)."""
     for param, value in SCIP_SETTINGS.items():
         if param == "numerics/feastol" and _loose(objective, comp, skeleton):
+            if twin:
+                m.setParam(param, TWIN_FEASTOL)
             continue
         if param == "constraints/nonlinear/varboundrelax" and twin and skeleton is not None:
             continue
@@ -530,8 +537,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     record = None
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
-        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent,
-                                    floor and floor.floor)
+        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent)
         start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
         S = max(S, len(start[1]))
     S = min(S, T)
@@ -565,7 +571,7 @@ SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
 
 
 def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list, floor: float | None = None) -> tuple[tuple, dict | None]:
+                spent: list) -> tuple[tuple, dict | None]:
     """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`) solved from the start:
     a better start, and what it proved.
 
@@ -579,7 +585,9 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     one model per L with the plan as cutoff, took 476 s on three boxes.  So the plan becomes the
     start of the general policy, whose bound stays the full model's; this model's status, cost
     and bound go into the plan's checks as ``schema_skeleton``.  ``(start, None)`` when the
-    symbols give no such skeletons.
+    symbols give no such skeletons.  It runs without the path bound's floor: its hull cuts lift its
+    own bound past the floor, and with the floor four boxes stopped at bound 73.0 in 29 s where
+    they are proven optimal (81.04) in 26 s without.
     """
     sks = schema_skeletons(task, comp, opts.order, T)
     if not sks:
@@ -589,7 +597,7 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     share = None if deadline is None else time.perf_counter() + SCHEMA_SHARE * (deadline - time.perf_counter())
     laid = shortest.place(*start)
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-               len(shortest.levels), shortest.levels, floor=floor)
+               len(shortest.levels), shortest.levels)
     spent.append(run)
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
         return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None}

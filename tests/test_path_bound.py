@@ -1,0 +1,102 @@
+"""The path bound (solve/path_bound.py): below every plan's cost, exact where it can be computed by hand,
+strong enough on the paper's boxes to mean something, and carried into the free-order solve."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dsl import Domain, delta, sum_squares
+from examples.warehouse.tasks import paper_task, two_boxes
+from hfg.ground import ground
+from hfg.landmarks import untouched_before
+from solve import solve
+from solve.compress import analyse
+from solve.path_bound import SLACK, path_bound
+
+from .brute import brute_force
+from .generators import random_hybrid
+
+HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:10]
+
+
+def _bound(problem, T: int):
+    task = ground(problem.ir)
+    comp, why = analyse(task)
+    assert comp is not None, why
+    return task, path_bound(task, comp, T)
+
+
+def test_a_box_keeps_its_initial_pose_until_its_first_pick():
+    """Carrying re-adds ``holding`` but needs it: only the pick makes it true, so nothing else moves the
+    box before the pick (the guard's disc is then around the box's initial position)."""
+    task = ground(two_boxes().ir)
+    names = {task.actions[a].name: a for a in range(len(task.actions))}
+    assert [task.state_names[c] for c in sorted(untouched_before(task, names["pick(b1)"]))] == [
+        "pose(b1)[0]", "pose(b1)[1]"]
+    assert untouched_before(task, names["place(b1)"]) == set()  # the pick before it moves the box
+
+
+@pytest.mark.parametrize("seed", HYBRID_SEEDS)
+def test_path_bound_is_below_the_brute_force_optimum(seed):
+    """Valid on random pick-and-place problems (one or two boxes, reach discs, regions, workspaces):
+    at the smallest horizon the bound is positive and below the optimum over all plans."""
+    problem = random_hybrid(seed)
+    T = solve(problem, max_levels=8, backend="numpy").horizon
+    task, found = _bound(problem, T)
+    best, _ = brute_force(task, T)
+    assert best is not None
+    assert found is not None and 0.0 < found.floor <= best * (1 + 1e-9), (found, best)
+
+
+def test_without_a_pivot_one_landmark_is_reached_and_the_bound_is_exact_arithmetic():
+    """One landmark (``finish`` within 0.5 of (2, 2)), no atom for a pivot: the path from (0, 0) is at
+    least 2 sqrt 2 - 0.5 long, over the horizon's steps less the landmark's own one."""
+    d = Domain("corner")
+    x = d.variable("x", shape=2)
+    ready, done = d.predicate("ready"), d.predicate("done")
+
+    @d.action
+    def go(a):
+        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
+        a.requires(ready)
+        a.sets(x, x + v)
+
+    @d.action
+    def finish(a):
+        a.requires(ready, sum_squares(x - [2.0, 2.0]) <= 0.25)
+        a.causes(done, ~ready)
+
+    p = d.problem("corner")
+    p.init(ready, x == [0.0, 0.0])
+    p.goal(done)
+    p.minimize(sum_squares(delta(x)))
+    plan = solve(p)
+    _, found = _bound(p, plan.horizon)
+    length = 2 * math.sqrt(2) - 0.5
+    assert found.pivot is None and found.landmarks == 1
+    assert found.length == pytest.approx(length, rel=1e-6)
+    assert found.floor == pytest.approx((1 - SLACK) * length ** 2 / (plan.horizon - 1), rel=1e-6)
+    assert found.floor <= plan.objective
+
+
+def test_pivot_bound_on_the_paper_boxes_is_most_of_the_optimum():
+    """Three boxes of task 2 onto the M at horizon 35: every plan meets each box's reach disc and then the
+    letter before the next box.  The bound is 53.1 against 67.94 for the best plan known (the schema
+    model's proven optimum over plans that move each box once is 67.96): a floor near the optimum."""
+    task, found = _bound(paper_task(2, boxes=3), 35)
+    assert found.pivot == "(handempty)" and found.landmarks == 3 and found.moving_steps == 35 - 6
+    assert 52.0 < found.floor < 67.9
+
+
+def test_free_order_solve_starts_from_the_floor():
+    """The free-order model carries ``objective >= floor``: its dual bound is at least the floor, and the
+    floor is recorded in the plan's checks; paper mode (whose relaxation needs no floor) has none."""
+    plan = solve(two_boxes(), time_limit=60)
+    record = plan.checks["path_bound"]
+    assert plan.status == "optimal" and plan.valid
+    assert 0.0 < record["floor"] <= plan.objective and plan.bound >= record["floor"] * (1 - 1e-9)
+    assert "path_bound" not in solve(two_boxes(), order="fixed").checks
+    assert np.isfinite(record["length"]) and record["moving_steps"] == plan.horizon - 4
