@@ -20,12 +20,15 @@ at most ``T_m`` steps costs at least ``D^2 / T_m`` (Cauchy-Schwarz: equal steps 
   the end, so ``y`` lies in ``Q``, the union of B's sets (guards and conditioned regions: within
   reach of the letter).
 
-With A ordered by first times ``a_1, ..., a_n``:
-``D >= d(y_0, P(a_1)) + sum_k d(P(a_k), Q) + sum_{k>=2} d(Q, P(a_k)) + d(Q, G)``, least over the
-first ``a_1``.  Those 2n steps do not move ``y`` when A and B write no entry that S reads, so
-``T_m = T - 2n``.  Without a pivot, ``D >= max_a d(y_0, P(a)) + d(P(a), G)``; with no landmark,
-``D >= d(y_0, G)``.  Each distance is a small convex program (cvxpy); sets with the same
-constraints (every box's place onto one segment of the letter) are solved once.
+With A ordered by first times ``a_1, ..., a_n``, the path runs through
+``y_0, P(a_1), Q, P(a_2), Q, ..., P(a_n), Q, G`` in that order.  Its length is at least
+``d(y_0 -> P(a_1) -> Q) + sum_{1<k<n} 2 d(P(a_k), Q) + d(Q, P(a_n)) + d(P(a_n) -> Q -> G)``, where
+``d(A -> B -> C)`` is the shortest path through one point of each set in turn; the least over the
+first and the last landmark (two distinct ones) is a bound for every order.  Those 2n steps do
+not move ``y`` when A and B write no entry that S reads, so ``T_m = T - 2n``.  Without a pivot,
+``D >= max_a d(y_0 -> P(a) -> G)``; with no landmark, ``D >= d(y_0, G)``.  Each chain is a small
+convex program (cvxpy); chains through the same sets (every box's place onto one segment of the
+letter has the same projection) are solved once.
 """
 
 from __future__ import annotations
@@ -128,15 +131,20 @@ def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound 
     marks = action_landmarks(task)
     firsts = {a: _first_sets(task, a) for a in marks}
     pivot, group, adders = _pivot(task, marks)
-    if group:
+    if len(group) == 1:
         places = [s for b in adders for s in _action_sets(task, b, {})]
-        to_q = {a: dist.between(firsts[a], places) for a in group}
-        via = [dist.between([start], firsts[a]) - to_q[a] for a in group]
-        length = min(via) + 2 * sum(to_q.values()) + dist.between(places, goal)
+        length = dist.between([start], firsts[group[0]], places, goal)
+        moving = T - _still(task.actions[group[0]], reads) - all(_still(task.actions[b], reads) for b in adders)
+    elif group:
+        places = [s for b in adders for s in _action_sets(task, b, {})]
+        mid = {a: 2 * dist.between(firsts[a], places) for a in group}  # Q, P(a), Q
+        first = {a: dist.between([start], firsts[a], places) - mid[a] for a in group}  # y_0, P(a), Q
+        last = {a: dist.between(firsts[a], places, goal) - mid[a] / 2 for a in group}  # Q, P(a), Q, G
+        length = sum(mid.values()) + min(first[a] + last[b] for a in group for b in group if a != b)
         moving = T - len(group) * (_still(task.actions[group[0]], reads) + all(_still(task.actions[b], reads)
                                                                                 for b in adders))
     elif marks:
-        length = max(dist.between([start], firsts[a]) + dist.between(firsts[a], goal) for a in marks)
+        length = max(dist.between([start], firsts[a], goal) for a in marks)
         moving = T - sum(_still(task.actions[a], reads) for a in marks)
     else:
         length, moving = dist.between([start], goal), T
@@ -196,32 +204,32 @@ def _fin(v) -> float | None:
 
 
 class _Distances:
-    """Least ``||S x - S x'||`` between sets, each pair of distinct sets solved once."""
+    """Least lengths ``sum ||S x_i - S x_{i+1}||`` of paths through a chain of sets, each chain solved once."""
 
     def __init__(self, S: np.ndarray, reads: set[int]):
         self.S, self.reads = S, reads
         self.known: dict[tuple, float] = {}
 
-    def between(self, these: list[_Set], those: list[_Set]) -> float:
-        """The least distance from a set of ``these`` to one of ``those`` (0 when either is empty)."""
-        return min((self.pair(a, b) for a in these for b in those), default=0.0)
+    def between(self, *choices: list[_Set]) -> float:
+        """The least length through one set of each list in turn (0 when a chain is empty)."""
+        return min((self.chain(c) for c in itertools.product(*choices)), default=0.0)
 
-    def pair(self, a: _Set, b: _Set) -> float:
-        key = (a.key(self.reads), b.key(self.reads))
+    def chain(self, sets: tuple[_Set, ...]) -> float:
+        key = tuple(s.key(self.reads) for s in sets)
         if key not in self.known:
-            self.known[key] = self._solve(a, b)
+            self.known[key] = self._solve(sets)
         return self.known[key]
 
-    def _solve(self, a: _Set, b: _Set) -> float:
+    def _solve(self, sets: tuple[_Set, ...]) -> float:
         n = self.S.shape[1]
-        za, zb = cp.Variable(a.size), cp.Variable(b.size)
-        problem = cp.Problem(cp.Minimize(cp.norm(self.S @ (za[:n] - zb[:n]), 2)),
-                             a.constraints(za) + b.constraints(zb))
+        zs = [cp.Variable(s.size) for s in sets]
+        legs = [cp.norm(self.S @ (a[:n] - b[:n]), 2) for a, b in zip(zs, zs[1:])]
+        problem = cp.Problem(cp.Minimize(cp.sum(legs)), [c for s, z in zip(sets, zs) for c in s.constraints(z)])
         try:
             problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError:
             return 0.0
         if problem.status == cp.OPTIMAL:
             return max(0.0, float(problem.value))
-        # an empty pair of sets (the guard cannot hold there) proves nothing here: the MICP decides
+        # an empty set (a guard that cannot hold there) proves nothing here: the MICP decides
         return 0.0

@@ -84,11 +84,11 @@ def test_without_a_pivot_one_landmark_is_reached_and_the_bound_is_exact_arithmet
 
 def test_pivot_bound_on_the_paper_boxes_is_most_of_the_optimum():
     """Three boxes of task 2 onto the M at horizon 35: every plan meets each box's reach disc and then the
-    letter before the next box.  The bound is 53.1 against 67.94 for the best plan known (the schema
-    model's proven optimum over plans that move each box once is 67.96): a floor near the optimum."""
+    letter before the next box.  The bound is 64.6 against 67.94 for the best plan known (the schema
+    model's proven optimum over plans that move each box once is 67.96): within 5 % of the optimum."""
     task, found = _bound(paper_task(2, boxes=3), 35)
     assert found.pivot == "(handempty)" and found.landmarks == 3 and found.moving_steps == 35 - 6
-    assert 52.0 < found.floor < 67.9
+    assert 64.0 < found.floor < 67.9
 
 
 def test_free_order_solve_starts_from_the_floor():
