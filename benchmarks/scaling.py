@@ -18,7 +18,9 @@ valid plan (paper mode's first: the count model's plan of its forced
 sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
 (``solve/path_bound.py``: the floor the free model starts from, valid for every plan), SCIP's root and
-final dual bounds and the gap, and the schema skeleton's result (free order: each box picked and placed
+final dual bounds (the larger of SCIP's and the skeletons-by-length bound) and the gap, the bound
+by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
+the path bound), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective and bound, a
 certificate over those plans only.  Times are medians of ``--runs``; objectives and bounds
 are the first run's (they differ between runs only at the limit).
@@ -58,6 +60,13 @@ def _num(v, fmt=".5g") -> str:
     return "-" if v is None else format(v, fmt)
 
 
+def _lengths(proof: dict | None) -> str:
+    """``bound (L: how, ...)``, e.g. ``67.959 (6: optimal, 8: path bound)``."""
+    if not proof:
+        return "-"
+    return f"{proof['bound']:.5g} (" + ", ".join(f"{L}: {how}" for L, how, _ in proof["lengths"]) + ")"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=3)
@@ -68,9 +77,9 @@ def main() -> int:
     logging.getLogger("jax").setLevel(logging.WARNING)
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
-          "| free objective | free / paper | path bound | root bound | final bound | gap | schema status | schema objective "
+          "| free objective | free / paper | path bound | root bound | final bound | gap | by lengths | schema status | schema objective "
           "| schema bound |")
-    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---|---:|---:|")
+    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
         rows = [measure(n, args.limit, args.task) for _ in range(args.runs)]
         r = rows[0]
@@ -78,7 +87,7 @@ def main() -> int:
         paper_s = statistics.median(x["paper_s"] for x in rows)
         if free is None:
             print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - "
-                  f"| - | - | - | - |")
+                  f"| - | - | - | - | - |")
             continue
         first_s = statistics.median(x["first_s"] for x in rows)
         free_s = statistics.median(x["free_s"] for x in rows)
@@ -88,6 +97,7 @@ def main() -> int:
         print(f"| {n} | {free.horizon} | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | {first_s:.2f} | "
               f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | "
               f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
+              f"{_lengths(free.checks.get('by_lengths'))} | "
               f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} |", flush=True)
     return 0
 

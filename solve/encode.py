@@ -293,8 +293,8 @@ class Encoding:
             qt = {a: m.addVar(vtype="B", lb=1.0 if required and len(acts) == 1 else 0.0,
                               name=f"q_{t}_{a}") for a in acts}
             self.q.append(qt)
-            if qt:
-                m.addCons(quicksum(qt.values()) == 1 if required else quicksum(qt.values()) <= 1)
+            if qt:  # a required group takes one of its actions; a single required one has its bound
+                m.addCons(quicksum(qt.values()) == 1 if required and len(qt) > 1 else quicksum(qt.values()) <= 1)
             self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
                                for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
                            for a in acts})
@@ -394,7 +394,9 @@ class Encoding:
         if self.compression is not None:
             m.addCons(quicksum(self.dur) <= self.T)
         for a in self._once:
-            m.addCons(quicksum(qt[a] for qt in self.q if a in qt) == 1)
+            taken = [qt[a] for qt in self.q if a in qt]
+            if len(taken) > 1:  # a single required level fixes it already: no redundant rows for SCIP
+                m.addCons(quicksum(taken) == 1)
         self._landmarks(marks)
         if self.order == "fixed":
             self._fixed_order()
@@ -790,11 +792,15 @@ class Encoding:
                 self.model.fixVar(pick, 1.0 if i == chosen else 0.0)
 
     def set_complete_start(self, values: list[float]) -> bool:
-        """A complete solution, given as the values of a twin encoding's variables in creation order."""
+        """A complete solution, given as the values of a twin encoding's variables in creation order;
+        False, and not given, where it misses this model's own tolerances (SCIP would drop it)."""
         m = self.model
         sol = m.createSol()
         for v, val in zip(m.getVars(), values):
             m.setSolVal(sol, v, val)
+        if not m.checkSol(sol, printreason=False, original=True):
+            m.freeSol(sol)
+            return False
         return bool(m.addSol(sol))
 
 

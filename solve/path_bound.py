@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -63,6 +64,12 @@ class PathBound:
     pivot: str | None  # the pivot atom's name, if one was used
     landmarks: int  # visited landmarks (the pivot's group, or all of them)
     seconds: float
+    horizon: int
+    all_still: bool  # no non-motion action moves y: a plan with L of them moves in at most T - L steps
+
+    def floor_with(self, still: int) -> float:
+        """The bound over plans with at least ``still`` steps that leave ``y`` where it is."""
+        return math.inf if still >= self.horizon else (1.0 - SLACK) * self.length ** 2 / (self.horizon - still)
 
     def as_dict(self) -> dict:
         return {"floor": self.floor, "length": self.length, "moving_steps": self.moving_steps,
@@ -153,8 +160,9 @@ def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound 
     floor = (1.0 - SLACK) * length ** 2 / moving
     log.info("path bound: length %.6g over %d moving steps, floor %.6g (%d distances)", length, moving, floor,
              len(dist.known))
+    all_still = all(_still(a, reads) for a in task.actions if not comp.compressible[a.index])
     return PathBound(floor, length, moving, task.atom_name(pivot) if group else None, len(group) or len(marks),
-                     time.perf_counter() - t0)
+                     time.perf_counter() - t0, T, all_still)
 
 
 def _still(act: GroundAction, reads: set[int]) -> int:

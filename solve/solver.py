@@ -30,6 +30,7 @@ import logging
 import math
 import os
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -142,10 +143,12 @@ class _Run:
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
-         skeleton: list | None = None, around: tuple | None = None, floor: float | None = None) -> _Run:
+         skeleton: list | None = None, around: tuple | None = None, floor: float | None = None,
+         cutoff: float | None = None) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); ``floor`` is a valid lower bound
-    on the objective (:mod:`solve.path_bound`)."""
+    on the objective (:mod:`solve.path_bound`); with a ``cutoff`` only plans cheaper than it count
+    ('infeasible': there is none)."""
     t0 = time.perf_counter()
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton, floor=floor)
     if around is not None:
@@ -170,6 +173,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     m.setSeparating(SCIP_PARAMSETTING.FAST)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
+    if cutoff is not None:
+        m.setObjlimit(cutoff)
     progress = _Progress()
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
     completed = None
@@ -201,18 +206,17 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed)
 
 
-TWIN_FEASTOL = 1e-7  # a loose model's twin: its completed start must pass the model's own 1e-6 check
+# a loose model's twin, second try: six boxes' schema model got a completed start 1.0e-6 over a run's
+# control bound from its twin at 1e-6, and SCIP dropped it (no plan in 25 s); always at 1e-7, paper
+# mode's 30-box twin completed a start that SCIP then did not improve to optimal within 60 s
+TWIN_FEASTOL = 1e-7
 
 
 def _set_tolerances(m, objective: str, comp, skeleton, twin: bool = False) -> None:
     """``SCIP_SETTINGS`` on a model, less what :func:`_loose` models and a skeleton's twin leave at
-    SCIP's defaults (see :func:`_complete_start`).  A loose model's twin runs at ``TWIN_FEASTOL``:
-    at the same 1e-6, six boxes' completed start had a run's control 1.0e-6 over ``1.5 k``, and
-    SCIP discarded it when the schema model's solve began (no plan in 25 s)."""
+    SCIP's defaults (see :func:`_complete_start`)."""
     for param, value in SCIP_SETTINGS.items():
         if param == "numerics/feastol" and _loose(objective, comp, skeleton):
-            if twin:
-                m.setParam(param, TWIN_FEASTOL)
             continue
         if param == "constraints/nonlinear/varboundrelax" and twin and skeleton is not None:
             continue
@@ -246,23 +250,27 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
     found nothing in 20 s, against its optimum in 0.22 s without.
     """
-    twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
-    if around is not None:
-        twin.fix_choices(*around)
-    twin.fix_discrete(*start)
-    tm = twin.model
-    _set_tolerances(tm, objective, comp, skeleton, twin=True)  # the model's own: a start it accepts completes
-    if deadline is not None:
-        tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
-    with _soplex_filtered():
-        tm.optimize()
-    if tm.getNSols() == 0:
-        log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
-        return None
-    best = tm.getBestSol()
-    if not enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
-        return None
-    return twin.read_runs(best)
+    for tight in (False, True) if _loose(objective, comp, skeleton) else (False,):
+        twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+        if around is not None:
+            twin.fix_choices(*around)
+        twin.fix_discrete(*start)
+        tm = twin.model
+        _set_tolerances(tm, objective, comp, skeleton, twin=True)  # the model's own: a start it accepts completes
+        if tight:
+            tm.setParam("numerics/feastol", TWIN_FEASTOL)
+        if deadline is not None:
+            tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
+        with _soplex_filtered():
+            tm.optimize()
+        if tm.getNSols() == 0:
+            log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
+            return None
+        best = tm.getBestSol()
+        if enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
+            return twin.read_runs(best)
+        log.info("the completed start misses the model's tolerance%s", "" if tight else ": again, tighter")
+    return None
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:
@@ -534,12 +542,23 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if opts.start is not None:
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
-    record = None
+    record, proof = None, None
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
-        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent)
+        sks = schema_skeletons(task, comp, opts.order, T)
+        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks)
         start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
         S = max(S, len(start[1]))
+        start, proof = _by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
+                                   spent)
+        if proof is not None and proof["bound"] >= _cost(task, start) * (1 - OPTIMALITY_GAP):
+            plan = _plan_of_start(task, ir, start, "optimal", proof["bound"], reason, timing, t_start, spent,
+                                  "proven by the skeletons of each number of non-motion actions and the path bound",
+                                  spent[-1].size if spent else None)
+            if opts.polish:
+                _cross_check(task, plan)
+            plan.checks.update(schema_skeleton=record, by_lengths=proof)
+            return _with_floor(plan, floor)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S, floor=floor and floor.floor)
@@ -551,7 +570,69 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         plan = _finish(task, run, reason, timing, t_start, opts, ir)
     if record is not None:
         plan.checks["schema_skeleton"] = record
+    if proof is not None:
+        plan.checks["by_lengths"] = proof
+        _lift_bound(plan, proof["bound"])
     return _with_floor(plan, floor)
+
+
+def _lift_bound(plan: Plan, bound: float) -> None:
+    """A second valid lower bound (the skeletons by length) where it is above SCIP's: the plan's bound,
+    gap and status follow it."""
+    if plan.objective is None or (plan.bound is not None and plan.bound >= bound):
+        return
+    plan.bound = min(bound, plan.objective)
+    plan.gap = (plan.objective - plan.bound) / max(abs(plan.objective), 1e-9)
+    if plan.gap <= OPTIMALITY_GAP:
+        plan.status = "optimal"
+
+
+LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with the incumbent as cutoff
+
+
+def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
+                sks: dict, record: dict | None, floor: PathBound | None, spent: list) -> tuple[tuple, dict | None]:
+    """A bound for the whole problem: for each number L of non-motion actions, one bound over the
+    plans that take L of them.
+
+    Every plan of the horizon lies in the schema skeleton of its own L (``sks``).  The shortest one's
+    model was solved (``record``).  A plan with L non-motion actions that leave the robot where it is
+    moves in at most T - L steps, so it costs at least the path bound over T - L steps
+    (:meth:`PathBound.floor_with`), which grows with L: from the first L where that passes the
+    incumbent's cost, no longer plan can be cheaper.  Each length in between gets its skeleton's
+    model with the incumbent as cutoff ('infeasible': nothing there is cheaper; a cheaper plan
+    found becomes the incumbent).  Three boxes of task 2: the path bound over 35 - 8 steps is 69.4,
+    above the 6-action optimum 67.96, so that optimum is the problem's.  Returns the start (or the
+    better plan found) and ``{"bound", "lengths": [[L, status, bound]]}``, None where the path bound
+    or the shortest skeleton's bound is missing.
+    """
+    if not sks or record is None or record["bound"] is None or floor is None or not floor.all_still:
+        return start, None
+    cost = _cost(task, start)
+    lengths = sorted(sks)
+    found = [[lengths[0], record["status"], record["bound"]]]
+    for L in lengths[1:]:
+        if floor.floor_with(L) >= cost:
+            break
+        share = None if deadline is None else time.perf_counter() + LENGTH_SHARE * (deadline - time.perf_counter())
+        levels = sks[L].levels
+        run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
+                   len(levels), levels, floor=floor.floor_with(L), cutoff=cost)
+        spent.append(run)
+        if run.objective is not None and run.objective < cost - 1e-9:
+            x, steps = run.enc.read()
+            start, cost = runs_of(task, comp, x[0], steps), _objective(task, x, steps)
+        bound = cost if run.status == "infeasible" else run.bound
+        found.append([L, run.status, bound])
+        log.info("skeleton of %d non-motion actions with cutoff %.6g: %s, bound %s", L, cost, run.status, bound)
+        if bound is None or bound < cost * (1 - OPTIMALITY_GAP):
+            break  # not proven at this length: the lengths after it keep only the path bound
+    bounds = [max(floor.floor_with(L), -math.inf if b is None else b) for L, _, b in found]
+    rest = lengths[len(found):]
+    if rest:  # the path bound grows with L: its value at the first length left covers all of them
+        found.append([rest[0], "path bound", floor.floor_with(rest[0])])
+        bounds.append(floor.floor_with(rest[0]))
+    return start, {"bound": min(bounds), "lengths": found}
 
 
 def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:
@@ -571,25 +652,22 @@ SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
 
 
 def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list) -> tuple[tuple, dict | None]:
-    """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`) solved from the start:
-    a better start, and what it proved.
+                spent: list, sks: dict) -> tuple[tuple, dict | None]:
+    """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`, ``sks``) solved from the
+    start: a better start, and what it proved.
 
     Every plan of the horizon takes some number L of non-motion actions, and for each L one group
     skeleton holds all of them.  The shortest one (the warehouse: each box picked and placed once,
     in any order, anywhere on the letter) has counted groups and hull cuts
     (:meth:`Encoding._hull_guards`) that make its bound strong: three boxes solve to optimality in
     about 4 s, where the full model's gap is still 0.9 after 60 s.  Its plan is the best among
-    plans that handle each object once, not yet the problem's optimum: longer plans (a box laid
-    down and fetched again) may fit the horizon, and proving their skeletons hold nothing cheaper,
-    one model per L with the plan as cutoff, took 476 s on three boxes.  So the plan becomes the
-    start of the general policy, whose bound stays the full model's; this model's status, cost
-    and bound go into the plan's checks as ``schema_skeleton``.  ``(start, None)`` when the
-    symbols give no such skeletons.  It runs without the path bound's floor: its hull cuts lift its
-    own bound past the floor, and with the floor four boxes stopped at bound 73.0 in 29 s where
-    they are proven optimal (81.04) in 26 s without.
+    plans that handle each object once; longer plans (a box laid down and fetched again) are
+    :func:`_by_lengths`' part.  Its status, cost and bound go into the plan's checks as
+    ``schema_skeleton``.  ``(start, None)`` when the symbols give no such skeletons.  It runs
+    without the path bound's floor: its hull cuts lift its own bound past the floor, and with the
+    floor four boxes stopped at bound 73.0 in 29 s where they are proven optimal (81.04) in 26 s
+    without.
     """
-    sks = schema_skeletons(task, comp, opts.order, T)
     if not sks:
         return start, None
     lengths = sorted(sks)
@@ -660,20 +738,31 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
     start is a valid plan of this problem (re-validated here), so it is the answer, with SCIP's
     bound where it has one.
     """
-    _add_runs(timing, [run])
-    x, steps = expand(task, start[0][0], start[1])
-    objective = _objective(task, x, steps)
-    bound = run.bound if run.bound is not None and -1e19 < run.bound <= objective + 1e-9 else None
-    plan = build_plan(task, x, steps, status="time_limit", objective=objective, bound=bound, model=run.size,
-                      horizon_reason=reason,
-                      message="SCIP found no plan of its own within the time limit: the start plan is returned")
-    _record_check(plan, validate(ir, plan), "the start plan")
-    plan.checks = {"root_bound": run.root_bound}
-    plan.timing_s = _total(timing, t_start)
+    plan = _plan_of_start(task, ir, start, "time_limit", run.bound, reason, timing, t_start, [run],
+                          "SCIP found no plan of its own within the time limit: the start plan is returned",
+                          run.size)
+    plan.checks["root_bound"] = run.root_bound
     return plan
 
 
 GREEDY_SHARE = 0.25  # of the time left, for the goal-by-goal plan
+
+
+def _plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reason: str, timing, t_start,
+                   runs: list, message: str, size: dict | None = None) -> Plan:
+    """A plan (level states, runs) as the answer, re-validated, with a bound where one is known."""
+    _add_runs(timing, runs)
+    x, steps = expand(task, start[0][0], start[1])
+    objective = _objective(task, x, steps)
+    if bound is not None and not -1e19 < bound < 1e19:
+        bound = None
+    elif bound is not None and bound > objective + 1e-9:  # a proof reaches past the plan's own cost
+        bound = objective if status == "optimal" else None  # within tolerances; else it is not this plan's
+    plan = build_plan(task, x, steps, status=status, objective=objective, bound=bound, model=size or {},
+                      horizon_reason=reason, message=message)
+    _record_check(plan, validate(ir, plan), "the start plan")
+    plan.timing_s = _total(timing, t_start)
+    return plan
 
 
 def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False):
@@ -744,24 +833,39 @@ def _soplex_filtered(active: bool = True):
 
     SoPlex, built without GMP, prints "Cannot set feasibility tolerance to small value 1e-11 ..."
     each time SCIP tightens the LP tolerance to resolve numerical trouble: 169 lines in the
-    README's main command.  File descriptor 2 is pointed at a pipe for the call, and a thread copies
-    every other line (our own log of incumbents included) to the real stderr, in order.
-    ``verbose=True`` keeps everything.
+    README's main command.  File descriptor 2 is pointed at an unlinked temporary file for the
+    call, and a thread copies every other line (our own log of incumbents included) to the real
+    stderr, in order, and the rest once SCIP returns.  Not a pipe: SCIP holds the GIL while it
+    solves, so the copier cannot drain a pipe, and once 64 KiB of complaints filled it (thirty
+    boxes, paper mode) SoPlex's next write blocked the solve for good.  ``verbose=True`` keeps
+    everything.
     """
     if not active:
         yield
         return
     sys.stderr.flush()
     saved = os.dup(2)
-    read_end, write_end = os.pipe()
-    os.dup2(write_end, 2)
-    os.close(write_end)
+    fd, path = tempfile.mkstemp(prefix="gtpmip_stderr_")
+    reader = open(path, "rb")
+    os.unlink(path)
+    os.dup2(fd, 2)
+    os.close(fd)
+    done = threading.Event()
 
     def forward() -> None:
-        with os.fdopen(read_end, "rb") as pipe:
-            for line in pipe:
+        partial = b""
+        while True:
+            finished = done.is_set()  # read after the flag: nothing written before it is missed
+            partial += reader.read()
+            *lines, partial = partial.split(b"\n")
+            for line in lines:
                 if not line.startswith(SOPLEX_NOISE):
-                    os.write(saved, line)
+                    os.write(saved, line + b"\n")
+            if finished:
+                if partial and not partial.startswith(SOPLEX_NOISE):
+                    os.write(saved, partial)
+                return
+            done.wait(0.05)
 
     copier = threading.Thread(target=forward, daemon=True)
     copier.start()
@@ -770,8 +874,10 @@ def _soplex_filtered(active: bool = True):
     finally:
         sys.stderr.flush()
         ctypes.CDLL(None).fflush(None)
-        os.dup2(saved, 2)  # closes the pipe's last write end: the copier drains it and stops
+        os.dup2(saved, 2)
+        done.set()
         copier.join()
+        reader.close()
         os.close(saved)
 
 

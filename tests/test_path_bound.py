@@ -100,3 +100,45 @@ def test_free_order_solve_starts_from_the_floor():
     assert 0.0 < record["floor"] <= plan.objective and plan.bound >= record["floor"] * (1 - 1e-9)
     assert "path_bound" not in solve(two_boxes(), order="fixed").checks
     assert np.isfinite(record["length"]) and record["moving_steps"] == plan.horizon - 4
+
+
+def test_three_boxes_of_task_2_are_proven_optimal_by_lengths():
+    """Free order, three boxes onto the M: the 6-action skeleton's optimum, and the path bound over
+    35 - 8 steps above it for every longer plan, prove the whole problem (the full model's gap was
+    0.9 after 60 s before the path bound, 0.05 with it as a floor)."""
+    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
+    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=60)
+    proof = plan.checks["by_lengths"]
+    assert plan.status == "optimal" and plan.valid and plan.objective < paper.objective
+    assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path bound")]
+    assert proof["lengths"][1][2] > plan.objective and plan.gap <= 1e-5
+
+
+def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_too_weak():
+    """With the path bound halved, the lengths after the shortest are not covered by it: each gets its
+    skeleton's model with the incumbent as cutoff, SCIP finds nothing cheaper in any of them, and
+    the bound still proves the incumbent, whose cost the full model (skeleton=False) confirms."""
+    import dataclasses
+
+    from solve.skeleton import schema_skeletons
+    from solve.solver import Options, _by_lengths, _cost, _read_start
+
+    problem = two_boxes()
+    first = solve(problem)
+    T = first.horizon + 4  # room for a box to be laid down and fetched again
+    plan = solve(problem, start=first, horizon=T, time_limit=60)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, _ = _read_start(task, comp, plan)
+    sks = schema_skeletons(task, comp, "free", T)
+    weak = dataclasses.replace(path_bound(task, comp, T), length=0.5 * plan.checks["path_bound"]["length"])
+    _, proof = _by_lengths(task, comp, "problem", Options(), None, {}, T, start, sks,
+                           plan.checks["schema_skeleton"], weak, [])
+    cost = _cost(task, start)
+    assert [L for L, _, _ in proof["lengths"]] == sorted(sks)
+    # every length got its model, but L = T: no step is left to move in, so the path bound is infinite
+    assert all(how == "infeasible" for L, how, _ in proof["lengths"][1:] if L < T), proof
+    assert max(sks) < T or proof["lengths"][-1][1:] == ["path bound", math.inf]
+    assert proof["bound"] >= cost * (1 - 1e-5)
+    full = solve(problem, start=first, horizon=T, time_limit=120, skeleton=False)
+    assert full.status == "optimal" and abs(full.objective - cost) <= 1e-4 * cost
