@@ -17,8 +17,8 @@ Columns: horizon, paper mode's objective and time, the time to the first
 valid plan (paper mode's first: the count model's plan of its forced
 sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
-(``solve/path_bound.py``: the floor the free model starts from, valid for every plan), SCIP's root and
-final dual bounds (the larger of SCIP's and the skeletons-by-length bound) and the gap, the bound
+(``solve/path_bound.py``: valid for every plan of the horizon), SCIP's root and
+final dual bounds (the final one the largest of SCIP's, the path bound and the bound by lengths) and the gap, the bound
 by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
 the path bound), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective and bound, a

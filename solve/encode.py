@@ -91,9 +91,6 @@ class Encoding:
     skeleton: list[tuple[int, bool]] | None = None
     # a group skeleton's counted groups and hull cuts (_counted_groups, _hull_guards): valid, tighter
     hull: bool = True
-    # a lower bound on the objective valid for every plan of the horizon (:mod:`solve.path_bound`),
-    # added as ``objective >= floor``: the dual bound a free order's relaxation cannot find
-    floor: float | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -699,8 +696,6 @@ class Encoding:
                     m.addCons(self._convex(st, zs) <= e)
                     terms.append(e)
         m.setObjective(quicksum(terms), "minimize")
-        if self.floor is not None:
-            m.addCons(quicksum(terms) >= self.floor, name="path_floor")
 
     # ------------------------------------------------------------------ reading back
     def size(self) -> ModelSize:

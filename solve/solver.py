@@ -143,14 +143,12 @@ class _Run:
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
-         skeleton: list | None = None, around: tuple | None = None, floor: float | None = None,
-         cutoff: float | None = None) -> _Run:
+         skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
-    to the ones that solution meets (:meth:`Encoding.fix_choices`); ``floor`` is a valid lower bound
-    on the objective (:mod:`solve.path_bound`); with a ``cutoff`` only plans cheaper than it count
-    ('infeasible': there is none)."""
+    to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
+    cheaper than it count ('infeasible': there is none)."""
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton, floor=floor)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
     if around is not None:
         enc.fix_choices(*around)
     t1 = time.perf_counter()
@@ -428,8 +426,7 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                          max(S, len(start[1]) + opts.extra_slots), start, reason, spent)
     if opts.horizon is not None:
         floor = _path_floor(task, comp, objective, opts, opts.horizon)
-        run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S,
-                   floor=floor and floor.floor)
+        run = _run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
         plan = _finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
                        f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
         return _with_floor(plan, floor)
@@ -561,7 +558,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
             return _with_floor(plan, floor)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
-    run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S, floor=floor and floor.floor)
+    run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
     reason = f"{reason}; at most {S} runs"
     _add_runs(timing, spent)
     if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
@@ -617,7 +614,7 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
         share = None if deadline is None else time.perf_counter() + LENGTH_SHARE * (deadline - time.perf_counter())
         levels = sks[L].levels
         run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
-                   len(levels), levels, floor=floor.floor_with(L), cutoff=cost)
+                   len(levels), levels, cutoff=cost)
         spent.append(run)
         if run.objective is not None and run.objective < cost - 1e-9:
             x, steps = run.enc.read()
@@ -642,9 +639,15 @@ def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) 
 
 
 def _with_floor(plan: Plan, floor: PathBound | None) -> Plan:
-    """The plan with the path bound it was solved under in its checks (``checks["path_bound"]``)."""
+    """The plan with the path bound in its checks (``checks["path_bound"]``) and its bound lifted to it.
+
+    It is not a constraint of the model: as ``objective >= floor`` it slowed SCIP badly where it is
+    close to the optimum (two boxes at horizon 11, 97 % of it: no answer in minutes where the model
+    alone is solved in seconds; four boxes' schema model: bound 73.0 at 29 s against optimal in 26 s).
+    """
     if floor is not None:
         plan.checks["path_bound"] = floor.as_dict()
+        _lift_bound(plan, floor.floor)
     return plan
 
 
@@ -663,10 +666,7 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     about 4 s, where the full model's gap is still 0.9 after 60 s.  Its plan is the best among
     plans that handle each object once; longer plans (a box laid down and fetched again) are
     :func:`_by_lengths`' part.  Its status, cost and bound go into the plan's checks as
-    ``schema_skeleton``.  ``(start, None)`` when the symbols give no such skeletons.  It runs
-    without the path bound's floor: its hull cuts lift its own bound past the floor, and with the
-    floor four boxes stopped at bound 73.0 in 29 s where they are proven optimal (81.04) in 26 s
-    without.
+    ``schema_skeleton``.  ``(start, None)`` when the symbols give no such skeletons.
     """
     if not sks:
         return start, None

@@ -91,8 +91,8 @@ def test_pivot_bound_on_the_paper_boxes_is_most_of_the_optimum():
     assert 64.0 < found.floor < 67.9
 
 
-def test_free_order_solve_starts_from_the_floor():
-    """The free-order model carries ``objective >= floor``: its dual bound is at least the floor, and the
+def test_free_order_plan_bound_is_at_least_the_floor():
+    """A free-order plan's bound is at least the floor (lifted when SCIP's is lower), and the
     floor is recorded in the plan's checks; paper mode (whose relaxation needs no floor) has none."""
     plan = solve(two_boxes(), time_limit=60)
     record = plan.checks["path_bound"]
