@@ -598,7 +598,8 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     (:meth:`PathBound.floor_with`), which grows with L: from the first L where that passes the
     incumbent's cost, no longer plan can be cheaper.  Each length in between gets its skeleton's
     model with the incumbent as cutoff ('infeasible': nothing there is cheaper; a cheaper plan
-    found becomes the incumbent).  Three boxes of task 2: the path bound over 35 - 8 steps is 69.4,
+    found becomes the incumbent); after the first length left unproven only the path bound is
+    used, and the time goes to the full model.  Three boxes of task 2: the path bound over 35 - 8 steps is 69.4,
     above the 6-action optimum 67.96, so that optimum is the problem's.  Returns the start (or the
     better plan found) and ``{"bound", "lengths": [[L, status, bound]]}``, None where the path bound
     or the shortest skeleton's bound is missing.
@@ -609,8 +610,8 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     lengths = sorted(sks)
     found = [[lengths[0], record["status"], record["bound"]]]
     for L in lengths[1:]:
-        if floor.floor_with(L) >= cost:
-            break
+        if floor.floor_with(L) >= cost or found[-1][2] is None or found[-1][2] < cost * (1 - OPTIMALITY_GAP):
+            break  # the path bound covers the rest, or a length is unproven: the full model's time
         share = None if deadline is None else time.perf_counter() + LENGTH_SHARE * (deadline - time.perf_counter())
         levels = sks[L].levels
         run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
@@ -622,8 +623,6 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
         bound = cost if run.status == "infeasible" else run.bound
         found.append([L, run.status, bound])
         log.info("skeleton of %d non-motion actions with cutoff %.6g: %s, bound %s", L, cost, run.status, bound)
-        if bound is None or bound < cost * (1 - OPTIMALITY_GAP):
-            break  # not proven at this length: the lengths after it keep only the path bound
     bounds = [max(floor.floor_with(L), -math.inf if b is None else b) for L, _, b in found]
     rest = lengths[len(found):]
     if rest:  # the path bound grows with L: its value at the first length left covers all of them
