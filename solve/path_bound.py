@@ -97,7 +97,8 @@ class _Set:
         rows = tuple((sense, low.const, tuple(name(c) for c in low.cols), low.lin.tobytes(), low.quad.tobytes(),
                       tuple((w, A.tobytes(), b.tobytes()) for w, A, b in low.norms)) for low, sense in self.rows)
         bounds = tuple(sorted((name(c), lo, hi) for c, lo, hi in self.bounds if c in names))
-        return rows, bounds
+        pinned = tuple((c, v) for c, v in self.fixed if c in reads)  # the motion's own fixed entries
+        return rows, bounds, pinned
 
     def constraints(self, z: cp.Variable) -> list:
         out = [z[c] == v for c, v in self.fixed]
@@ -149,8 +150,8 @@ def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound 
         first = {a: dist.between([start], firsts[a], places) - mid[a] for a in group}  # y_0, P(a), Q
         last = {a: dist.between(firsts[a], places, goal) - mid[a] / 2 for a in group}  # Q, P(a), Q, G
         length = sum(mid.values()) + min(first[a] + last[b] for a in group for b in group if a != b)
-        moving = T - len(group) * (_still(task.actions[group[0]], reads) + all(_still(task.actions[b], reads)
-                                                                                for b in adders))
+        moving = T - len(group) * (all(_still(task.actions[a], reads) for a in group)
+                                   + all(_still(task.actions[b], reads) for b in adders))
     elif marks:
         length = max(dist.between([start], firsts[a], goal) for a in marks)
         moving = T - sum(_still(task.actions[a], reads) for a in marks)

@@ -142,3 +142,13 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     assert proof["bound"] >= cost * (1 - 1e-5)
     full = solve(problem, start=first, horizon=T, time_limit=120, skeleton=False)
     assert full.status == "optimal" and abs(full.objective - cost) <= 1e-4 * cost
+
+
+def test_sets_that_pin_the_motion_differently_are_solved_apart():
+    """Distances are shared between sets with equal keys; a set whose motion entry is fixed (the robot
+    not yet moved) must not share the distance of one where it is free."""
+    from solve.path_bound import _Set
+
+    pinned, free = _Set(2, (), ((0, 1.0),), ()), _Set(2, (), (), ())
+    assert pinned.key({0, 1}) != free.key({0, 1})
+    assert pinned.key({0, 1}) == _Set(2, (), ((0, 1.0),), ()).key({0, 1})
