@@ -18,7 +18,11 @@ lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
 
 Compressed motion has its own policy (:func:`_solve_runs`; when the symbols
 force one action sequence, :func:`_solve_skeleton`), and so do pure STRIPS
-tasks (:mod:`solve.strips`: ascending feasibility tests).
+tasks (:mod:`solve.strips`: ascending feasibility tests).  With a free order,
+:func:`_optimise` first solves the shortest schema skeleton, re-optimises the
+start's own sequence, and tries to prove the incumbent by lengths (one bound
+per number of non-motion actions, :func:`_by_lengths`) before the full model;
+every plan's bound is at least the path bound (:mod:`solve.path_bound`).
 """
 
 from __future__ import annotations
