@@ -57,9 +57,8 @@ SLACK = 1e-3  # relative: below the bound by more than SCIP's tolerances can mov
 
 @dataclass
 class PathBound:
-    """``floor = (1 - SLACK) * length^2 / moving_steps``, and how it was found."""
+    """A path of at least ``length`` over at most ``moving_steps`` steps, and how it was found."""
 
-    floor: float
     length: float
     moving_steps: int
     pivot: str | None  # the pivot atom's name, if one was used
@@ -68,9 +67,17 @@ class PathBound:
     horizon: int
     all_still: bool  # no non-motion action moves y: a plan with L of them moves in at most T - L steps
 
+    @property
+    def floor(self) -> float:
+        """The bound on every plan: ``(1 - SLACK) * length^2 / moving_steps``."""
+        return self._over(self.moving_steps)
+
     def floor_with(self, still: int) -> float:
         """The bound over plans with at least ``still`` steps that leave ``y`` where it is."""
-        return math.inf if still >= self.horizon else (1.0 - SLACK) * self.length ** 2 / (self.horizon - still)
+        return self._over(self.horizon - still)
+
+    def _over(self, moving: int) -> float:
+        return math.inf if moving <= 0 else (1.0 - SLACK) * self.length ** 2 / moving
 
     def as_dict(self) -> dict:
         return {"floor": self.floor, "length": self.length, "moving_steps": self.moving_steps,
@@ -140,16 +147,15 @@ def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound 
     marks = action_landmarks(task)
     firsts = {a: _first_sets(task, a) for a in marks}
     pivot, group, adders = _pivot(task, marks)
-    if len(group) == 1:
+    if group:
         places = [s for b in adders for s in _action_sets(task, b, {})]
-        length = dist.between([start], firsts[group[0]], places, goal)
-        moving = T - _still(task.actions[group[0]], reads) - all(_still(task.actions[b], reads) for b in adders)
-    elif group:
-        places = [s for b in adders for s in _action_sets(task, b, {})]
-        mid = {a: 2 * dist.between(firsts[a], places) for a in group}  # Q, P(a), Q
-        first = {a: dist.between([start], firsts[a], places) - mid[a] for a in group}  # y_0, P(a), Q
-        last = {a: dist.between(firsts[a], places, goal) - mid[a] / 2 for a in group}  # Q, P(a), Q, G
-        length = sum(mid.values()) + min(first[a] + last[b] for a in group for b in group if a != b)
+        if len(group) == 1:
+            length = dist.between([start], firsts[group[0]], places, goal)
+        else:
+            mid = {a: 2 * dist.between(firsts[a], places) for a in group}  # Q, P(a), Q
+            first = {a: dist.between([start], firsts[a], places) - mid[a] for a in group}  # y_0, P(a), Q
+            last = {a: dist.between(firsts[a], places, goal) - mid[a] / 2 for a in group}  # Q, P(a), Q, G
+            length = sum(mid.values()) + min(first[a] + last[b] for a in group for b in group if a != b)
         moving = T - len(group) * (all(_still(task.actions[a], reads) for a in group)
                                    + all(_still(task.actions[b], reads) for b in adders))
     elif marks:
@@ -159,12 +165,12 @@ def path_bound(task: GroundTask, comp: Compression | None, T: int) -> PathBound 
         length, moving = dist.between([start], goal), T
     if moving <= 0 or length <= 0:
         return None
-    floor = (1.0 - SLACK) * length ** 2 / moving
-    log.info("path bound: length %.6g over %d moving steps, floor %.6g (%d distances)", length, moving, floor,
-             len(dist.known))
     all_still = all(_still(a, reads) for a in task.actions if not comp.compressible[a.index])
-    return PathBound(floor, length, moving, task.atom_name(pivot) if group else None, len(group) or len(marks),
-                     time.perf_counter() - t0, T, all_still)
+    found = PathBound(length, moving, task.atom_name(pivot) if group else None, len(group) or len(marks),
+                      time.perf_counter() - t0, T, all_still)
+    log.info("path bound: length %.6g over %d moving steps, floor %.6g (%d distances)", length, moving,
+             found.floor, len(dist.known))
+    return found
 
 
 def _still(act: GroundAction, reads: set[int]) -> int:

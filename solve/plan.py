@@ -178,19 +178,24 @@ def find_action(task: GroundTask, name: str, args: list[str]) -> GroundAction:
     return a
 
 
+def gap_of(objective: float | None, bound: float | None) -> float | None:
+    """The relative gap between a plan's cost and its bound (None when either is unknown)."""
+    if objective is None or bound is None:
+        return None
+    return abs(objective - bound) / max(abs(objective), 1e-9) if objective != bound else 0.0
+
+
 def build_plan(task: GroundTask, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]], *,
                status: str, objective: float | None, bound: float | None = None, horizon: int | None = None,
                **extra: Any) -> Plan:
     """A :class:`Plan` from a trajectory: ``states`` is (T+1, n), ``steps`` (t, action index, controls)."""
     T = len(states) - 1 if horizon is None else horizon
-    gap = None
-    if objective is not None and bound is not None:
-        gap = abs(objective - bound) / max(abs(objective), 1e-9) if objective != bound else 0.0
     out = []
     for t, a, u in sorted(steps, key=lambda s: s[0]):
         act = task.actions[a]
         out.append(Step(int(t), act.schema.name, list(act.args), params_dict(act, np.asarray(u, dtype=float)),
                         state_dict(task, states[t]), state_dict(task, states[t + 1])))
-    return Plan(task.problem.domain.name, task.problem.name, status, objective, bound, gap, int(T),
+    return Plan(task.problem.domain.name, task.problem.name, status, objective, bound, gap_of(objective, bound),
+                int(T),
                 initial_state=state_dict(task, states[0]), steps=out, final_state=state_dict(task, states[T]),
                 **extra)

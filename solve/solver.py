@@ -53,7 +53,7 @@ from .compress import Compression, analyse, compressed_task, expand, length, run
 from .encode import Encoding
 from .greedy import greedy_plan
 from .path_bound import PathBound, path_bound
-from .plan import Plan, build_plan
+from .plan import Plan, build_plan, gap_of
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
@@ -558,8 +558,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
                                   spent[-1].size if spent else None)
             if opts.polish:
                 _cross_check(task, plan)
-            plan.checks.update(schema_skeleton=record, by_lengths=proof)
-            return _with_floor(plan, floor)
+            return _with_proofs(plan, record, proof, floor)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
@@ -569,6 +568,12 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         plan = _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     else:
         plan = _finish(task, run, reason, timing, t_start, opts, ir)
+    return _with_proofs(plan, record, proof, floor)
+
+
+def _with_proofs(plan: Plan, record: dict | None, proof: dict | None, floor: PathBound | None) -> Plan:
+    """The plan with what the schema skeleton and the proof by lengths found in its checks, its bound
+    lifted to the proof's, then to the path bound (:func:`_with_floor`)."""
     if record is not None:
         plan.checks["schema_skeleton"] = record
     if proof is not None:
@@ -583,7 +588,7 @@ def _lift_bound(plan: Plan, bound: float) -> None:
     if plan.objective is None or (plan.bound is not None and plan.bound >= bound):
         return
     plan.bound = min(bound, plan.objective)
-    plan.gap = (plan.objective - plan.bound) / max(abs(plan.objective), 1e-9)
+    plan.gap = gap_of(plan.objective, plan.bound)
     if plan.gap <= OPTIMALITY_GAP:
         plan.status = "optimal"
 
@@ -603,8 +608,8 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     incumbent's cost, no longer plan can be cheaper.  Each length in between gets its skeleton's
     model with the incumbent as cutoff ('infeasible': nothing there is cheaper; a cheaper plan
     found becomes the incumbent); after the first length left unproven only the path bound is
-    used, and the time goes to the full model.  Three boxes of task 2: the path bound over 35 - 8 steps is 69.4,
-    above the 6-action optimum 67.96, so that optimum is the problem's.  Returns the start (or the
+    used, and the time goes to the full model.  Three boxes of task 2: the path bound over 35 - 8
+    steps is 69.4, above the 6-action optimum 67.96, so that optimum is the problem's.  Returns the start (or the
     better plan found) and ``{"bound", "lengths": [[L, status, bound]]}``, None where the path bound
     or the shortest skeleton's bound is missing.
     """
@@ -997,7 +1002,7 @@ def _repair(task: GroundTask, ir, plan: Plan, check):
     fixed.checks["repaired"] = list(check.errors)
     if plan.bound is not None and fixed.objective < plan.bound:
         fixed.bound = fixed.objective
-    fixed.gap = None if fixed.bound is None else abs(fixed.objective - fixed.bound) / max(abs(fixed.objective), 1e-9)
+    fixed.gap = gap_of(fixed.objective, fixed.bound)
     return fixed, fixed_check
 
 

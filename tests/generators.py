@@ -20,6 +20,8 @@ horizons up to 6 (``tests.brute``) finishes in about a second.
   depth within 6 steps (all its atoms, or some of the changed ones: a plan of
   length <= 6 exists; shortest lengths 0-6 occur) and sometimes drawn at
   random (possibly unsolvable).  Objective: the number of actions.
+- :func:`corner`: a point from (0, 0) to a ``finish`` within 0.5 of (2, 2), with
+  the motions the caller defines.
 """
 
 from __future__ import annotations
@@ -198,3 +200,23 @@ def _strips_action(d: Domain, name: str, pos, neg, add, dele) -> None:
 
     body.__name__ = name
     d.action(body)
+
+
+def corner(motions) -> Problem:
+    """A point ``x`` from (0, 0) must ``finish`` within 0.5 of (2, 2), least squared steps; its motions
+    come from ``motions(domain, x, ready)`` (one 2-D move, or one per axis)."""
+    d = Domain("corner")
+    x = d.variable("x", shape=2)
+    ready, done = d.predicate("ready"), d.predicate("done")
+    motions(d, x, ready)
+
+    @d.action
+    def finish(a):
+        a.requires(ready, sum_squares(x - [2.0, 2.0]) <= 0.25)
+        a.causes(done, ~ready)
+
+    p = d.problem("corner")
+    p.init(ready, x == [0.0, 0.0])
+    p.goal(done)
+    p.minimize(sum_squares(delta(x)))
+    return p

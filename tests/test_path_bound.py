@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from dsl import Domain, delta, sum_squares
 from examples.warehouse.tasks import paper_task, two_boxes
 from hfg.ground import ground
 from hfg.landmarks import untouched_before
@@ -17,7 +16,7 @@ from solve.compress import analyse
 from solve.path_bound import SLACK, path_bound
 
 from .brute import brute_force
-from .generators import random_hybrid
+from .generators import corner, random_hybrid
 
 HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:10]
 
@@ -54,25 +53,14 @@ def test_path_bound_is_below_the_brute_force_optimum(seed):
 def test_without_a_pivot_one_landmark_is_reached_and_the_bound_is_exact_arithmetic():
     """One landmark (``finish`` within 0.5 of (2, 2)), no atom for a pivot: the path from (0, 0) is at
     least 2 sqrt 2 - 0.5 long, over the horizon's steps less the landmark's own one."""
-    d = Domain("corner")
-    x = d.variable("x", shape=2)
-    ready, done = d.predicate("ready"), d.predicate("done")
+    def motions(d, x, ready):
+        @d.action
+        def go(a):
+            v = a.control("v", shape=2, lower=-1.0, upper=1.0)
+            a.requires(ready)
+            a.sets(x, x + v)
 
-    @d.action
-    def go(a):
-        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
-        a.requires(ready)
-        a.sets(x, x + v)
-
-    @d.action
-    def finish(a):
-        a.requires(ready, sum_squares(x - [2.0, 2.0]) <= 0.25)
-        a.causes(done, ~ready)
-
-    p = d.problem("corner")
-    p.init(ready, x == [0.0, 0.0])
-    p.goal(done)
-    p.minimize(sum_squares(delta(x)))
+    p = corner(motions)
     plan = solve(p)
     _, found = _bound(p, plan.horizon)
     length = 2 * math.sqrt(2) - 0.5

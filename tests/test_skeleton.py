@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-from dsl import Domain, delta, sum_squares
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
 from hfg.ground import ground
 from solve import solve
 from solve.compress import analyse
 from solve.skeleton import forced_skeleton, schema_skeletons
 
-from .generators import random_hybrid
+from .generators import corner, random_hybrid
 
 HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
 
@@ -35,31 +34,20 @@ def test_paper_mode_forces_the_sequence_and_a_free_order_does_not():
 
 def test_two_motions_in_one_gap_are_not_forced():
     """Runs of two different motions may alternate any number of times: no bound on a gap's runs."""
-    d = Domain("two_motions")
-    x = d.variable("x", shape=2)
-    ready, done = d.predicate("ready"), d.predicate("done")
+    def motions(d, x, ready):
+        @d.action
+        def east(a):
+            v = a.control("v", lower=0.0, upper=1.0)
+            a.requires(ready)
+            a.sets(x[0], x[0] + v)
 
-    @d.action
-    def east(a):
-        v = a.control("v", lower=0.0, upper=1.0)
-        a.requires(ready)
-        a.sets(x[0], x[0] + v)
+        @d.action
+        def north(a):
+            v = a.control("v", lower=0.0, upper=1.0)
+            a.requires(ready)
+            a.sets(x[1], x[1] + v)
 
-    @d.action
-    def north(a):
-        v = a.control("v", lower=0.0, upper=1.0)
-        a.requires(ready)
-        a.sets(x[1], x[1] + v)
-
-    @d.action
-    def finish(a):
-        a.requires(ready, sum_squares(x - [2.0, 2.0]) <= 0.25)
-        a.causes(done, ~ready)
-
-    p = d.problem("corner")
-    p.init(ready, x == [0.0, 0.0])
-    p.goal(done)
-    p.minimize(sum_squares(delta(x)))
+    p = corner(motions)
     assert _skeleton(p, "fixed")[1] is None
     plan = solve(p)
     assert plan.valid and [s.action for s in plan.steps][-1] == "finish"
