@@ -21,7 +21,8 @@ force one action sequence, :func:`_solve_skeleton`), and so do pure STRIPS
 tasks (:mod:`solve.strips`: ascending feasibility tests).  With a free order,
 :func:`_optimise` first solves the shortest schema skeleton, re-optimises the
 start's own sequence, and tries to prove the incumbent by lengths (one bound
-per number of non-motion actions, :func:`_by_lengths`) before the full model;
+per number of non-motion actions, :func:`_by_lengths`) before the full model,
+which is skipped where those skeletons hold every plan and used the time limit;
 every plan's bound is at least the path bound (:mod:`solve.path_bound`).
 """
 
@@ -172,7 +173,10 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     _set_tolerances(m, objective, comp, skeleton)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
-    m.setSeparating(SCIP_PARAMSETTING.FAST)
+    # A cutoff model (a longer skeleton, :func:`_by_lengths`) is an infeasibility proof with a weak root
+    # bound either way (four boxes, ten non-motion actions: 6.4 with cuts, 0.9 without, against the
+    # cutoff 81.04): separating there costs more than it prunes, 69 s against 44 s to 'infeasible'
+    m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None else SCIP_PARAMSETTING.FAST)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     if cutoff is not None:
@@ -547,7 +551,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
-        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks)
+        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks, floor)
         start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
         S = max(S, len(start[1]))
         start, proof = _by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
@@ -558,6 +562,11 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
                                   spent[-1].size if spent else None)
             if opts.polish:
                 _cross_check(task, plan)
+            return _with_proofs(plan, record, proof, floor)
+        if proof is not None and proof["exhaustive"] and deadline is not None and time.perf_counter() >= deadline:
+            plan = _plan_of_start(task, ir, start, "time_limit", proof["bound"], reason, timing, t_start, spent,
+                                  "time limit reached in the skeletons of each number of non-motion actions, "
+                                  "which hold every plan with the path bound", spent[-1].size if spent else None)
             return _with_proofs(plan, record, proof, floor)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
@@ -608,20 +617,27 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     incumbent's cost, no longer plan can be cheaper.  Each length in between gets its skeleton's
     model with the incumbent as cutoff ('infeasible': nothing there is cheaper; a cheaper plan
     found becomes the incumbent); after the first length left unproven only the path bound is
-    used, and the time goes to the full model.  Three boxes of task 2: the path bound over 35 - 8
-    steps is 69.4, above the 6-action optimum 67.96, so that optimum is the problem's.  Returns the start (or the
-    better plan found) and ``{"bound", "lengths": [[L, status, bound]]}``, None where the path bound
-    or the shortest skeleton's bound is missing.
+    used, and the time goes to the full model.  The last length the proof needs (the path bound
+    covers every longer one) gets all the time left: with it the skeletons hold every plan, so the
+    full model could find nothing they miss (``exhaustive``; four boxes: 8 actions optimal in 18 s,
+    10 infeasible in 41 s, 12 and more by the path bound).  Three boxes of task 2: the path bound
+    over 35 - 8 steps is 69.4, above the 6-action optimum 67.96, so that optimum is the problem's.
+    Returns the start (or the better plan found) and ``{"bound", "lengths": [[L, status, bound]],
+    "exhaustive"}``, None where the path bound or the shortest skeleton's bound is missing.
     """
     if not sks or record is None or record["bound"] is None or floor is None or not floor.all_still:
         return start, None
     cost = _cost(task, start)
     lengths = sorted(sks)
     found = [[lengths[0], record["status"], record["bound"]]]
-    for L in lengths[1:]:
-        if floor.floor_with(L) >= cost or found[-1][2] is None or found[-1][2] < cost * (1 - OPTIMALITY_GAP):
-            break  # the path bound covers the rest, or a length is unproven: the full model's time
-        share = None if deadline is None else time.perf_counter() + LENGTH_SHARE * (deadline - time.perf_counter())
+    exhaustive = True
+    for i, L in enumerate(lengths[1:], 1):
+        if floor.floor_with(L) >= cost:
+            break  # the path bound covers this length and every longer one
+        if found[-1][2] is None or found[-1][2] < cost * (1 - OPTIMALITY_GAP):
+            exhaustive = False  # a length is unproven: the full model's time
+            break
+        share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, lengths[i + 1:], cost))
         levels = sks[L].levels
         run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
                    len(levels), levels, cutoff=cost)
@@ -637,7 +653,20 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     if rest:  # the path bound grows with L: its value at the first length left covers all of them
         found.append([rest[0], "path bound", floor.floor_with(rest[0])])
         bounds.append(floor.floor_with(rest[0]))
-    return start, {"bound": min(bounds), "lengths": found}
+    return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive}
+
+
+def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
+    """Whether the path bound covers every longer skeleton than this one (``longer``): then this one's
+    model is the last the proof by lengths needs, and the full model has nothing left to find."""
+    return floor is not None and floor.all_still and (not longer or floor.floor_with(longer[0]) >= cost)
+
+
+def _share(deadline: float | None, share: float, last: bool) -> float | None:
+    """A model's deadline: ``share`` of the time left, or all of it for the last model the proof needs."""
+    if deadline is None or last:
+        return deadline
+    return time.perf_counter() + share * (deadline - time.perf_counter())
 
 
 def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:
@@ -663,7 +692,7 @@ SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
 
 
 def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list, sks: dict) -> tuple[tuple, dict | None]:
+                spent: list, sks: dict, floor: PathBound | None) -> tuple[tuple, dict | None]:
     """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`, ``sks``) solved from the
     start: a better start, and what it proved.
 
@@ -673,14 +702,15 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     (:meth:`Encoding._hull_guards`) that make its bound strong: three boxes solve to optimality in
     about 4 s, where the full model's gap is still 0.9 after 60 s.  Its plan is the best among
     plans that handle each object once; longer plans (a box laid down and fetched again) are
-    :func:`_by_lengths`' part.  Its status, cost and bound go into the plan's checks as
+    :func:`_by_lengths`' part; where the path bound covers them all (:func:`_last_modelled`), this
+    model gets all the time left.  Its status, cost and bound go into the plan's checks as
     ``schema_skeleton``.  ``(start, None)`` when the symbols give no such skeletons.
     """
     if not sks:
         return start, None
     lengths = sorted(sks)
     shortest = sks[lengths[0]]
-    share = None if deadline is None else time.perf_counter() + SCHEMA_SHARE * (deadline - time.perf_counter())
+    share = _share(deadline, SCHEMA_SHARE, _last_modelled(floor, lengths[1:], _cost(task, start)))
     laid = shortest.place(*start)
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
                len(shortest.levels), shortest.levels)
@@ -720,7 +750,7 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     laid = None if sk is None else sk.place(*start)
     if laid is None:
         return start
-    share = None if deadline is None else time.perf_counter() + SEQUENCE_SHARE * (deadline - time.perf_counter())
+    share = _share(deadline, SEQUENCE_SHARE, False)
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
                len(sk.levels), sk.levels, around=laid)
     spent.append(run)

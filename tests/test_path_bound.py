@@ -99,7 +99,24 @@ def test_three_boxes_of_task_2_are_proven_optimal_by_lengths():
     proof = plan.checks["by_lengths"]
     assert plan.status == "optimal" and plan.valid and plan.objective < paper.objective
     assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path bound")]
-    assert proof["lengths"][1][2] > plan.objective and plan.gap <= 1e-5
+    assert proof["lengths"][1][2] > plan.objective and plan.gap <= 1e-5 and proof["exhaustive"]
+
+
+def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
+    """Three boxes: the path bound covers 8 non-motion actions and more at the optimum's cost, so the
+    6-action skeleton's model is the last one needed and may use the whole time limit (a full model
+    after it would hold nothing it misses); with the path bound halved it is not, and gets a share."""
+    import dataclasses
+    import time
+
+    from solve.solver import _last_modelled, _share
+
+    task, floor = _bound(paper_task(2, boxes=3), 35)
+    assert _last_modelled(floor, [8, 10], 67.96) and _last_modelled(floor, [], 67.96)
+    assert not _last_modelled(dataclasses.replace(floor, length=0.5 * floor.length), [8, 10], 67.96)
+    deadline = time.perf_counter() + 100.0
+    assert _share(deadline, 0.5, True) == deadline and _share(None, 0.5, False) is None
+    assert _share(deadline, 0.5, False) < deadline - 40.0
 
 
 def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_too_weak():
@@ -127,7 +144,7 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     # every length got its model, but L = T: no step is left to move in, so the path bound is infinite
     assert all(how == "infeasible" for L, how, _ in proof["lengths"][1:] if L < T), proof
     assert max(sks) < T or proof["lengths"][-1][1:] == ["path bound", math.inf]
-    assert proof["bound"] >= cost * (1 - 1e-5)
+    assert proof["bound"] >= cost * (1 - 1e-5) and proof["exhaustive"]
     full = solve(problem, start=first, horizon=T, time_limit=120, skeleton=False)
     assert full.status == "optimal" and abs(full.objective - cost) <= 1e-4 * cost
 
