@@ -119,6 +119,20 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     assert _share(deadline, 0.5, False) < deadline - 40.0
 
 
+def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model():
+    """Three boxes with a time limit too short for the proof: the 6-action skeleton's model has the
+    whole limit (the path bound covers every longer plan), and when it stops there no full model
+    follows; the plan is the skeleton's best, with its bound.  (A fast machine may prove it.)"""
+    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
+    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=2.5)
+    proof = plan.checks["by_lengths"]
+    assert plan.valid and plan.objective <= paper.objective and proof["exhaustive"]
+    assert [how for _, how, _ in proof["lengths"]][1:] == ["path bound"]
+    if plan.status != "optimal":
+        assert plan.status == "time_limit" and "time limit reached in the skeletons" in plan.message, plan.message
+        assert plan.bound >= plan.checks["path_bound"]["floor"] and plan.bound <= plan.objective
+
+
 def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_too_weak():
     """With the path bound halved, the lengths after the shortest are not covered by it: each gets its
     skeleton's model with the incumbent as cutoff, SCIP finds nothing cheaper in any of them, and
