@@ -563,7 +563,8 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
             if opts.polish:
                 _cross_check(task, plan)
             return _with_proofs(plan, record, proof, floor)
-        if proof is not None and proof["exhaustive"] and deadline is not None and time.perf_counter() >= deadline:
+        if proof is not None and proof["exhaustive"] and deadline is not None and deadline - time.perf_counter() < 1:
+            # SCIP stops at its own clock's limit, a little before ours: less than a second is none
             plan = _plan_of_start(task, ir, start, "time_limit", proof["bound"], reason, timing, t_start, spent,
                                   "time limit reached in the skeletons of each number of non-motion actions, "
                                   "which hold every plan with the path bound", spent[-1].size if spent else None)
