@@ -556,18 +556,18 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         S = max(S, len(start[1]))
         start, proof = _by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
                                    spent)
-        if proof is not None and proof["bound"] >= _cost(task, start) * (1 - OPTIMALITY_GAP):
-            plan = _plan_of_start(task, ir, start, "optimal", proof["bound"], reason, timing, t_start, spent,
-                                  "proven by the skeletons of each number of non-motion actions and the path bound",
-                                  spent[-1].size if spent else None)
-            if opts.polish:
+        proven = proof is not None and proof["bound"] >= _cost(task, start) * (1 - OPTIMALITY_GAP)
+        # SCIP stops at its own clock's limit, a little before ours: less than a second left is none
+        spent_all = proof is not None and proof["exhaustive"] and deadline is not None \
+            and deadline - time.perf_counter() < 1
+        if proven or spent_all:
+            message = ("proven by the skeletons of each number of non-motion actions and the path bound" if proven
+                       else "time limit reached in the skeletons of each number of non-motion actions, which hold "
+                       "every plan with the path bound")
+            plan = _plan_of_start(task, ir, start, "optimal" if proven else "time_limit", proof["bound"], reason,
+                                  timing, t_start, spent, message, spent[-1].size if spent else None)
+            if proven and opts.polish:
                 _cross_check(task, plan)
-            return _with_proofs(plan, record, proof, floor)
-        if proof is not None and proof["exhaustive"] and deadline is not None and deadline - time.perf_counter() < 1:
-            # SCIP stops at its own clock's limit, a little before ours: less than a second is none
-            plan = _plan_of_start(task, ir, start, "time_limit", proof["bound"], reason, timing, t_start, spent,
-                                  "time limit reached in the skeletons of each number of non-motion actions, "
-                                  "which hold every plan with the path bound", spent[-1].size if spent else None)
             return _with_proofs(plan, record, proof, floor)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
