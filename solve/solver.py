@@ -109,10 +109,29 @@ class Options:
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
+    # models solved at once: the proof by lengths' cutoff models run beside the schema skeleton's
+    jobs: int = dataclasses.field(default_factory=lambda: min(2, os.cpu_count() or 1))
+
+
+class _Incumbent:
+    """The cheapest plan cost known to the models of one proof, shared between their threads: each
+    model's incumbents are offered here, and a cutoff model tightens its limit to it (:class:`_Cutoff`)."""
+
+    def __init__(self, cost: float):
+        self.cost = cost
+        self._lock = threading.Lock()
+
+    def offer(self, cost: float) -> None:
+        with self._lock:
+            self.cost = min(self.cost, cost)
 
 
 class _Progress(Eventhdlr):
-    """Logs each new incumbent with the dual bound and gap as SCIP improves them."""
+    """Logs each new incumbent with the dual bound and gap as SCIP improves them (and offers it to
+    ``live``, the proof's shared incumbent, when there is one)."""
+
+    def __init__(self, live: _Incumbent | None = None):
+        self.live = live
 
     def eventinit(self):
         self.model.catchEvent(SCIP_EVENTTYPE.BESTSOLFOUND, self)
@@ -128,8 +147,45 @@ class _Progress(Eventhdlr):
             return
         if self.first is None:
             self.first = m.getSolvingTime()
+        if self.live is not None:
+            self.live.offer(m.getPrimalbound())
         log.info("  incumbent %.6g  bound %.6g  gap %.3g%%  (%.1f s)", m.getPrimalbound(), m.getDualbound(),
                  100 * m.getGap(), m.getSolvingTime())
+
+
+class _Cutoff(Eventhdlr):
+    """A cutoff model's objective limit, tightened to the shared incumbent as other models improve it.
+
+    The schema skeleton's model runs beside the longer skeletons' cutoff models (four boxes: it finds
+    81.26 after 22 s and 81.04 after 28 s, from a start of 89.76).  Each time a node is taken up,
+    a cheaper incumbent found there becomes this model's limit (SCIP lets a limit be tightened while
+    it solves): 'infeasible' then means no plan of this skeleton is cheaper than ``applied``.
+    """
+
+    def __init__(self, live: _Incumbent, cutoff: float, extend=None, covered: float = math.inf):
+        self.live, self.applied, self.extend = live, cutoff, extend  # extend(cost): a later deadline, or None
+        self.covered = covered  # at or below this cost the path bound covers the model's plans: it stops
+
+    def eventinit(self):
+        self.model.catchEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+
+    def eventexit(self):
+        self.model.dropEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+
+    def eventexec(self, event):
+        cost = self.live.cost
+        if cost < self.applied * (1 - 1e-9):
+            self.model.setObjlimit(cost)
+            self.applied = cost
+            log.info("  cutoff tightened to %.6g by the shared incumbent", cost)
+            if cost <= self.covered:
+                log.info("  the path bound covers this skeleton at that cost: it stops")
+                self.model.interruptSolve()
+                return
+            later = self.extend(cost) if self.extend is not None else None
+            if later is not None:  # this model has become the last one the proof needs: all the time left
+                m = self.model
+                m.setParam("limits/time", max(1.0, m.getSolvingTime() + later - time.perf_counter()))
 
 
 @dataclass
@@ -144,14 +200,21 @@ class _Run:
     root_bound: float | None = None
     first_incumbent_s: float | None = None
     completed: tuple | None = None  # the start completed by the twin (level states, runs), if it was
+    cutoff: float | None = None  # the objective limit in force at the end ('infeasible': nothing below it)
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
-         skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None) -> _Run:
+         skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None,
+         live: _Incumbent | None = None, extend=None, covered: float = math.inf) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
-    cheaper than it count ('infeasible': there is none)."""
+    cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
+    offered this model's incumbents and, with a cutoff, followed by it (:class:`_Cutoff`, which
+    takes ``extend``: the deadline a tighter cutoff earns, if any, and ``covered``: the cost at which
+    the path bound makes the model pointless).
+
+    SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
     if around is not None:
@@ -177,12 +240,21 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     # bound either way (four boxes, ten non-motion actions: 6.4 with cuts, 0.9 without, against the
     # cutoff 81.04): separating there costs more than it prunes, 69 s against 44 s to 'infeasible'
     m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None else SCIP_PARAMSETTING.FAST)
+    if cutoff is not None:
+        # and its heuristics look for plans it is there to rule out (39-42 s against 44-48 s); off, it
+        # calls no NLP solver, so it may run beside another model (Ipopt's MUMPS is not thread-safe)
+        m.setHeuristics(SCIP_PARAMSETTING.OFF)
+    if threading.current_thread() is not threading.main_thread():
+        m.setParam("misc/catchctrlc", False)  # the signal handler is the process's: the main thread's model owns it
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     if cutoff is not None:
         m.setObjlimit(cutoff)
-    progress = _Progress()
+    progress = _Progress(live)
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
+    limit = _Cutoff(live, cutoff, extend, covered) if live is not None and cutoff is not None else None
+    if limit is not None:
+        m.includeEventhdlr(limit, "gtpmip_cutoff", "follows the shared incumbent")
     completed = None
     if start is not None:
         completed = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start, skeleton,
@@ -194,7 +266,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with _soplex_filtered(not opts.verbose):
-        m.optimize()
+        m.optimizeNogil()
     seconds = m.getSolvingTime()
     scip = m.getStatus()
     has_sol = m.getNSols() > 0
@@ -209,7 +281,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     root = m.getDualboundRoot() if m.getNNodes() > 0 else None
     root = root if root is not None and abs(root) < 1e19 else None  # SCIP's infinity: solved in presolve
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
-    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed)
+    return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed,
+                cutoff if limit is None else limit.applied)
 
 
 # a loose model's twin, second try: six boxes' schema model got a completed start 1.0e-6 over a run's
@@ -268,7 +341,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         if deadline is not None:
             tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
         with _soplex_filtered():
-            tm.optimize()
+            tm.optimizeNogil()
         if tm.getNSols() == 0:
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
             return None
@@ -551,11 +624,11 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
-        start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks, floor)
-        start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
+        start, record, models = _skeletons_solved(task, comp, objective, opts, deadline, timing, T, start, spent,
+                                                  sks, floor)
         S = max(S, len(start[1]))
         start, proof = _by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
-                                   spent)
+                                   spent, models)
         proven = proof is not None and proof["bound"] >= _cost(task, start) * (1 - OPTIMALITY_GAP)
         # SCIP stops at its own clock's limit, a little before ours: less than a second left is none
         spent_all = proof is not None and proof["exhaustive"] and deadline is not None \
@@ -606,8 +679,66 @@ def _lift_bound(plan: Plan, bound: float) -> None:
 LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with the incumbent as cutoff
 
 
+def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
+                      start: tuple, spent: list, sks: dict, floor: PathBound | None):
+    """The shortest schema skeleton's model (:func:`_by_schemas`), then the start's own sequence
+    (:func:`_sequence_optimised`); with two jobs, the proof by lengths' cutoff models
+    (:func:`_cutoff_models`) run meanwhile in a second thread.
+
+    They need only the incumbent, which the first two keep improving: each cutoff model follows
+    it (:class:`_Incumbent`, :class:`_Cutoff`), so their proofs hold for the final plan.  SCIP
+    solves without the GIL, and the two models use the machine's two cores: four boxes of task 2
+    went from 90 s in turn (the schema model 29 s, then the 10-action cutoff model 62 s) to 64 s
+    side by side.  Returns the start, the schema model's record and the cutoff models' outcome
+    (None where they did not run, :func:`_by_lengths` then runs them in turn).
+    """
+    live = _Incumbent(_cost(task, start))
+    beside = opts.jobs > 1 and _provable(sks, floor)
+    if beside:  # built here, once, before two threads would build it at once
+        _compressed_graph(task, comp, T, opts, timing)
+    with _soplex_filtered(not opts.verbose):  # one filter for both threads: fd 2 is the process's
+        lengths = _Beside(lambda: _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor,
+                                                 live, spent, True)) if beside else None
+        try:
+            start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
+                                        floor, live)
+            live.offer(_cost(task, start))
+            start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
+            live.offer(_cost(task, start))
+        finally:
+            models = lengths.result() if lengths is not None else None
+    return start, record, models
+
+
+class _Beside:
+    """``work()`` in a second thread; :meth:`result` waits for it and returns its value or raises its error."""
+
+    def __init__(self, work):
+        self._out: dict = {}
+
+        def target() -> None:
+            try:
+                self._out["value"] = work()
+            except BaseException as error:  # re-raised in the caller's thread
+                self._out["error"] = error
+        self._thread = threading.Thread(target=target, name="gtpmip-lengths", daemon=True)
+        self._thread.start()
+
+    def result(self):
+        self._thread.join()
+        if "error" in self._out:
+            raise self._out["error"]
+        return self._out["value"]
+
+
+def _provable(sks: dict | None, floor: PathBound | None) -> bool:
+    """Whether a proof by lengths can be made: skeletons for every length, and a path bound over them."""
+    return bool(sks) and floor is not None and floor.all_still
+
+
 def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                sks: dict, record: dict | None, floor: PathBound | None, spent: list) -> tuple[tuple, dict | None]:
+                sks: dict, record: dict | None, floor: PathBound | None, spent: list,
+                models: tuple | None = None) -> tuple[tuple, dict | None]:
     """A bound for the whole problem: for each number L of non-motion actions, one bound over the
     plans that take L of them.
 
@@ -615,46 +746,84 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     model was solved (``record``).  A plan with L non-motion actions that leave the robot where it is
     moves in at most T - L steps, so it costs at least the path bound over T - L steps
     (:meth:`PathBound.floor_with`), which grows with L: from the first L where that passes the
-    incumbent's cost, no longer plan can be cheaper.  Each length in between gets its skeleton's
-    model with the incumbent as cutoff ('infeasible': nothing there is cheaper; a cheaper plan
-    found becomes the incumbent); after the first length left unproven only the path bound is
-    used, and the time goes to the full model.  The last length the proof needs (the path bound
-    covers every longer one) gets all the time left: with it the skeletons hold every plan, so the
-    full model could find nothing they miss (``exhaustive``; four boxes: 8 actions optimal in 18 s,
-    10 infeasible in 41 s, 12 and more by the path bound).  Three boxes of task 2: the path bound
-    over 35 - 8 steps is 69.4, above the 6-action optimum 67.96, so that optimum is the problem's.
-    Returns the start (or the better plan found) and ``{"bound", "lengths": [[L, status, bound]],
-    "exhaustive"}``, None where the path bound or the shortest skeleton's bound is missing.
+    incumbent's cost, no longer plan can be cheaper.  Each length in between has its skeleton's
+    model with the incumbent as cutoff (``models``, from :func:`_cutoff_models`, run here when
+    they did not run beside the schema model); a cheaper plan found there becomes the start.
+    Three boxes of task 2: the path bound over 35 - 8 steps is 69.4, above the 6-action optimum
+    67.96, so that optimum is the problem's.  Returns the start and ``{"bound", "lengths": [[L,
+    status, bound]], "exhaustive"}`` (every length had its model or the path bound), None where
+    the path bound or the shortest skeleton's bound is missing.
     """
-    if not sks or record is None or record["bound"] is None or floor is None or not floor.all_still:
+    if not _provable(sks, floor) or record is None or record["bound"] is None:
         return start, None
+    if models is None:
+        live = _Incumbent(_cost(task, start))
+        models = _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor, live, spent,
+                                record["bound"] >= live.cost * (1 - OPTIMALITY_GAP))
+    modelled, exhaustive, better = models
+    if better is not None and _cost(task, better) < _cost(task, start) - 1e-9:
+        start = better
     cost = _cost(task, start)
-    lengths = sorted(sks)
-    found = [[lengths[0], record["status"], record["bound"]]]
-    exhaustive = True
-    for i, L in enumerate(lengths[1:], 1):
+    for i, (L, _, _) in enumerate(modelled):  # beside the schema model, some ran before the final incumbent
         if floor.floor_with(L) >= cost:
-            break  # the path bound covers this length and every longer one
-        if found[-1][2] is None or found[-1][2] < cost * (1 - OPTIMALITY_GAP):
-            exhaustive = False  # a length is unproven: the full model's time
+            modelled, exhaustive = modelled[:i], True  # the path bound covers it at the final cost
             break
-        share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, lengths[i + 1:], cost))
-        levels = sks[L].levels
-        run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
-                   len(levels), levels, cutoff=cost)
-        spent.append(run)
-        if run.objective is not None and run.objective < cost - 1e-9:
-            x, steps = run.enc.read()
-            start, cost = runs_of(task, comp, x[0], steps), _objective(task, x, steps)
-        bound = cost if run.status == "infeasible" else run.bound
-        found.append([L, run.status, bound])
-        log.info("skeleton of %d non-motion actions with cutoff %.6g: %s, bound %s", L, cost, run.status, bound)
+    lengths = sorted(sks)
+    found = [[lengths[0], record["status"], record["bound"]], *modelled]
     bounds = [max(floor.floor_with(L), -math.inf if b is None else b) for L, _, b in found]
     rest = lengths[len(found):]
     if rest:  # the path bound grows with L: its value at the first length left covers all of them
         found.append([rest[0], "path bound", floor.floor_with(rest[0])])
         bounds.append(floor.floor_with(rest[0]))
     return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive}
+
+
+def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, sks: dict,
+                   floor: PathBound, live: _Incumbent, spent: list, proven: bool) -> tuple[list, bool, tuple | None]:
+    """The models of the skeletons longer than the shortest, in turn, with the incumbent as cutoff
+    ('infeasible': nothing there is cheaper), up to the first length the path bound covers.
+
+    ``proven``: whether the shortest skeleton's bound reached the incumbent (True when that is not
+    known yet: these models run beside it).  After the first length left unproven only the path
+    bound is used, and the time goes to the full model.  The last length the proof needs (the path
+    bound covers every longer one) gets all the time left, also when a tighter incumbent makes it
+    the last while it solves: with it the skeletons hold every plan, so the full model could find
+    nothing they miss (four boxes: 8 actions optimal in 18 s, 10 infeasible in 41 s, 12 and more
+    by the path bound).  Returns ``[[L, status, bound]]``, whether every length up to the path
+    bound's had its model (``exhaustive``), and the cheapest plan found below the cutoff, or None.
+    """
+    lengths = sorted(sks)
+    found: list = []
+    better = None
+    for i, L in enumerate(lengths[1:], 1):
+        cost = live.cost
+        if floor.floor_with(L) >= cost:
+            return found, True, better  # the path bound covers this length and every longer one
+        if not proven:
+            return found, False, better  # a length is unproven: the full model's time
+        longer = lengths[i + 1:]
+        share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
+        levels = sks[L].levels
+        run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
+                   len(levels), levels, cutoff=cost, live=live,
+                   extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
+                   covered=floor.floor_with(L))
+        spent.append(run)
+        if floor.floor_with(L) >= live.cost and run.status != "infeasible":
+            return found, True, better  # a cheaper incumbent came while it solved: the path bound covers it
+        status = run.status
+        if run.objective is not None:
+            x, steps = run.enc.read()
+            if _objective(task, x, steps) < live.cost - 1e-9:
+                better = runs_of(task, comp, x[0], steps)
+                live.offer(_objective(task, x, steps))
+            elif status == "optimal" and run.objective >= run.cutoff:
+                status = "infeasible"  # its plan came before a tighter cutoff: nothing is below that one
+        bound = run.cutoff if status == "infeasible" else run.bound
+        found.append([L, status, bound])
+        proven = bound is not None and bound >= live.cost * (1 - OPTIMALITY_GAP)
+        log.info("skeleton of %d non-motion actions with cutoff %.6g: %s, bound %s", L, run.cutoff, status, bound)
+    return found, True, better
 
 
 def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
@@ -693,7 +862,8 @@ SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
 
 
 def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list, sks: dict, floor: PathBound | None) -> tuple[tuple, dict | None]:
+                spent: list, sks: dict, floor: PathBound | None,
+                live: _Incumbent | None = None) -> tuple[tuple, dict | None]:
     """The shortest schema skeleton (:func:`solve.skeleton.schema_skeletons`, ``sks``) solved from the
     start: a better start, and what it proved.
 
@@ -705,7 +875,8 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     plans that handle each object once; longer plans (a box laid down and fetched again) are
     :func:`_by_lengths`' part; where the path bound covers them all (:func:`_last_modelled`), this
     model gets all the time left.  Its status, cost and bound go into the plan's checks as
-    ``schema_skeleton``.  ``(start, None)`` when the symbols give no such skeletons.
+    ``schema_skeleton``; its incumbents go to ``live``, the cutoff models' shared incumbent.
+    ``(start, None)`` when the symbols give no such skeletons.
     """
     if not sks:
         return start, None
@@ -714,7 +885,7 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     share = _share(deadline, SCHEMA_SHARE, _last_modelled(floor, lengths[1:], _cost(task, start)))
     laid = shortest.place(*start)
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-               len(shortest.levels), shortest.levels)
+               len(shortest.levels), shortest.levels, live=live)
     spent.append(run)
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
         return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None}
@@ -866,6 +1037,10 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
 SOPLEX_NOISE = b"Cannot set feasibility tolerance"
 
 
+_filter_lock = threading.Lock()
+_filter_users: list = [0, None]  # calls inside the filter now, and the function that ends it
+
+
 @contextlib.contextmanager
 def _soplex_filtered(active: bool = True):
     """Drop SoPlex's tolerance complaints from stderr while SCIP solves; everything else passes.
@@ -874,14 +1049,30 @@ def _soplex_filtered(active: bool = True):
     each time SCIP tightens the LP tolerance to resolve numerical trouble: 169 lines in the
     README's main command.  File descriptor 2 is pointed at an unlinked temporary file for the
     call, and a thread copies every other line (our own log of incumbents included) to the real
-    stderr, in order, and the rest once SCIP returns.  Not a pipe: SCIP holds the GIL while it
-    solves, so the copier cannot drain a pipe, and once 64 KiB of complaints filled it (thirty
-    boxes, paper mode) SoPlex's next write blocked the solve for good.  ``verbose=True`` keeps
-    everything.
+    stderr, in order, and the rest once SCIP returns.  Not a pipe: a solve that held the GIL kept
+    the copier from draining it, and once 64 KiB of complaints filled it (thirty boxes, paper mode)
+    SoPlex's next write blocked the solve for good.  The descriptor is the process's, so calls
+    that overlap (nested, or models solved in two threads) share one filter: the first sets it up,
+    the last one out takes it down.  ``verbose=True`` keeps everything.
     """
     if not active:
         yield
         return
+    with _filter_lock:
+        _filter_users[0] += 1
+        if _filter_users[0] == 1:
+            _filter_users[1] = _start_filter()
+    try:
+        yield
+    finally:
+        with _filter_lock:
+            _filter_users[0] -= 1
+            if _filter_users[0] == 0:
+                _filter_users[1]()
+
+
+def _start_filter():
+    """Point fd 2 at the filter's file and start its copier; returns the function that undoes both."""
     sys.stderr.flush()
     saved = os.dup(2)
     fd, path = tempfile.mkstemp(prefix="gtpmip_stderr_")
@@ -908,9 +1099,8 @@ def _soplex_filtered(active: bool = True):
 
     copier = threading.Thread(target=forward, daemon=True)
     copier.start()
-    try:
-        yield
-    finally:
+
+    def stop() -> None:
         sys.stderr.flush()
         ctypes.CDLL(None).fflush(None)
         os.dup2(saved, 2)
@@ -918,6 +1108,7 @@ def _soplex_filtered(active: bool = True):
         copier.join()
         reader.close()
         os.close(saved)
+    return stop
 
 
 @contextlib.contextmanager
