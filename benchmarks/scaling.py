@@ -1,6 +1,6 @@
 """How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
 
-    python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30]
+    python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -42,7 +42,7 @@ from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
 
 
-def measure(n: int, limit: float, task: int = 2) -> dict:
+def measure(n: int, limit: float, task: int = 2, jobs: int | None = None) -> dict:
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
@@ -50,7 +50,7 @@ def measure(n: int, limit: float, task: int = 2) -> dict:
     if paper.objective is None:
         return row
     t1 = time.perf_counter()
-    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit)
+    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs)
     # the free solve starts from the paper plan
     row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
@@ -73,15 +73,18 @@ def main() -> int:
     parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
     parser.add_argument("--sizes", default="2,3,4,6,9,19,30")
     parser.add_argument("--task", type=int, default=2, help="the paper task whose boxes and letter are used")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="models solved at once by the free solve (default: the solver's, two on two cores)")
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
-    print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}\n")
+    jobs = "" if args.jobs is None else f"; free solve with jobs={args.jobs}"
+    print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | root bound | final bound | gap | by lengths | schema status | schema objective "
           "| schema bound |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task) for _ in range(args.runs)]
+        rows = [measure(n, args.limit, args.task, args.jobs) for _ in range(args.runs)]
         r = rows[0]
         paper, free = r["paper"], r.get("free")
         paper_s = statistics.median(x["paper_s"] for x in rows)

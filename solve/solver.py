@@ -109,8 +109,9 @@ class Options:
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
-    # models solved at once: the proof by lengths' cutoff models run beside the schema skeleton's
-    jobs: int = dataclasses.field(default_factory=lambda: min(2, os.cpu_count() or 1))
+    # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
+    # two where the machine has two cores or more
+    jobs: int | None = None
 
 
 class _Incumbent:
@@ -367,13 +368,16 @@ def solve(problem, **options: Any) -> Plan:
     ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
     ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
-    ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on).
+    ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
+    ``jobs`` (models solved at once in threads; default two on two cores or more).
     Returns a validated :class:`Plan`.
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
     opts = Options(**options)
     if opts.disc_sides is not None and opts.disc_sides < 3:
         raise ValueError(f"disc_sides={opts.disc_sides}: an inscribed polygon needs at least 3 sides")
+    if opts.jobs is not None and opts.jobs < 1:
+        raise ValueError(f"jobs={opts.jobs}: at least one model must be solved at a time")
     t_start = time.perf_counter()
     task = ground(ir)
     plan = _solve(ir, task, opts, t_start)
@@ -693,7 +697,7 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
     (None where they did not run, :func:`_by_lengths` then runs them in turn).
     """
     live = _Incumbent(_cost(task, start))
-    beside = opts.jobs > 1 and _provable(sks, floor)
+    beside = (opts.jobs or min(2, os.cpu_count() or 1)) > 1 and _provable(sks, floor)
     if beside:  # built here, once, before two threads would build it at once
         _compressed_graph(task, comp, T, opts, timing)
     with _soplex_filtered(not opts.verbose):  # one filter for both threads: fd 2 is the process's

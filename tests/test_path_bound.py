@@ -163,6 +163,38 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     assert full.status == "optimal" and abs(full.objective - cost) <= 1e-4 * cost
 
 
+def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
+    """With two jobs the longer skeletons' cutoff models start at once, from the first plan's cost, in
+    a second thread beside the schema model, and follow its incumbents: their bounds hold for the
+    final plan, and the proof is the one made in turn (one job: they run after it)."""
+    import dataclasses
+
+    from solve.skeleton import schema_skeletons
+    from solve.solver import Options, _by_lengths, _cost, _read_start, _skeletons_solved
+
+    problem = two_boxes()
+    first = solve(problem)
+    T = first.horizon + 4
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, _ = _read_start(task, comp, first)
+    sks = schema_skeletons(task, comp, "free", T)
+    floor = path_bound(task, comp, T)
+    weak = dataclasses.replace(floor, length=0.5 * floor.length)  # every longer length needs its model
+    costs = []
+    for jobs in (1, 2):
+        opts = Options(jobs=jobs)
+        got, record, models = _skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
+        assert (models is None) == (jobs == 1)
+        got, proof = _by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
+        cost = _cost(task, got)
+        assert [L for L, _, _ in proof["lengths"]] == sorted(sks) and proof["exhaustive"], proof
+        assert all(how == "infeasible" for L, how, _ in proof["lengths"][1:] if L < T), proof
+        assert proof["bound"] >= cost * (1 - 1e-5) and cost <= _cost(task, start) + 1e-9
+        costs.append(cost)
+    assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
+
+
 def test_sets_that_pin_the_motion_differently_are_solved_apart():
     """Distances are shared between sets with equal keys; a set whose motion entry is fixed (the robot
     not yet moved) must not share the distance of one where it is free."""

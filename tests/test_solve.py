@@ -149,6 +149,8 @@ def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs(
     assert exact.objective <= inner.objective + 1e-6 and inner.objective <= polygon + 1e-6
     with pytest.raises(ValueError, match="at least 3 sides"):
         two_boxes().solve(disc_sides=2)
+    with pytest.raises(ValueError, match="jobs=0: at least one model"):
+        two_boxes().solve(jobs=0)
 
 
 def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
@@ -163,3 +165,35 @@ def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
         os.write(2, b"Cannot set feasibility tolerance (verbose keeps it)\n")
     err = capfd.readouterr().err
     assert err == "incumbent 1.5\nCannot set feasibility tolerance (verbose keeps it)\n"
+
+
+def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(capfd):
+    """Two models solving in two threads each filter stderr (fd 2 is the process's): the first in
+    sets the filter up, the main thread may leave first, and only the last one out takes it down."""
+    import os
+    import threading
+
+    from solve.solver import _soplex_filtered
+
+    before = os.fstat(2)
+    inside, leave = threading.Event(), threading.Event()
+
+    def other() -> None:
+        with _soplex_filtered():
+            os.write(2, b"from the other thread\nCannot set feasibility tolerance to small value 1e-11\n")
+            inside.set()
+            leave.wait(10)
+            os.write(2, b"after the main thread left\n")
+
+    helper = threading.Thread(target=other)
+    with _soplex_filtered():
+        helper.start()
+        assert inside.wait(10)
+        os.write(2, b"from the main thread\n")
+    assert os.fstat(2).st_ino != before.st_ino  # the other thread is still inside: still filtered
+    leave.set()
+    helper.join(10)
+    after = os.fstat(2)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    err = capfd.readouterr().err
+    assert sorted(err.splitlines()) == ["after the main thread left", "from the main thread", "from the other thread"]
