@@ -21,7 +21,8 @@ force one action sequence, :func:`_solve_skeleton`), and so do pure STRIPS
 tasks (:mod:`solve.strips`: ascending feasibility tests).  With a free order,
 :func:`_optimise` first solves the shortest schema skeleton, re-optimises the
 start's own sequence, and tries to prove the incumbent by lengths (one bound
-per number of non-motion actions, :func:`_by_lengths`) before the full model,
+per number of non-motion actions, :func:`_by_lengths`; their cutoff models run
+meanwhile in a second thread, :func:`_skeletons_solved`) before the full model,
 which is skipped where those skeletons hold every plan and used the time limit;
 every plan's bound is at least the path bound (:mod:`solve.path_bound`).
 """
