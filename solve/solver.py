@@ -159,9 +159,11 @@ class _Cutoff(Eventhdlr):
     """A cutoff model's objective limit, tightened to the shared incumbent as other models improve it.
 
     The schema skeleton's model runs beside the longer skeletons' cutoff models (four boxes: it finds
-    81.26 after 22 s and 81.04 after 28 s, from a start of 89.76).  Each time a node is taken up,
-    a cheaper incumbent found there becomes this model's limit (SCIP lets a limit be tightened while
-    it solves): 'infeasible' then means no plan of this skeleton is cheaper than ``applied``.
+    81.26 after 22 s and 81.04 after 28 s, from a start of 89.76).  Each time a node is taken up, a
+    cheaper shared incumbent becomes this model's limit (SCIP lets a limit be tightened while it
+    solves): 'infeasible' then means no plan of this skeleton is cheaper than ``applied``.  At that
+    cost the path bound may cover the skeleton (the model stops: nothing left to prove), or make it
+    the last model the proof needs (``extend``: its time limit becomes the solve's).
     """
 
     def __init__(self, live: _Incumbent, cutoff: float, extend=None, covered: float = math.inf):
