@@ -246,8 +246,12 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None else SCIP_PARAMSETTING.FAST)
     if cutoff is not None:
         # and its heuristics look for plans it is there to rule out (39-42 s against 44-48 s); off, it
-        # calls no NLP solver, so it may run beside another model (Ipopt's MUMPS is not thread-safe)
+        # calls no NLP solver, so it may run beside another model (Ipopt's MUMPS is not thread-safe).
+        # Every node above the cutoff must be closed in any order: depth first, with the least LP
+        # restarts, did it in 47-48 s against 56 s (three settings of the branching rule each way),
+        # and four boxes went from 64 s to 54 s (medians of 3, side by side with the schema model)
         m.setHeuristics(SCIP_PARAMSETTING.OFF)
+        m.setParam("nodeselection/dfs/stdpriority", DEPTH_FIRST)
     if threading.current_thread() is not threading.main_thread():
         m.setParam("misc/catchctrlc", False)  # the signal handler is the process's: the main thread's model owns it
     if opts.threads > 1:
@@ -287,6 +291,9 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed,
                 cutoff if limit is None else limit.applied)
+
+
+DEPTH_FIRST = 1_000_000  # above every other node selector's standard priority (SCIP's largest is 200,000)
 
 
 # a loose model's twin, second try: six boxes' schema model got a completed start 1.0e-6 over a run's
