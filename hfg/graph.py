@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -136,6 +137,7 @@ class HybridFunnelGraph:
         self._prev_app: np.ndarray | None = None
         self._plateau = 0
         self._probed = False
+        self._growing = threading.Lock()  # models of one solve may be built in two threads at once
 
     # ------------------------------------------------------------------ building
     def _initial(self) -> tuple[dict, np.ndarray, np.ndarray]:
@@ -320,14 +322,16 @@ class HybridFunnelGraph:
             raise IndexError(f"level {t}: levels start at 0")
         if t < len(self.levels):
             return self.levels[t]
-        if self.leveled_off_at is not None:
-            return dataclasses.replace(self.levels[self.leveled_off_at], t=t)
-        assert self._pending is not None
-        host, state = self._pending
-        t0 = time.perf_counter()
-        self._advance(host, state, t, search=False)
-        self.seconds += time.perf_counter() - t0
-        return self.level(t)
+        with self._growing:  # one thread extends the levels; another asking meanwhile waits for them
+            while t >= len(self.levels) and self.leveled_off_at is None:
+                assert self._pending is not None
+                host, state = self._pending
+                t0 = time.perf_counter()
+                self._advance(host, state, t, search=False)
+                self.seconds += time.perf_counter() - t0
+        if t < len(self.levels):
+            return self.levels[t]
+        return dataclasses.replace(self.levels[self.leveled_off_at], t=t)
 
     def summary(self) -> str:
         """A table of the levels: atoms, funnels (actions of the step), mutex pairs, bounded entries."""

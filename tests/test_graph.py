@@ -430,6 +430,30 @@ def test_growing_graph_compiles_once():
     assert levels_jax.COMPILES["step"] == before
 
 
+def test_levels_asked_for_by_two_threads_at_once_are_built_once_and_in_order():
+    """A solve may build two models at once (solve.solver._skeletons_solved), each asking the graph
+    for levels past the built ones: both threads get the levels one thread alone builds."""
+    import threading
+
+    task = ground(hybrid_problem(7).ir)
+    alone = build_graph(task, max_levels=3)
+    expected = [alone.level(t) for t in range(40)]
+    shared = build_graph(task, max_levels=3)
+    got: dict[str, list] = {}
+
+    def ask(name: str) -> None:
+        got[name] = [shared.level(t) for t in range(40)]
+
+    threads = [threading.Thread(target=ask, args=(name,)) for name in ("a", "b")]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert [lv.t for lv in shared.levels] == list(range(len(shared.levels)))
+    for levels in got.values():
+        assert all(a.same_as(b) and a.t == b.t for a, b in zip(levels, expected))
+
+
 # --------------------------------------------------------------------------- mutexes (STRIPS)
 
 
