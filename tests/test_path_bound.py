@@ -189,7 +189,10 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
         got, proof = _by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
         cost = _cost(task, got)
         assert [L for L, _, _ in proof["lengths"]] == sorted(sks) and proof["exhaustive"], proof
-        assert all(how == "infeasible" for L, how, _ in proof["lengths"][1:] if L < T), proof
+        # beside, a model may end before a cheaper incumbent reaches it: 'optimal' at its own best plan,
+        # dearer than the final one; either way its bound holds for the final cost
+        assert all(how in ("infeasible", "optimal") and b >= cost * (1 - 1e-5)
+                   for L, how, b in proof["lengths"][1:] if L < T), proof
         assert proof["bound"] >= cost * (1 - 1e-5) and cost <= _cost(task, start) + 1e-9
         costs.append(cost)
     assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
