@@ -702,8 +702,9 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
     They need only the incumbent, which the first two keep improving: each cutoff model follows
     it (:class:`_Incumbent`, :class:`_Cutoff`), so their proofs hold for the final plan.  SCIP
     solves without the GIL, and the two models use the machine's two cores: four boxes of task 2
-    went from 90 s in turn (the schema model 29 s, then the 10-action cutoff model 62 s) to 64 s
-    side by side.  Returns the start, the schema model's record and the cutoff models' outcome
+    take 73 s in turn (the schema model about 29 s, then the 10-action cutoff model) and 55 s side
+    by side (medians of 3).  Both models' levels come from one graph, which is why
+    :meth:`hfg.graph.HybridFunnelGraph.level` extends it under a lock.  Returns the start, the schema model's record and the cutoff models' outcome
     (None where they did not run, :func:`_by_lengths` then runs them in turn).
     """
     live = _Incumbent(_cost(task, start))
