@@ -121,11 +121,15 @@ class _Incumbent:
 
     def __init__(self, cost: float):
         self.cost = cost
+        self.halted = False  # the main thread stopped (an error, or the user's Ctrl-C): so do the others
         self._lock = threading.Lock()
 
     def offer(self, cost: float) -> None:
         with self._lock:
             self.cost = min(self.cost, cost)
+
+    def halt(self) -> None:
+        self.halted = True
 
 
 class _Progress(Eventhdlr):
@@ -177,6 +181,9 @@ class _Cutoff(Eventhdlr):
         self.model.dropEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
 
     def eventexec(self, event):
+        if self.live.halted:
+            self.model.interruptSolve()
+            return
         cost = self.live.cost
         if cost < self.applied * (1 - 1e-9):
             self.model.setObjlimit(cost)
@@ -277,6 +284,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.optimizeNogil()
     seconds = m.getSolvingTime()
     scip = m.getStatus()
+    if scip == "userinterrupt" and live is not None and limit is None:
+        live.halt()  # Ctrl-C reaches the main thread's model only (a helper's does not catch it)
     has_sol = m.getNSols() > 0
     if scip == "gaplimit" and m.getGap() <= OPTIMALITY_GAP:
         scip = "optimal"
@@ -720,6 +729,9 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
             live.offer(_cost(task, start))
             start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
             live.offer(_cost(task, start))
+        except BaseException:
+            live.halt()  # the helper's model stops at its next node instead of running to its limit
+            raise
         finally:
             models = lengths.result() if lengths is not None else None
     return start, record, models
@@ -814,6 +826,8 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
         cost = live.cost
         if floor.floor_with(L) >= cost:
             return found, True, better  # the path bound covers this length and every longer one
+        if live.halted:
+            return found, False, better
         if not proven:
             return found, False, better  # a length is unproven: the full model's time
         longer = lengths[i + 1:]

@@ -198,6 +198,35 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
 
 
+def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatch):
+    """Four boxes: the 10-action cutoff model beside the schema model takes about 50 s.  When the main
+    thread fails (here: the schema model raises after 2 s), the helper's model stops at its next node
+    and the error reaches the caller at once, instead of after the helper's time limit."""
+    import time
+
+    from solve import solver
+    from solve.skeleton import schema_skeletons
+
+    paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
+    problem = paper_task(2, boxes=4)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, _ = solver._read_start(task, comp, paper)
+    T = paper.horizon
+    sks = schema_skeletons(task, comp, "free", T)
+    floor = path_bound(task, comp, T)
+
+    def failing(*args, **kwargs):
+        time.sleep(2.0)
+        raise RuntimeError("the schema model failed")
+
+    monkeypatch.setattr(solver, "_by_schemas", failing)
+    t0 = time.perf_counter()
+    with pytest.raises(RuntimeError, match="the schema model failed"):
+        solver._skeletons_solved(task, comp, "problem", solver.Options(jobs=2), None, {}, T, start, [], sks, floor)
+    assert time.perf_counter() - t0 < 20.0
+
+
 def test_sets_that_pin_the_motion_differently_are_solved_apart():
     """Distances are shared between sets with equal keys; a set whose motion entry is fixed (the robot
     not yet moved) must not share the distance of one where it is free."""
