@@ -259,12 +259,11 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         # and four boxes went from 64 s to 54 s (medians of 3, side by side with the schema model)
         m.setHeuristics(SCIP_PARAMSETTING.OFF)
         m.setParam("nodeselection/dfs/stdpriority", DEPTH_FIRST)
+        m.setObjlimit(cutoff)
     if threading.current_thread() is not threading.main_thread():
         m.setParam("misc/catchctrlc", False)  # the signal handler is the process's: the main thread's model owns it
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
-    if cutoff is not None:
-        m.setObjlimit(cutoff)
     progress = _Progress(live)
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
     limit = _Cutoff(live, cutoff, extend, covered) if live is not None and cutoff is not None else None
@@ -713,8 +712,9 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
     solves without the GIL, and the two models use the machine's two cores: four boxes of task 2
     take 73 s in turn (the schema model about 29 s, then the 10-action cutoff model) and 55 s side
     by side (medians of 3).  Both models' levels come from one graph, which is why
-    :meth:`hfg.graph.HybridFunnelGraph.level` extends it under a lock.  Returns the start, the schema model's record and the cutoff models' outcome
-    (None where they did not run, :func:`_by_lengths` then runs them in turn).
+    :meth:`hfg.graph.HybridFunnelGraph.level` extends it under a lock.  Returns the start, the
+    schema model's record and the cutoff models' outcome (None where they did not run,
+    :func:`_by_lengths` then runs them in turn).
     """
     live = _Incumbent(_cost(task, start))
     beside = (opts.jobs or min(2, os.cpu_count() or 1)) > 1 and _provable(sks, floor)
@@ -833,19 +833,21 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
         longer = lengths[i + 1:]
         share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
         levels = sks[L].levels
+        covered = floor.floor_with(L)
         run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
                    len(levels), levels, cutoff=cost, live=live,
                    extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
-                   covered=floor.floor_with(L))
+                   covered=covered)
         spent.append(run)
-        if floor.floor_with(L) >= live.cost and run.status != "infeasible":
+        if covered >= live.cost and run.status != "infeasible":
             return found, True, better  # a cheaper incumbent came while it solved: the path bound covers it
         status = run.status
         if run.objective is not None:
             x, steps = run.enc.read()
-            if _objective(task, x, steps) < live.cost - 1e-9:
+            found_cost = _objective(task, x, steps)
+            if found_cost < live.cost - 1e-9:
                 better = runs_of(task, comp, x[0], steps)
-                live.offer(_objective(task, x, steps))
+                live.offer(found_cost)
             elif status == "optimal" and run.objective >= run.cutoff:
                 status = "infeasible"  # its plan came before a tighter cutoff: nothing is below that one
         bound = run.cutoff if status == "infeasible" else run.bound

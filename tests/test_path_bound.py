@@ -28,6 +28,22 @@ def _bound(problem, T: int):
     return task, path_bound(task, comp, T)
 
 
+def _proof_inputs(problem, plan, T: int, halved: bool = False):
+    """What the proof by lengths starts from at horizon T: the task, its compression, the plan as a
+    start, the schema skeletons and the path bound (its length halved: no longer length covered)."""
+    import dataclasses
+
+    from solve.skeleton import schema_skeletons
+    from solve.solver import _read_start
+
+    task, floor = _bound(problem, T)
+    comp, _ = analyse(task)
+    start, _ = _read_start(task, comp, plan)
+    if halved:
+        floor = dataclasses.replace(floor, length=0.5 * floor.length)
+    return task, comp, start, schema_skeletons(task, comp, "free", T), floor
+
+
 def test_a_box_keeps_its_initial_pose_until_its_first_pick():
     """Carrying re-adds ``holding`` but needs it: only the pick makes it true, so nothing else moves the
     box before the pick (the guard's disc is then around the box's initial position)."""
@@ -137,20 +153,13 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     """With the path bound halved, the lengths after the shortest are not covered by it: each gets its
     skeleton's model with the incumbent as cutoff, SCIP finds nothing cheaper in any of them, and
     the bound still proves the incumbent, whose cost the full model (skeleton=False) confirms."""
-    import dataclasses
-
-    from solve.skeleton import schema_skeletons
-    from solve.solver import Options, _by_lengths, _cost, _read_start
+    from solve.solver import Options, _by_lengths, _cost
 
     problem = two_boxes()
     first = solve(problem)
     T = first.horizon + 4  # room for a box to be laid down and fetched again
     plan = solve(problem, start=first, horizon=T, time_limit=60)
-    task = ground(problem.ir)
-    comp, _ = analyse(task)
-    start, _ = _read_start(task, comp, plan)
-    sks = schema_skeletons(task, comp, "free", T)
-    weak = dataclasses.replace(path_bound(task, comp, T), length=0.5 * plan.checks["path_bound"]["length"])
+    task, comp, start, sks, weak = _proof_inputs(problem, plan, T, halved=True)
     _, proof = _by_lengths(task, comp, "problem", Options(), None, {}, T, start, sks,
                            plan.checks["schema_skeleton"], weak, [])
     cost = _cost(task, start)
@@ -167,20 +176,12 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     """With two jobs the longer skeletons' cutoff models start at once, from the first plan's cost, in
     a second thread beside the schema model, and follow its incumbents: their bounds hold for the
     final plan, and the proof is the one made in turn (one job: they run after it)."""
-    import dataclasses
-
-    from solve.skeleton import schema_skeletons
-    from solve.solver import Options, _by_lengths, _cost, _read_start, _skeletons_solved
+    from solve.solver import Options, _by_lengths, _cost, _skeletons_solved
 
     problem = two_boxes()
     first = solve(problem)
     T = first.horizon + 4
-    task = ground(problem.ir)
-    comp, _ = analyse(task)
-    start, _ = _read_start(task, comp, first)
-    sks = schema_skeletons(task, comp, "free", T)
-    floor = path_bound(task, comp, T)
-    weak = dataclasses.replace(floor, length=0.5 * floor.length)  # every longer length needs its model
+    task, comp, start, sks, weak = _proof_inputs(problem, first, T, halved=True)  # every longer length modelled
     costs = []
     for jobs in (1, 2):
         opts = Options(jobs=jobs)
@@ -205,16 +206,10 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
     import time
 
     from solve import solver
-    from solve.skeleton import schema_skeletons
 
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
-    problem = paper_task(2, boxes=4)
-    task = ground(problem.ir)
-    comp, _ = analyse(task)
-    start, _ = solver._read_start(task, comp, paper)
     T = paper.horizon
-    sks = schema_skeletons(task, comp, "free", T)
-    floor = path_bound(task, comp, T)
+    task, comp, start, sks, floor = _proof_inputs(paper_task(2, boxes=4), paper, T)
 
     def failing(*args, **kwargs):
         time.sleep(2.0)
