@@ -17,12 +17,13 @@ Columns: horizon, paper mode's objective and time, the time to the first
 valid plan (paper mode's first: the count model's plan of its forced
 sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
-(``solve/path_bound.py``: valid for every plan of the horizon), SCIP's root and
-final dual bounds (the final one the largest of SCIP's, the path bound and the bound by lengths) and the gap, the bound
+(``solve/path_bound.py``: valid for every plan of the horizon), SCIP's root bound of the full model
+("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
+bound and the bound by lengths) and the gap, the bound
 by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
 the path bound), and the schema skeleton's result (free order: each box picked and placed
-once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective and bound, a
-certificate over those plans only.  Times are medians of ``--runs``; objectives and bounds
+once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
+bound, a certificate over those plans only.  Times are medians of ``--runs``; objectives and bounds
 are the first run's (they differ between runs only at the limit).
 """
 
@@ -81,8 +82,8 @@ def main() -> int:
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | root bound | final bound | gap | by lengths | schema status | schema objective "
-          "| schema bound |")
-    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|")
+          "| schema bound | schema root |")
+    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
         rows = [measure(n, args.limit, args.task, args.jobs) for _ in range(args.runs)]
         r = rows[0]
@@ -90,7 +91,7 @@ def main() -> int:
         paper_s = statistics.median(x["paper_s"] for x in rows)
         if free is None:
             print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - "
-                  f"| - | - | - | - | - |")
+                  f"| - | - | - | - | - | - |")
             continue
         first_s = statistics.median(x["first_s"] for x in rows)
         free_s = statistics.median(x["free_s"] for x in rows)
@@ -101,7 +102,7 @@ def main() -> int:
               f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | "
               f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
               f"{_lengths(free.checks.get('by_lengths'))} | "
-              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} |", flush=True)
+              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | {_num(schema.get('root_bound'))} |", flush=True)
     return 0
 
 

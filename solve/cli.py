@@ -191,6 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     except GtpmipError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # outside a SCIP solve (one inside ends with the best plan, see solve.solve)
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

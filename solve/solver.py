@@ -113,15 +113,19 @@ class Options:
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
+    # set when the user's Ctrl-C stops a model: the solve then starts no other and returns its best plan
+    stop: threading.Event = dataclasses.field(default_factory=threading.Event, init=False, repr=False,
+                                              compare=False)
 
 
 class _Incumbent:
     """The cheapest plan cost known to the models of one proof, shared between their threads: each
     model's incumbents are offered here, and a cutoff model tightens its limit to it (:class:`_Cutoff`)."""
 
-    def __init__(self, cost: float):
+    def __init__(self, cost: float, stop: threading.Event):
         self.cost = cost
-        self.halted = False  # the main thread stopped (an error, or the user's Ctrl-C): so do the others
+        self._halted = False
+        self._stop = stop  # the solve's: the user's Ctrl-C
         self._lock = threading.Lock()
 
     def offer(self, cost: float) -> None:
@@ -129,7 +133,12 @@ class _Incumbent:
             self.cost = min(self.cost, cost)
 
     def halt(self) -> None:
-        self.halted = True
+        """The main thread failed: the models beside it stop too."""
+        self._halted = True
+
+    @property
+    def halted(self) -> bool:
+        return self._halted or self._stop.is_set()
 
 
 class _Progress(Eventhdlr):
@@ -174,15 +183,21 @@ class _Cutoff(Eventhdlr):
         self.live, self.applied, self.extend = live, cutoff, extend  # extend(cost): a later deadline, or None
         self.covered = covered  # at or below this cost the path bound covers the model's plans: it stops
 
+    # a halt is also seen after each LP: a model's root node alone can take longer than 15 s (task 3's
+    # 20-action skeleton ran on that long after a Ctrl-C when it was seen at nodes only)
+    EVENTS = SCIP_EVENTTYPE.NODEFOCUSED | SCIP_EVENTTYPE.LPSOLVED
+
     def eventinit(self):
-        self.model.catchEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+        self.model.catchEvent(self.EVENTS, self)
 
     def eventexit(self):
-        self.model.dropEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+        self.model.dropEvent(self.EVENTS, self)
 
     def eventexec(self, event):
         if self.live.halted:
             self.model.interruptSolve()
+            return
+        if event.getType() != SCIP_EVENTTYPE.NODEFOCUSED:
             return
         cost = self.live.cost
         if cost < self.applied * (1 - 1e-9):
@@ -237,6 +252,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
         return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict())
+    if opts.stop.is_set():  # the user stopped the solve: this model ends as at its time limit, unsolved
+        return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     m = enc.model
     if opts.verbose:
         m.hideOutput(False)
@@ -283,8 +300,10 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.optimizeNogil()
     seconds = m.getSolvingTime()
     scip = m.getStatus()
-    if scip == "userinterrupt" and live is not None and limit is None:
-        live.halt()  # Ctrl-C reaches the main thread's model only (a helper's does not catch it)
+    if scip == "userinterrupt" and limit is None:
+        # Ctrl-C (a cutoff model's own stop has a limit): it reaches the main thread's model only, since a
+        # helper's does not catch it; the models beside stop at their next node, and no other starts
+        opts.stop.set()
     has_sol = m.getNSols() > 0
     if scip == "gaplimit" and m.getGap() <= OPTIMALITY_GAP:
         scip = "optimal"
@@ -361,6 +380,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
             tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
         with _soplex_filtered():
             tm.optimizeNogil()
+        if tm.getStatus() == "userinterrupt":
+            opts.stop.set()  # the user's Ctrl-C: see _run
         if tm.getNSols() == 0:
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
             return None
@@ -388,7 +409,9 @@ def solve(problem, **options: Any) -> Plan:
     ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
     ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
     ``jobs`` (models solved at once in threads; default two on two cores or more).
-    Returns a validated :class:`Plan`.
+    Returns a validated :class:`Plan`.  A Ctrl-C while SCIP solves ends the solve: no other model
+    starts, and the best plan found by then comes back with status ``time_limit`` and a message that
+    says so (a Ctrl-C elsewhere raises ``KeyboardInterrupt`` as usual).
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
     opts = Options(**options)
@@ -399,6 +422,9 @@ def solve(problem, **options: Any) -> Plan:
     t_start = time.perf_counter()
     task = ground(ir)
     plan = _solve(ir, task, opts, t_start)
+    if opts.stop.is_set():  # what ended the solve (the models after the Ctrl-C were not solved)
+        plan.message = "stopped by the user (Ctrl-C): " + (
+            "the best plan found by then" if plan.objective is not None else "no plan had been found by then")
     return _exact_guards(ir, task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
 
 
@@ -716,7 +742,7 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
     schema model's record and the cutoff models' outcome (None where they did not run,
     :func:`_by_lengths` then runs them in turn).
     """
-    live = _Incumbent(_cost(task, start))
+    live = _Incumbent(_cost(task, start), opts.stop)
     beside = (opts.jobs or min(2, os.cpu_count() or 1)) > 1 and _provable(sks, floor)
     if beside:  # built here, once, before two threads would build it at once
         _compressed_graph(task, comp, T, opts, timing)
@@ -733,7 +759,7 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
             live.halt()  # the helper's model stops at its next node instead of running to its limit
             raise
         finally:
-            models = lengths.result() if lengths is not None else None
+            models = lengths.result(opts.stop) if lengths is not None else None
     return start, record, models
 
 
@@ -742,17 +768,25 @@ class _Beside:
 
     def __init__(self, work):
         self._out: dict = {}
+        self._done = threading.Event()  # waited on rather than join: an interrupted join may not wait again
 
         def target() -> None:
             try:
                 self._out["value"] = work()
             except BaseException as error:  # re-raised in the caller's thread
                 self._out["error"] = error
-        self._thread = threading.Thread(target=target, name="gtpmip-lengths", daemon=True)
-        self._thread.start()
+            finally:
+                self._done.set()
+        threading.Thread(target=target, name="gtpmip-lengths", daemon=True).start()
 
-    def result(self):
-        self._thread.join()
+    def result(self, stop: threading.Event):
+        """The helper's value (or its error).  A Ctrl-C while this thread waits for it is the user's stop,
+        as one inside SCIP is: the helper's model ends at its next node, and its result still comes."""
+        try:
+            self._done.wait()
+        except KeyboardInterrupt:
+            stop.set()
+            self._done.wait()
         if "error" in self._out:
             raise self._out["error"]
         return self._out["value"]
@@ -784,7 +818,7 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     if not _provable(sks, floor) or record is None or record["bound"] is None:
         return start, None
     if models is None:
-        live = _Incumbent(_cost(task, start))
+        live = _Incumbent(_cost(task, start), opts.stop)
         models = _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor, live, spent,
                                 record["bound"] >= live.cost * (1 - OPTIMALITY_GAP))
     modelled, exhaustive, better = models
@@ -906,7 +940,7 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     plans that handle each object once; longer plans (a box laid down and fetched again) are
     :func:`_by_lengths`' part; where the path bound covers them all (:func:`_last_modelled`), this
     model gets all the time left.  Its status, cost and bound go into the plan's checks as
-    ``schema_skeleton``; its incumbents go to ``live``, the cutoff models' shared incumbent.
+    ``schema_skeleton`` (with SCIP's root bound); its incumbents go to ``live``, the cutoff models' shared incumbent.
     ``(start, None)`` when the symbols give no such skeletons.
     """
     if not sks:
@@ -919,13 +953,15 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
                len(shortest.levels), shortest.levels, live=live)
     spent.append(run)
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
-        return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None}
+        return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None,
+                       "root_bound": run.root_bound}
     x, steps = run.enc.read()
     cost = _objective(task, x, steps)
     better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
     log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s", lengths[0],
              shortest.schemas(task), run.status, cost, run.bound)
-    return better, {"non_motion_actions": lengths[0], "status": run.status, "objective": cost, "bound": run.bound}
+    return better, {"non_motion_actions": lengths[0], "status": run.status, "objective": cost, "bound": run.bound,
+                    "root_bound": run.root_bound}
 
 
 SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence
@@ -1065,7 +1101,9 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     return (*best.enc.read(), best.objective)
 
 
-SOPLEX_NOISE = b"Cannot set feasibility tolerance"
+# SoPlex's complaints when SCIP tightens an LP tolerance past what it can do without GMP (the optimality
+# one reached stderr six times in one `benchmarks/scaling.py --runs 3 --limit 300`)
+SOPLEX_NOISE = (b"Cannot set feasibility tolerance", b"Cannot set optimality tolerance")
 
 
 _filter_lock = threading.Lock()
@@ -1166,6 +1204,7 @@ def _feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int,
     if opts.order != "free":
         return None
     fixed = dataclasses.replace(opts, order="fixed")
+    fixed.stop = opts.stop  # the solve's own (replace makes a new one)
     half = None if deadline is None else time.perf_counter() + 0.5 * (deadline - time.perf_counter())
     run = _run(task, cgraph, K, "count", fixed, half, comp=comp, slots=S)
     spent.append(run)

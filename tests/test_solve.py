@@ -161,6 +161,7 @@ def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
     with _soplex_filtered():
         os.write(2, b"Cannot set feasibility tolerance to small value 1e-11 without GMP - using 1e-10.\n")
         os.write(2, b"incumbent 1.5\n")
+        os.write(2, b"Cannot set optimality tolerance to small value 1e-12 without GMP - using 1e-10.\n")
     with _soplex_filtered(active=False):
         os.write(2, b"Cannot set feasibility tolerance (verbose keeps it)\n")
     err = capfd.readouterr().err
@@ -197,3 +198,117 @@ def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(cap
     assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
     err = capfd.readouterr().err
     assert sorted(err.splitlines()) == ["after the main thread left", "from the main thread", "from the other thread"]
+
+
+
+def _main_thread_only() -> None:
+    """Ctrl-C (SIGINT) is delivered to the main thread, where SCIP and Python catch it."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("a SIGINT is handled in the main thread only, and this test runner is not in it")
+
+
+def _press_ctrl_c_in(monkeypatch, which):
+    """Send the process a real SIGINT from inside SCIP's solve of the first main-thread model that
+    ``which(progress)`` picks (at its first node after 0.5 s), as a user's Ctrl-C would arrive.
+    Returns when each model SCIP solved started, and when the key was pressed."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from pyscipopt import SCIP_EVENTTYPE
+
+    from solve import solver
+
+    _main_thread_only()
+    started, pressed = [], []
+
+    class Pressing(solver._Progress):
+        def eventinit(self):
+            super().eventinit()
+            started.append(time.perf_counter())
+            self.armed = not pressed and threading.current_thread() is threading.main_thread() and which(self)
+            if self.armed:
+                self.model.catchEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+
+        def eventexit(self):
+            super().eventexit()
+            if self.armed:
+                self.model.dropEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
+
+        def eventexec(self, event):
+            if event.getType() != SCIP_EVENTTYPE.NODEFOCUSED:
+                return super().eventexec(event)
+            if not pressed and self.model.getSolvingTime() > 0.5:
+                pressed.append(time.perf_counter())
+                os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(solver, "_Progress", Pressing)
+    return started, pressed
+
+
+def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(monkeypatch):
+    """Four boxes from paper mode's plan take about a minute: the schema model (main thread) beside the
+    10-action cutoff model, then the start's own sequence.  A Ctrl-C in the schema model stops it and
+    the cutoff model beside, starts no other model, and returns the best plan found by then, valid,
+    with status time_limit and a message that says why."""
+    import time
+
+    from examples.warehouse.tasks import paper_task
+
+    paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
+    started, pressed = _press_ctrl_c_in(monkeypatch, lambda progress: progress.live is not None)
+    t0 = time.perf_counter()
+    plan = solve(paper_task(2, boxes=4), start=paper, time_limit=120, jobs=2)
+    assert pressed and time.perf_counter() - t0 < 30.0
+    assert all(t < pressed[0] for t in started), "a model started after the Ctrl-C"
+    assert plan.status == "time_limit" and "Ctrl-C" in plan.message, plan.message
+    assert plan.validation["valid"] and plan.objective <= paper.objective + 1e-6
+    assert plan.checks["schema_skeleton"]["status"] == "time_limit"
+
+
+def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
+    """After a Ctrl-C (``Options.stop``) a model comes back unsolved at once, as at its time limit, and
+    the proof's shared incumbent reads as halted, so the cutoff models stop at their next node."""
+    from hfg.ground import ground
+    from solve.compress import analyse
+    from solve.solver import Options, _compressed_graph, _Incumbent, _run
+
+    task = ground(two_boxes().ir)
+    comp, _ = analyse(task)
+    opts = Options()
+    live = _Incumbent(10.0, opts.stop)
+    assert not live.halted
+    opts.stop.set()
+    assert live.halted
+    run = _run(task, _compressed_graph(task, comp, 20, opts, {}), 20, "count", opts, None, comp=comp, slots=9)
+    assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
+
+
+def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes():
+    """The main thread may wait for the cutoff model beside it (four boxes: its own models end at about
+    30 s, the helper's at 51 s).  A Ctrl-C then is the user's stop: the helper ends at its next check
+    and its result is used, as after a Ctrl-C inside SCIP, instead of a KeyboardInterrupt that leaves
+    the helper solving on."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from solve.solver import _Beside
+
+    _main_thread_only()
+    stop = threading.Event()
+
+    def helper():  # a cutoff model: runs until the stop is set
+        while not stop.wait(0.01):
+            pass
+        return "stopped"
+
+    beside = _Beside(helper)
+    threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
+    t0 = time.perf_counter()
+    assert beside.result(stop) == "stopped" and stop.is_set()
+    assert time.perf_counter() - t0 < 5.0
