@@ -302,7 +302,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     scip = m.getStatus()
     if scip == "userinterrupt" and limit is None:
         # Ctrl-C (a cutoff model's own stop has a limit): it reaches the main thread's model only, since a
-        # helper's does not catch it; the models beside stop at their next node, and no other starts
+        # helper's does not catch it; the models beside stop at their next LP or node, and no other starts
         opts.stop.set()
     has_sol = m.getNSols() > 0
     if scip == "gaplimit" and m.getGap() <= OPTIMALITY_GAP:
@@ -756,7 +756,7 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
             start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
             live.offer(_cost(task, start))
         except BaseException:
-            live.halt()  # the helper's model stops at its next node instead of running to its limit
+            live.halt()  # the helper's model stops at its next LP or node instead of running to its limit
             raise
         finally:
             models = lengths.result(opts.stop) if lengths is not None else None
@@ -781,7 +781,7 @@ class _Beside:
 
     def result(self, stop: threading.Event):
         """The helper's value (or its error).  A Ctrl-C while this thread waits for it is the user's stop,
-        as one inside SCIP is: the helper's model ends at its next node, and its result still comes."""
+        as one inside SCIP is: the helper's model ends at its next LP or node, and its result still comes."""
         try:
             self._done.wait()
         except KeyboardInterrupt:
@@ -952,16 +952,16 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
                len(shortest.levels), shortest.levels, live=live)
     spent.append(run)
+    record = {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None,
+              "root_bound": run.root_bound}
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
-        return start, {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None,
-                       "root_bound": run.root_bound}
+        return start, record
     x, steps = run.enc.read()
     cost = _objective(task, x, steps)
     better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
     log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s", lengths[0],
              shortest.schemas(task), run.status, cost, run.bound)
-    return better, {"non_motion_actions": lengths[0], "status": run.status, "objective": cost, "bound": run.bound,
-                    "root_bound": run.root_bound}
+    return better, {**record, "objective": cost, "bound": run.bound}
 
 
 SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence

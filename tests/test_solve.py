@@ -200,7 +200,6 @@ def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(cap
     assert sorted(err.splitlines()) == ["after the main thread left", "from the main thread", "from the other thread"]
 
 
-
 def _main_thread_only() -> None:
     """Ctrl-C (SIGINT) is delivered to the main thread, where SCIP and Python catch it."""
     import threading
@@ -209,9 +208,10 @@ def _main_thread_only() -> None:
         pytest.skip("a SIGINT is handled in the main thread only, and this test runner is not in it")
 
 
-def _press_ctrl_c_in(monkeypatch, which):
-    """Send the process a real SIGINT from inside SCIP's solve of the first main-thread model that
-    ``which(progress)`` picks (at its first node after 0.5 s), as a user's Ctrl-C would arrive.
+def _press_ctrl_c_in_the_schema_model(monkeypatch):
+    """Send the process a real SIGINT from inside SCIP's solve of the schema skeleton's model (the
+    main thread's model that offers to the proof's shared incumbent) at its first node after 0.5 s,
+    as a user's Ctrl-C would arrive.
     Returns when each model SCIP solved started, and when the key was pressed."""
     import os
     import signal
@@ -229,7 +229,8 @@ def _press_ctrl_c_in(monkeypatch, which):
         def eventinit(self):
             super().eventinit()
             started.append(time.perf_counter())
-            self.armed = not pressed and threading.current_thread() is threading.main_thread() and which(self)
+            self.armed = (not pressed and self.live is not None
+                          and threading.current_thread() is threading.main_thread())
             if self.armed:
                 self.model.catchEvent(SCIP_EVENTTYPE.NODEFOCUSED, self)
 
@@ -259,7 +260,7 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
     from examples.warehouse.tasks import paper_task
 
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
-    started, pressed = _press_ctrl_c_in(monkeypatch, lambda progress: progress.live is not None)
+    started, pressed = _press_ctrl_c_in_the_schema_model(monkeypatch)
     t0 = time.perf_counter()
     plan = solve(paper_task(2, boxes=4), start=paper, time_limit=120, jobs=2)
     assert pressed and time.perf_counter() - t0 < 30.0
@@ -271,7 +272,7 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
 
 def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     """After a Ctrl-C (``Options.stop``) a model comes back unsolved at once, as at its time limit, and
-    the proof's shared incumbent reads as halted, so the cutoff models stop at their next node."""
+    the proof's shared incumbent reads as halted, so the cutoff models stop at their next LP or node."""
     from hfg.ground import ground
     from solve.compress import analyse
     from solve.solver import Options, _compressed_graph, _Incumbent, _run
