@@ -139,6 +139,18 @@ def skeleton_along(task: GroundTask, comp: Compression, actions: list[int]) -> S
     return Skeleton(levels, list(actions))
 
 
+def symbolically_valid(task: GroundTask, actions: list[int]) -> bool:
+    """Each action's preconditions hold in turn from the initial atoms, and the goal's atoms at the end
+    (the guards ignored: the symbolic abstraction's path test)."""
+    atoms = task.init_atoms.astype(bool).copy()
+    for a in actions:
+        if not _applicable(task, a, atoms):
+            return False
+        atoms[task.del_mask[a]] = False
+        atoms[task.add_mask[a]] = True
+    return _meets_goal(task, atoms.tobytes())
+
+
 def _keeps_atoms(task: GroundTask, a: int) -> bool:
     act = task.actions[a]
     return set(act.add) <= set(act.pre_pos) and set(act.delete) - set(act.add) <= set(act.pre_neg)

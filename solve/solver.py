@@ -56,6 +56,7 @@ from .encode import Encoding
 from .greedy import greedy_plan
 from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan, gap_of
+from .order_search import search_orders
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
@@ -110,6 +111,7 @@ class Options:
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
+    order_search: bool = True  # with a free order, search the order of objects first (solve.order_search)
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
@@ -408,7 +410,9 @@ def solve(problem, **options: Any) -> Plan:
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
     ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
     ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
-    ``jobs`` (models solved at once in threads; default two on two cores or more).
+    ``jobs`` (models solved at once in threads; default two on two cores or more), ``order_search``
+    (with a free order, a local search over the order of objects gives the models their start:
+    :mod:`solve.order_search`; default on).
     Returns a validated :class:`Plan`.  A Ctrl-C while SCIP solves ends the solve: no other model
     starts, and the best plan found by then comes back with status ``time_limit`` and a message that
     says so (a Ctrl-C elsewhere raises ``KeyboardInterrupt`` as usual).
@@ -669,6 +673,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
     record, proof = None, None
+    start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent)
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
@@ -689,7 +694,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
                                   timing, t_start, spent, message, spent[-1].size if spent else None)
             if proven and opts.polish:
                 _cross_check(task, plan)
-            return _with_proofs(plan, record, proof, floor)
+            return _with_proofs(plan, record, proof, floor, searched)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
@@ -699,12 +704,15 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         plan = _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     else:
         plan = _finish(task, run, reason, timing, t_start, opts, ir)
-    return _with_proofs(plan, record, proof, floor)
+    return _with_proofs(plan, record, proof, floor, searched)
 
 
-def _with_proofs(plan: Plan, record: dict | None, proof: dict | None, floor: PathBound | None) -> Plan:
-    """The plan with what the schema skeleton and the proof by lengths found in its checks, its bound
-    lifted to the proof's, then to the path bound (:func:`_with_floor`)."""
+def _with_proofs(plan: Plan, record: dict | None, proof: dict | None, floor: PathBound | None,
+                 searched: dict | None) -> Plan:
+    """The plan with what the order search, the schema skeleton and the proof by lengths found in its
+    checks, its bound lifted to the proof's, then to the path bound (:func:`_with_floor`)."""
+    if searched is not None:
+        plan.checks["order_search"] = searched
     if record is not None:
         plan.checks["schema_skeleton"] = record
     if proof is not None:
@@ -973,39 +981,80 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
 
     With a free order the start (the goal-by-goal plan, or paper mode's) fixes which object comes
     next, and stage by stage where the robot stands and where each object goes.  The model of its
-    sequence alone (:func:`solve.skeleton.skeleton_along`), with its disjunctions (which segment
-    of the letter, which side of each other two boxes keep) fixed to the start's, leaves only the
-    run lengths integer: it re-optimises the timing and every continuous choice jointly, in
-    seconds, where the full model at 19 or 30 boxes does not finish presolving.  Its plan is never
-    dearer than the start (its MIP start) and becomes the full model's start; it proves nothing
-    about the full problem, whose bound stays the full model's.  At paper mode's smallest horizon
-    SCIP may declare this model infeasible although the start lies in it, even after accepting the
-    start completed by its twin (task 1: with the run lengths continuous it solves, with its
-    propagation off it does not conclude); that completed start (the start's run lengths, every
-    continuous choice re-optimised) is then the result.
+    sequence alone (:func:`_sequence_model`), with its disjunctions (which segment of the letter,
+    which side of each other two boxes keep) fixed to the start's, leaves only the run lengths
+    integer: it re-optimises the timing and every continuous choice jointly, in seconds, where the
+    full model at 19 or 30 boxes does not finish presolving.  Its plan is never dearer than the
+    start (its MIP start) and becomes the full model's start; it proves nothing about the full
+    problem, whose bound stays the full model's.
     """
-    sk = skeleton_along(task, comp, [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0])
-                                     if not comp.compressible[a]])
-    laid = None if sk is None else sk.place(*start)
-    if laid is None:
+    better = _sequence_model(task, comp, objective, opts, timing, T, spent, _sequence_of(comp, start), start, start,
+                             _share(deadline, SEQUENCE_SHARE, False))
+    if better is None:
         return start
-    share = _share(deadline, SEQUENCE_SHARE, False)
-    run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-               len(sk.levels), sk.levels, around=laid)
-    spent.append(run)
-    # SCIP can end 'infeasible' even after accepting the completed start (task 1, free order): that
-    # start, the start's own run lengths with every continuous choice re-optimised, is then the result
-    got = run.enc.read_runs() if run.objective is not None else run.completed
-    if got is None:
-        return start
-    states, runs = got
-    x, steps = expand(task, states[0], runs)
-    better = runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
-    before, after = _cost(task, start), _objective(task, x, steps)
+    before, after = _cost(task, start), _cost(task, better)
     if after >= before - 1e-9:
         return start
     log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, before, after)
     return better
+
+
+def _sequence_of(comp: Compression, start: tuple) -> list[int]:
+    """A start's non-motion actions, in order."""
+    return [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0]) if not comp.compressible[a]]
+
+
+def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,
+                    actions: list[int], around: tuple | None, start: tuple | None, deadline) -> tuple | None:
+    """The plan of the model of one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`)
+    at horizon T, as level states and runs; None where there is none (or no such model).
+
+    ``around``: a solution whose disjunctions the model keeps (:meth:`Encoding.fix_choices`; it need
+    not be a plan: :mod:`solve.order_search` passes a renamed one), None to leave them free;
+    ``start``: a MIP start.  At paper mode's smallest horizon SCIP may declare this model infeasible
+    although the start lies in it, even after accepting the start completed by its twin (task 1:
+    with the run lengths continuous it solves, with its propagation off it does not conclude); that
+    completed start (the start's run lengths, every continuous choice re-optimised) is then the result.
+    """
+    sk = skeleton_along(task, comp, actions)
+    if sk is None:
+        return None
+    fixed = None if around is None else sk.place(*around)
+    first = None if start is None else sk.place(*start)
+    if (around is not None and fixed is None) or (start is not None and first is None):
+        return None
+    run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, deadline, first, comp,
+               len(sk.levels), sk.levels, around=fixed)
+    spent.append(run)
+    got = run.enc.read_runs() if run.objective is not None else run.completed
+    if got is None:
+        return None
+    states, runs = got
+    x, steps = expand(task, states[0], runs)
+    return runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
+
+
+ORDER_SHARE = 0.3  # of the time left, for the search over orders (it ends sooner at a local optimum)
+FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunctions (six boxes: about 15 s)
+
+
+def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
+                    start: tuple, spent: list) -> tuple[tuple, dict | None]:
+    """The start improved by :func:`solve.order_search.search_orders` (a free order's own objective,
+    ``order_search`` on), and its record; ``(start, None)`` where it does not run."""
+    if not (opts.order_search and opts.order == "free" and objective == "problem"):
+        return start, None
+    t0 = time.perf_counter()
+
+    def model(actions, around, first, until):
+        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until)
+
+    found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s),
+                                  _share(deadline, ORDER_SHARE, False), opts.stop.is_set, FREE_CHOICES_LIMIT)
+    timing["order_search"] = time.perf_counter() - t0
+    log.info("order search: %.6g -> %.6g in %.1f s (%d moves tried, %d improvements)", record.start_cost, record.cost,
+             record.seconds, record.moves_tried, record.improvements)
+    return found, record.as_dict()
 
 
 def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_start) -> Plan:

@@ -1,0 +1,166 @@
+"""A local search over the order of interchangeable objects: a far better start for a free order.
+
+With a free order the models that prove (the schema skeleton's, the cutoff models) are slow to find
+good plans.  Six boxes of task 2 at the paper's horizon: after 300 s the best plan was 119.63, where
+the order b1, b4, b6, b5, b2, b3 costs 111.66.  What makes a plan cheap is which object comes when
+and where each one goes (which segment of the letter, which side of each other), and the model of
+one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`) settles the rest exactly:
+with those disjunctions fixed it solves in about 0.2 s at six boxes, with them free in about 15 s.
+
+So the search walks over sequences, starting from the start's:
+
+- a *move* renames objects throughout a plan: swap two of them, or take one out and put it back at
+  another place in the order of first appearance (a cycle of the objects in between).  Renaming the
+  start's solution gives each object the other's role: its place in the sequence and its choices
+  (the renamed solution is not a plan, the objects start elsewhere, but it decides every disjunction,
+  :meth:`solve.encode.Encoding.fix_choices`).  The renamed sequence's model with those choices fixed
+  is solved; a cheaper plan is taken at once (first improvement) and the moves start over from it;
+- when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
+  start) may place the objects better; if it does, the moves go on from there.
+
+It proves nothing: every plan it returns is a plan of the problem, found by a model that restricts
+the full one, and the models after it start from the cheapest.  Moves that rename into actions the
+task does not have (objects of different types), or into a sequence whose preconditions or goal
+atoms fail, are skipped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from dsl.expr import Sym
+from hfg.ground import GroundTask
+
+from .compress import Compression
+from .skeleton import symbolically_valid
+
+log = logging.getLogger(__name__)
+
+IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times the current cost
+
+Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
+# the model of one sequence: (actions, choices fixed as this solution meets them or None, MIP start or
+# None, deadline) -> the plan it found or None
+SolveSequence = Callable[[list, "Start | None", "Start | None", "float | None"], "Start | None"]
+
+
+@dataclass
+class SearchRecord:
+    """What the search did (``plan.checks["order_search"]``)."""
+
+    start_cost: float
+    cost: float
+    moves_tried: int = 0
+    improvements: int = 0
+    free_choice_solves: int = 0
+    seconds: float = 0.0
+    order: list[str] = field(default_factory=list)  # the objects in the found plan's order
+
+    def as_dict(self) -> dict:
+        return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
+                    improvements=self.improvements, free_choice_solves=self.free_choice_solves,
+                    seconds=self.seconds, order=self.order)
+
+
+class _Renamer:
+    """Renames objects in ground actions and state columns (built once per task)."""
+
+    def __init__(self, task: GroundTask):
+        self.task = task
+        self._action = {(a.schema.name, a.args): a.index for a in task.actions}
+
+    def __call__(self, start: Start, pi: dict[str, str]) -> Start | None:
+        """The solution with every object ``o`` replaced by ``pi[o]``, or None where an action or a
+        state entry it would need does not exist."""
+        task = self.task
+        acts, cols = [], []
+        for a in task.actions:
+            acts.append(self._action.get((a.schema.name, _renamed(a.args, pi)), -1))
+        for s in task.state_syms:
+            cols.append(task.state_index.get(Sym(s.kind, s.name, _renamed(s.args, pi), s.index), -1))
+        acts, cols = np.array(acts), np.array(cols)
+        states, runs = start
+        used = [a for _, a, _, _ in runs]
+        if (acts[used] < 0).any() or (cols < 0).any():
+            return None
+        moved = np.empty_like(states)
+        moved[:, cols] = states
+        return moved, [(level, int(acts[a]), U, k) for level, a, U, k in runs]
+
+
+def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
+    return tuple(pi.get(x, x) for x in args)
+
+
+def search_orders(task: GroundTask, comp: Compression, start: Start, solve_sequence: SolveSequence,
+                  cost: Callable[[Start], float], deadline: float | None, stopped: Callable[[], bool],
+                  free_limit: float) -> tuple[Start, SearchRecord]:
+    """The cheapest plan the moves and the free-choice models reach from ``start`` (see the module
+    docstring) by ``deadline``, and what the search did.  ``free_limit``: the most seconds for one
+    model with free disjunctions (it is a heuristic step: its proof is not needed)."""
+    t0 = time.perf_counter()
+    rename = _Renamer(task)
+    best, best_cost = start, cost(start)
+    record = SearchRecord(best_cost, best_cost)
+
+    def over() -> bool:
+        return stopped() or (deadline is not None and time.perf_counter() >= deadline)
+
+    while not over():
+        found = None
+        for pi in _moves(_objects(task, comp, best)):
+            if over():
+                break
+            moved = rename(best, pi)
+            if moved is None or not symbolically_valid(task, _sequence(comp, moved)):
+                continue
+            record.moves_tried += 1
+            got = solve_sequence(_sequence(comp, moved), moved, None, deadline)
+            if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+                found = got
+                break
+        if found is None and not over():
+            record.free_choice_solves += 1
+            limit = time.perf_counter() + free_limit
+            got = solve_sequence(_sequence(comp, best), None, best, limit if deadline is None else min(deadline, limit))
+            if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+                found = got
+        if found is None:
+            break
+        best, best_cost = found, cost(found)
+        record.improvements += 1
+        log.info("order search: %.6g (%s)", best_cost, ", ".join(_objects(task, comp, best)))
+    record.cost, record.seconds = best_cost, time.perf_counter() - t0
+    record.order = _objects(task, comp, best)
+    return best, record
+
+
+def _sequence(comp: Compression, start: Start) -> list[int]:
+    """The non-motion actions of a solution, in order."""
+    return [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0]) if not comp.compressible[a]]
+
+
+def _objects(task: GroundTask, comp: Compression, start: Start) -> list[str]:
+    """The objects its non-motion actions take, in order of first appearance."""
+    seen: dict[str, None] = {}
+    for a in _sequence(comp, start):
+        seen.update(dict.fromkeys(task.actions[a].args))
+    return list(seen)
+
+
+def _moves(order: list[str]):
+    """Swaps of two objects, then each object taken out and put back elsewhere (not next to where it
+    was: that is a swap), as renamings."""
+    for i, j in itertools.combinations(range(len(order)), 2):
+        yield {order[i]: order[j], order[j]: order[i]}
+    for i, j in itertools.permutations(range(len(order)), 2):
+        if abs(i - j) > 1:
+            new = list(order)
+            new.insert(j, new.pop(i))
+            yield {o: n for o, n in zip(order, new) if o != n}
