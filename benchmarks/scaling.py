@@ -1,6 +1,7 @@
 """How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
 
     python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
+                                [--no-order-search]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -23,7 +24,9 @@ bound and the bound by lengths) and the gap, the bound
 by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
 the path bound), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
-bound, a certificate over those plans only.  Times are medians of ``--runs``; objectives and bounds
+bound, a certificate over those plans only; last, the plan the order search found before those models
+ran (``solve/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
+solve without it, the search's baseline.  Times are medians of ``--runs``; objectives and bounds
 are the first run's (they differ between runs only at the limit).
 """
 
@@ -43,7 +46,7 @@ from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
 
 
-def measure(n: int, limit: float, task: int = 2, jobs: int | None = None) -> dict:
+def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_search: bool = True) -> dict:
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
@@ -51,7 +54,8 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None) -> dic
     if paper.objective is None:
         return row
     t1 = time.perf_counter()
-    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs)
+    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs,
+                 order_search=order_search)
     # the free solve starts from the paper plan
     row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
@@ -68,6 +72,14 @@ def _lengths(proof: dict | None) -> str:
     return f"{proof['bound']:.5g} (" + ", ".join(f"{L}: {how}" for L, how, _ in proof["lengths"]) + ")"
 
 
+def _searched(rows: list[dict]) -> str:
+    """The order search's plan and its median seconds: ``111.66 (45 s)``; "-" where it did not run."""
+    found = [r["free"].checks.get("order_search") for r in rows if r.get("free") is not None]
+    if not found or found[0] is None:
+        return "-"
+    return f"{found[0]['cost']:.5g} ({statistics.median(f['seconds'] for f in found):.1f} s)"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--runs", type=int, default=3)
@@ -76,22 +88,25 @@ def main() -> int:
     parser.add_argument("--task", type=int, default=2, help="the paper task whose boxes and letter are used")
     parser.add_argument("--jobs", type=int, default=None,
                         help="models solved at once by the free solve (default: the solver's, two on two cores)")
+    parser.add_argument("--no-order-search", action="store_true",
+                        help="the free solve without its search over orders (the baseline of solve/order_search.py)")
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     jobs = "" if args.jobs is None else f"; free solve with jobs={args.jobs}"
+    jobs += "; free solve without the order search" if args.no_order_search else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | root bound | final bound | gap | by lengths | schema status | schema objective "
-          "| schema bound | schema root |")
-    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|")
+          "| schema bound | schema root | order search |")
+    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task, args.jobs) for _ in range(args.runs)]
+        rows = [measure(n, args.limit, args.task, args.jobs, not args.no_order_search) for _ in range(args.runs)]
         r = rows[0]
         paper, free = r["paper"], r.get("free")
         paper_s = statistics.median(x["paper_s"] for x in rows)
         if free is None:
             print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - "
-                  f"| - | - | - | - | - | - |")
+                  f"| - | - | - | - | - | - | - |")
             continue
         first_s = statistics.median(x["first_s"] for x in rows)
         free_s = statistics.median(x["free_s"] for x in rows)
@@ -102,7 +117,8 @@ def main() -> int:
               f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | "
               f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
               f"{_lengths(free.checks.get('by_lengths'))} | "
-              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | {_num(schema.get('root_bound'))} |", flush=True)
+              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | {_num(schema.get('root_bound'))} | "
+              f"{_searched(rows)} |", flush=True)
     return 0
 
 
