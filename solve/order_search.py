@@ -7,7 +7,8 @@ and where each one goes (which segment of the letter, which side of each other),
 one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`) settles the rest exactly:
 with those disjunctions fixed it solves in about 0.2 s at six boxes, with them free in about 15 s.
 
-So the search walks over sequences, starting from the start's:
+So the search walks over sequences, starting from the start's own (its model with the start's
+choices kept, the start as MIP start):
 
 - a *move* renames objects throughout a plan: swap two of them, or take one out and put it back at
   another place in the order of first appearance (a cycle of the objects in between).  Renaming the
@@ -112,6 +113,11 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
     def over() -> bool:
         return stopped() or (deadline is not None and time.perf_counter() >= deadline)
 
+    if not over():  # the start's own sequence first, its choices kept: the moves compare with its best timing
+        got = solve_sequence(_sequence(comp, best), best, best, deadline)
+        if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+            best, best_cost = got, cost(got)
+            record.improvements += 1
     while not over():
         found = None
         for pi in _moves(_objects(task, comp, best)):
