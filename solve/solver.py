@@ -672,13 +672,12 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if opts.start is not None:
         start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
         S = max(S, len(start[1]) + opts.extra_slots)
-    record, proof = None, None
-    start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent)
+    record, proof, searched = None, None, None
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
-        start, record, models = _skeletons_solved(task, comp, objective, opts, deadline, timing, T, start, spent,
-                                                  sks, floor)
+        start, searched, record, models = _skeletons_solved(task, comp, objective, opts, deadline, timing, T, start,
+                                                            spent, sks, floor)
         S = max(S, len(start[1]))
         start, proof = _by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
                                    spent, models)
@@ -700,11 +699,16 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     run = _run(task, cgraph, T, objective, opts, deadline, start, comp, S)
     reason = f"{reason}; at most {S} runs"
     _add_runs(timing, spent)
-    if run.objective is None and run.status == "time_limit" and length(start[1]) <= T:
-        plan = _plan_of_runs(task, ir, start, run, reason, timing, t_start)
-    else:
-        plan = _finish(task, run, reason, timing, t_start, opts, ir)
+    plan = _answer(task, ir, opts, start, run, T, reason, timing, t_start)
     return _with_proofs(plan, record, proof, floor, searched)
+
+
+def _answer(task, ir, opts: Options, start: tuple, run: _Run, T: int, reason: str, timing, t_start) -> Plan:
+    """The full model's plan, or its start where SCIP stopped with none or a dearer one (:func:`_plan_of_runs`)."""
+    dearer = run.objective is not None and run.objective > _cost(task, start) * (1 + OPTIMALITY_GAP)
+    if run.status in ("time_limit", "feasible") and (run.objective is None or dearer) and length(start[1]) <= T:
+        return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
+    return _finish(task, run, reason, timing, t_start, opts, ir)
 
 
 def _with_proofs(plan: Plan, record: dict | None, proof: dict | None, floor: PathBound | None,
@@ -737,18 +741,20 @@ LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with th
 
 def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
                       start: tuple, spent: list, sks: dict, floor: PathBound | None):
-    """The shortest schema skeleton's model (:func:`_by_schemas`), then the start's own sequence
-    (:func:`_sequence_optimised`); with two jobs, the proof by lengths' cutoff models
-    (:func:`_cutoff_models`) run meanwhile in a second thread.
+    """The search over orders (:func:`_order_searched`), the shortest schema skeleton's model
+    (:func:`_by_schemas`), then the start's own sequence (:func:`_sequence_optimised`); with two
+    jobs, the proof by lengths' cutoff models (:func:`_cutoff_models`) run meanwhile in a second
+    thread.
 
     They need only the incumbent, which the first two keep improving: each cutoff model follows
     it (:class:`_Incumbent`, :class:`_Cutoff`), so their proofs hold for the final plan.  SCIP
     solves without the GIL, and the two models use the machine's two cores: four boxes of task 2
     take 73 s in turn (the schema model about 29 s, then the 10-action cutoff model) and 55 s side
-    by side (medians of 3).  Both models' levels come from one graph, which is why
+    by side (medians of 3); the search's few seconds there cost nothing, beside the cutoff model's
+    40.  Both models' levels come from one graph, which is why
     :meth:`hfg.graph.HybridFunnelGraph.level` extends it under a lock.  Returns the start, the
-    schema model's record and the cutoff models' outcome (None where they did not run,
-    :func:`_by_lengths` then runs them in turn).
+    search's and the schema model's records and the cutoff models' outcome (None where they did
+    not run, :func:`_by_lengths` then runs them in turn).
     """
     live = _Incumbent(_cost(task, start), opts.stop)
     beside = (opts.jobs or min(2, os.cpu_count() or 1)) > 1 and _provable(sks, floor)
@@ -758,6 +764,8 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
         lengths = _Beside(lambda: _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor,
                                                  live, spent, True)) if beside else None
         try:
+            start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live)
+            live.offer(_cost(task, start))
             start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
                                         floor, live)
             live.offer(_cost(task, start))
@@ -768,7 +776,7 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
             raise
         finally:
             models = lengths.result(opts.stop) if lengths is not None else None
-    return start, record, models
+    return start, searched, record, models
 
 
 class _Beside:
@@ -1005,7 +1013,8 @@ def _sequence_of(comp: Compression, start: tuple) -> list[int]:
 
 
 def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,
-                    actions: list[int], around: tuple | None, start: tuple | None, deadline) -> tuple | None:
+                    actions: list[int], around: tuple | None, start: tuple | None, deadline,
+                    live: _Incumbent | None = None) -> tuple | None:
     """The plan of the model of one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`)
     at horizon T, as level states and runs; None where there is none (or no such model).
 
@@ -1015,6 +1024,7 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     although the start lies in it, even after accepting the start completed by its twin (task 1:
     with the run lengths continuous it solves, with its propagation off it does not conclude); that
     completed start (the start's run lengths, every continuous choice re-optimised) is then the result.
+    Its incumbents go to ``live`` (they are plans of the problem).
     """
     sk = skeleton_along(task, comp, actions)
     if sk is None:
@@ -1024,7 +1034,7 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     if (around is not None and fixed is None) or (start is not None and first is None):
         return None
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, deadline, first, comp,
-               len(sk.levels), sk.levels, around=fixed)
+               len(sk.levels), sk.levels, around=fixed, live=live)
     spent.append(run)
     got = run.enc.read_runs() if run.objective is not None else run.completed
     if got is None:
@@ -1039,15 +1049,16 @@ FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunc
 
 
 def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                    start: tuple, spent: list) -> tuple[tuple, dict | None]:
+                    start: tuple, spent: list, live: _Incumbent) -> tuple[tuple, dict | None]:
     """The start improved by :func:`solve.order_search.search_orders` (a free order's own objective,
-    ``order_search`` on), and its record; ``(start, None)`` where it does not run."""
+    ``order_search`` on), and its record; ``(start, None)`` where it does not run.  Its models'
+    plans go to ``live`` as they come: the cutoff models beside follow them."""
     if not (opts.order_search and opts.order == "free" and objective == "problem"):
         return start, None
     t0 = time.perf_counter()
 
     def model(actions, around, first, until):
-        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until)
+        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live)
 
     found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s),
                                   _share(deadline, ORDER_SHARE, False), opts.stop.is_set, FREE_CHOICES_LIMIT)
@@ -1058,15 +1069,18 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
 
 
 def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_start) -> Plan:
-    """The start itself, when SCIP stopped at its limit before it had a solution of its own.
+    """The start itself, when SCIP stopped at its limit before it had a solution of its own, or with
+    a dearer one.
 
     On large models presolving can use the whole limit before the MIP start is even completed; the
     start is a valid plan of this problem (re-validated here), so it is the answer, with SCIP's
-    bound where it has one.
+    bound where it has one.  Nine boxes of task 2 at 300 s: the full model ended at 146.86 from a
+    start of at most 141.38 (the schema model's plan), and that was the answer.
     """
-    plan = _plan_of_start(task, ir, start, "time_limit", run.bound, reason, timing, t_start, [run],
-                          "SCIP found no plan of its own within the time limit: the start plan is returned",
-                          run.size)
+    why = ("SCIP found no plan of its own within the time limit" if run.objective is None else
+           f"SCIP's best plan ({run.objective:.6g}) is dearer than its start")
+    plan = _plan_of_start(task, ir, start, "feasible" if run.status == "feasible" else "time_limit", run.bound,
+                          reason, timing, t_start, [run], f"{why}: the start plan is returned", run.size)
     plan.checks["root_bound"] = run.root_bound
     return plan
 

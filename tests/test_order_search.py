@@ -111,3 +111,20 @@ def test_free_order_solve_records_the_search_and_can_turn_it_off():
     assert on.objective <= record["cost"] * (1 + 1e-6) and sorted(record["order"]) == ["b1", "b2", "b3", "b4"]
     off = solve(paper_task(2, boxes=4), start=paper, time_limit=5, order_search=False)
     assert off.valid and "order_search" not in off.checks
+
+
+def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_start():
+    """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
+    the start is the answer, validated, with SCIP's bound and a message saying so."""
+    from solve.solver import _answer, _Run
+
+    problem = letter_task("i2", paper_boxes(2), LETTER_I)
+    paper = solve(letter_task("i2", paper_boxes(2), LETTER_I, fixed_slots=True), order="fixed")
+    task, comp, start, T = _setup(problem, paper)
+    cost = _cost(task, start)
+    for status, objective in (("time_limit", cost * 1.1), ("time_limit", None), ("feasible", cost * 1.1)):
+        run = _Run(None, status, objective, cost * 0.5, 1.0, 0.0, {})
+        plan = _answer(task, problem.ir, Options(), start, run, T, "test", {}, 0.0)
+        assert plan.valid and plan.objective == pytest.approx(cost) and plan.bound == pytest.approx(cost * 0.5)
+        assert plan.status == status and "the start plan is returned" in plan.message
+        assert ("dearer than its start" in plan.message) == (objective is not None)

@@ -185,7 +185,7 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     costs = []
     for jobs in (1, 2):
         opts = Options(jobs=jobs)
-        got, record, models = _skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
+        got, _, record, models = _skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
         assert (models is None) == (jobs == 1)
         got, proof = _by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
         cost = _cost(task, got)
