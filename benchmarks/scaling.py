@@ -117,7 +117,8 @@ def main() -> int:
               f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | "
               f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
               f"{_lengths(free.checks.get('by_lengths'))} | "
-              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | {_num(schema.get('root_bound'))} | "
+              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | "
+              f"{_num(schema.get('root_bound'))} | "
               f"{_searched(rows)} |", flush=True)
     return 0
 

@@ -111,7 +111,8 @@ class Options:
     start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
-    order_search: bool = True  # with a free order (and skeleton on), search the order of objects first (solve.order_search)
+    # with a free order (and skeleton on), search the order of objects first (solve.order_search)
+    order_search: bool = True
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
