@@ -113,9 +113,12 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
     def over() -> bool:
         return stopped() or (deadline is not None and time.perf_counter() >= deadline)
 
+    def cheaper(got: Start | None) -> bool:
+        return got is not None and cost(got) < best_cost * (1 - IMPROVEMENT)
+
     if not over():  # the start's own sequence first, its choices kept: the moves compare with its best timing
-        got = solve_sequence(_sequence(comp, best), best, best, deadline)
-        if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+        got = solve_sequence(sequence_of(comp, best), best, best, deadline)
+        if cheaper(got):
             best, best_cost = got, cost(got)
             record.improvements += 1
     while not over():
@@ -124,18 +127,19 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             if over():
                 break
             moved = rename(best, pi)
-            if moved is None or not symbolically_valid(task, _sequence(comp, moved)):
+            actions = None if moved is None else sequence_of(comp, moved)
+            if actions is None or not symbolically_valid(task, actions):
                 continue
             record.moves_tried += 1
-            got = solve_sequence(_sequence(comp, moved), moved, None, deadline)
-            if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+            got = solve_sequence(actions, moved, None, deadline)
+            if cheaper(got):
                 found = got
                 break
         if found is None and not over():
             record.free_choice_solves += 1
             limit = time.perf_counter() + free_limit
-            got = solve_sequence(_sequence(comp, best), None, best, limit if deadline is None else min(deadline, limit))
-            if got is not None and cost(got) < best_cost * (1 - IMPROVEMENT):
+            got = solve_sequence(sequence_of(comp, best), None, best, limit if deadline is None else min(deadline, limit))
+            if cheaper(got):
                 found = got
         if found is None:
             break
@@ -147,15 +151,15 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
     return best, record
 
 
-def _sequence(comp: Compression, start: Start) -> list[int]:
-    """The non-motion actions of a solution, in order."""
+def sequence_of(comp: Compression, start: Start) -> list[int]:
+    """The non-motion actions of a solution (level states, runs), in order."""
     return [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0]) if not comp.compressible[a]]
 
 
 def _objects(task: GroundTask, comp: Compression, start: Start) -> list[str]:
     """The objects its non-motion actions take, in order of first appearance."""
     seen: dict[str, None] = {}
-    for a in _sequence(comp, start):
+    for a in sequence_of(comp, start):
         seen.update(dict.fromkeys(task.actions[a].args))
     return list(seen)
 

@@ -54,9 +54,9 @@ from hfg.ground import GroundTask, ground
 from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
+from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan, gap_of
-from .order_search import search_orders
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
@@ -997,7 +997,7 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
     start (its MIP start) and becomes the full model's start; it proves nothing about the full
     problem, whose bound stays the full model's.
     """
-    better = _sequence_model(task, comp, objective, opts, timing, T, spent, _sequence_of(comp, start), start, start,
+    better = _sequence_model(task, comp, objective, opts, timing, T, spent, sequence_of(comp, start), start, start,
                              _share(deadline, SEQUENCE_SHARE, False))
     if better is None:
         return start
@@ -1006,11 +1006,6 @@ def _sequence_optimised(task, comp: Compression, objective: str, opts: Options, 
         return start
     log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, before, after)
     return better
-
-
-def _sequence_of(comp: Compression, start: tuple) -> list[int]:
-    """A start's non-motion actions, in order."""
-    return [a for _, a, _, _ in sorted(start[1], key=lambda r: r[0]) if not comp.compressible[a]]
 
 
 def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,

@@ -11,7 +11,7 @@ from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_t
 from hfg.ground import ground
 from solve import solve
 from solve.compress import analyse, expand, length
-from solve.order_search import _moves, _objects, _Renamer, _sequence, search_orders
+from solve.order_search import _moves, _objects, _Renamer, search_orders, sequence_of
 from solve.plan import build_plan
 from solve.skeleton import symbolically_valid
 from solve.solver import Options, _cost, _objective, _read_start, _sequence_model
@@ -63,7 +63,7 @@ def test_renaming_swaps_roles_and_twice_gives_the_solution_back(three_i):
     moved = rename(start, pi)
     col = {n: i for i, n in enumerate(task.state_names)}
     assert np.allclose(moved[0][:, col["pose(b3)[0]"]], start[0][:, col["pose(b1)[0]"]])
-    assert [task.actions[a].name for a in _sequence(comp, moved)][:2] == ["pick(b3)", "place(b3)"]
+    assert [task.actions[a].name for a in sequence_of(comp, moved)][:2] == ["pick(b3)", "place(b3)"]
     assert _objects(task, comp, moved) == ["b3", "b2", "b1"]
     back = rename(moved, pi)
     assert np.array_equal(back[0], start[0]) and [r[1] for r in back[1]] == [r[1] for r in start[1]]
@@ -72,7 +72,7 @@ def test_renaming_swaps_roles_and_twice_gives_the_solution_back(three_i):
 
 def test_symbolic_validity_follows_preconditions_and_goal(three_i):
     _, task, comp, start, _ = three_i
-    seq = _sequence(comp, start)
+    seq = sequence_of(comp, start)
     assert symbolically_valid(task, seq)
     assert not symbolically_valid(task, seq[1:])  # a place before its pick
     assert not symbolically_valid(task, seq[:-2])  # a box never laid
