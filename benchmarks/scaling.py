@@ -1,7 +1,7 @@
 """How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
 
     python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
-                                [--no-order-search]
+                                [--no-order-search] [--no-order-bound]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -18,16 +18,19 @@ Columns: horizon, paper mode's objective and time, the time to the first
 valid plan (paper mode's first: the count model's plan of its forced
 sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
-(``solve/path_bound.py``: valid for every plan of the horizon), SCIP's root bound of the full model
+(``solve/path_bound.py``: valid for every plan of the horizon), the order bound
+(``solve/order_bound.py``: the boxes kept apart, its least over every number of non-motion actions,
+and its median seconds; "-" past ``MAX_OBJECTS`` boxes), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
-bound and the bound by lengths) and the gap, the bound
+and order bounds and the bound by lengths) and the gap, the bound
 by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
-the path bound), and the schema skeleton's result (free order: each box picked and placed
+the path and order bounds), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
 bound, a certificate over those plans only; last, the plan the order search found before those models
 ran (``solve/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
-solve without it, the search's baseline.  Times are medians of ``--runs``; objectives and bounds
-are the first run's (they differ between runs only at the limit).
+solve without it, the search's baseline; ``--no-order-bound`` without the order bound, its baseline.
+Times are medians of ``--runs``; objectives and bounds are the first run's (they differ between runs
+only at the limit).
 """
 
 from __future__ import annotations
@@ -46,7 +49,8 @@ from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
 
 
-def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_search: bool = True) -> dict:
+def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_search: bool = True,
+            order_bound: bool = True) -> dict:
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
@@ -55,7 +59,7 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_
         return row
     t1 = time.perf_counter()
     free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs,
-                 order_search=order_search)
+                 order_search=order_search, order_bound=order_bound)
     # the free solve starts from the paper plan
     row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
@@ -70,6 +74,16 @@ def _lengths(proof: dict | None) -> str:
     if not proof:
         return "-"
     return f"{proof['bound']:.5g} (" + ", ".join(f"{L}: {how}" for L, how, _ in proof["lengths"]) + ")"
+
+
+def _ordered(rows: list[dict]) -> str:
+    """The order bound's least floor over every number of non-motion actions and its median seconds:
+    ``105.65 (4.7 s)``; "-" where it was not computed (the task lacks its structure, or more boxes
+    than ``solve.order_bound.MAX_OBJECTS``)."""
+    found = [((r["free"].checks.get("path_bound") or {}).get("orders")) for r in rows if r.get("free") is not None]
+    if not found or found[0] is None:
+        return "-"
+    return f"{found[0]['floor']:.5g} ({statistics.median(f['seconds'] for f in found):.1f} s)"
 
 
 def _searched(rows: list[dict]) -> str:
@@ -90,31 +104,35 @@ def main() -> int:
                         help="models solved at once by the free solve (default: the solver's, two on two cores)")
     parser.add_argument("--no-order-search", action="store_true",
                         help="the free solve without its search over orders (the baseline of solve/order_search.py)")
+    parser.add_argument("--no-order-bound", action="store_true",
+                        help="the free solve without the bound over orders (the baseline of solve/order_bound.py)")
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     jobs = "" if args.jobs is None else f"; free solve with jobs={args.jobs}"
     jobs += "; free solve without the order search" if args.no_order_search else ""
+    jobs += "; free solve without the order bound" if args.no_order_bound else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
-          "| free objective | free / paper | path bound | root bound | final bound | gap | by lengths | schema status | schema objective "
-          "| schema bound | schema root | order search |")
-    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
+          "| free objective | free / paper | path bound | order bound | root bound | final bound | gap | by lengths "
+          "| schema status | schema objective | schema bound | schema root | order search |")
+    print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task, args.jobs, not args.no_order_search) for _ in range(args.runs)]
+        rows = [measure(n, args.limit, args.task, args.jobs, not args.no_order_search, not args.no_order_bound)
+                for _ in range(args.runs)]
         r = rows[0]
         paper, free = r["paper"], r.get("free")
         paper_s = statistics.median(x["paper_s"] for x in rows)
         if free is None:
             print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - "
-                  f"| - | - | - | - | - | - | - |")
+                  f"| - | - | - | - | - | - | - | - |")
             continue
         first_s = statistics.median(x["first_s"] for x in rows)
         free_s = statistics.median(x["free_s"] for x in rows)
         ratio = free.objective / paper.objective
         schema = free.checks.get("schema_skeleton") or {}
-        floor = (free.checks.get("path_bound") or {}).get("floor")
+        floor = (free.checks.get("path_bound") or {}).get("path_floor")
         print(f"| {n} | {free.horizon} | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | {first_s:.2f} | "
-              f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | "
+              f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | {_ordered(rows)} | "
               f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
               f"{_lengths(free.checks.get('by_lengths'))} | "
               f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | "

@@ -45,7 +45,8 @@ def _solve(args: argparse.Namespace) -> int:
     parse_s = time.perf_counter() - t0
     plan = solve(problem, horizon=args.horizon, extra_levels=args.extra_levels, time_limit=args.time_limit,
                  gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels,
-                 disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search)
+                 disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search,
+                 order_bound=not args.no_order_bound)
     plan.timing_s = {"parse": round(parse_s, 4), **plan.timing_s}
     plan.timing_s["total"] = round(time.perf_counter() - t0, 4)
     print(plan.table())
@@ -166,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="models solved at once (default: two on two or more cores)")
     sol.add_argument("--no-order-search", action="store_true",
                      help="free order: skip the local search over the order of objects (solve/order_search.py)")
+    sol.add_argument("--no-order-bound", action="store_true",
+                     help="free order: skip the bound over orders with the objects apart (solve/order_bound.py)")
     sol.add_argument("--max-levels", type=int, default=500)
     sol.add_argument("--disc-sides", type=int, default=None,
                      help="switched disc guards as inscribed polygons with this many sides (fast, not certified)")

@@ -39,6 +39,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cvxpy as cp
 import numpy as np
@@ -49,6 +50,9 @@ from hfg.intervals import IntervalForm
 from hfg.landmarks import action_landmarks, untouched_before
 
 from .compress import Compression
+
+if TYPE_CHECKING:
+    from .order_bound import OrderBound
 
 log = logging.getLogger(__name__)
 
@@ -66,22 +70,41 @@ class PathBound:
     seconds: float
     horizon: int
     all_still: bool  # no non-motion action moves y: a plan with L of them moves in at most T - L steps
+    orders: OrderBound | None = None  # the bound over orders with the objects apart, when it was found
 
     @property
     def floor(self) -> float:
-        """The bound on every plan: ``(1 - SLACK) * length^2 / moving_steps``."""
-        return self._over(self.moving_steps)
+        """The bound on every plan: ``(1 - SLACK) * length^2 / moving_steps``, or the order bound's
+        least over every number of non-motion actions where that is larger."""
+        return max(self._over(self.moving_steps), self.floor_with(0) if self._ordered else -math.inf)
 
     def floor_with(self, still: int) -> float:
-        """The bound over plans with at least ``still`` steps that leave ``y`` where it is."""
-        return self._over(self.horizon - still)
+        """The bound over plans with at least ``still`` non-motion actions, each a step that leaves
+        ``y`` where it is: the path's over ``T - still`` steps; with the order bound, the least over
+        each number ``L >= still`` of the larger of the two at L (neither grows with L alone)."""
+        if not self._ordered:
+            return self._over(self.horizon - still)
+        return min((max(self._over(self.horizon - L), self.orders.floor_at(L, self.horizon))
+                    for L in range(max(still, 0), self.horizon + 1)), default=math.inf)
+
+    @property
+    def name(self) -> str:
+        """What :meth:`floor_with` takes: ``path bound``, or ``path and order bounds``."""
+        return "path and order bounds" if self._ordered else "path bound"
+
+    @property
+    def _ordered(self) -> bool:
+        return self.orders is not None and self.all_still
 
     def _over(self, moving: int) -> float:
         return math.inf if moving <= 0 else (1.0 - SLACK) * self.length ** 2 / moving
 
     def as_dict(self) -> dict:
-        return {"floor": self.floor, "length": self.length, "moving_steps": self.moving_steps,
-                "pivot": self.pivot, "landmarks": self.landmarks, "seconds": self.seconds}
+        orders = None if self.orders is None else {
+            **self.orders.as_dict(), "floor": min(self.orders.floor_at(L, self.horizon) for L in range(self.horizon + 1))}
+        return {"floor": self.floor, "path_floor": self._over(self.moving_steps), "length": self.length,
+                "moving_steps": self.moving_steps, "pivot": self.pivot, "landmarks": self.landmarks,
+                "seconds": self.seconds, "orders": orders}
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ from hfg.ground import GroundTask, ground
 from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
+from .order_bound import order_bound
 from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan, gap_of
@@ -113,6 +114,8 @@ class Options:
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
     # with a free order (and skeleton on), search the order of objects first (solve.order_search)
     order_search: bool = True
+    # with a free order (and skeleton on), bound the lengths by orders with the objects apart (solve.order_bound)
+    order_bound: bool = True
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
@@ -413,7 +416,8 @@ def solve(problem, **options: Any) -> Plan:
     ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
     ``jobs`` (models solved at once in threads; default two on two cores or more), ``order_search``
     (with a free order, a local search over the order of objects gives the models their start:
-    :mod:`solve.order_search`; default on).
+    :mod:`solve.order_search`; default on), ``order_bound`` (with a free order, a bound over the
+    orders of the objects with their placements apart: :mod:`solve.order_bound`; default on).
     Returns a validated :class:`Plan`.  A Ctrl-C while SCIP solves ends the solve: no other model
     starts, and the best plan found by then comes back with status ``time_limit`` and a message that
     says so (a Ctrl-C elsewhere raises ``KeyboardInterrupt`` as usual).
@@ -677,6 +681,9 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     floor = _path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
+        if opts.order_bound and _provable(sks, floor):  # before the models: the cutoff models skip what it covers
+            floor.orders = order_bound(task, comp, _share(deadline, ORDER_BOUND_SHARE, False))
+            timing["order_bound"] = 0.0 if floor.orders is None else floor.orders.seconds
         start, searched, record, models = _skeletons_solved(task, comp, objective, opts, deadline, timing, T, start,
                                                             spent, sks, floor)
         S = max(S, len(start[1]))
@@ -687,9 +694,9 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         spent_all = proof is not None and proof["exhaustive"] and deadline is not None \
             and deadline - time.perf_counter() < 1
         if proven or spent_all:
-            message = ("proven by the skeletons of each number of non-motion actions and the path bound" if proven
+            message = (f"proven by the skeletons of each number of non-motion actions and the {floor.name}" if proven
                        else "time limit reached in the skeletons of each number of non-motion actions, which hold "
-                       "every plan with the path bound")
+                       f"every plan with the {floor.name}")
             plan = _plan_of_start(task, ir, start, "optimal" if proven else "time_limit", proof["bound"], reason,
                                   timing, t_start, spent, message, spent[-1].size if spent else None)
             if proven and opts.polish:
@@ -822,9 +829,11 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
 
     Every plan of the horizon lies in the schema skeleton of its own L (``sks``).  The shortest one's
     model was solved (``record``).  A plan with L non-motion actions that leave the robot where it is
-    moves in at most T - L steps, so it costs at least the path bound over T - L steps
-    (:meth:`PathBound.floor_with`), which grows with L: from the first L where that passes the
-    incumbent's cost, no longer plan can be cheaper.  Each length in between has its skeleton's
+    moves in at most T - L steps, so it costs at least the path bound over T - L steps, and the
+    order bound (:mod:`solve.order_bound`: the boxes apart, at most (L - 2n) / 2 of them handled
+    twice) where it was found; :meth:`PathBound.floor_with` takes the least of the two's larger over
+    every length from L on, so it grows with L: from the first L where that passes the incumbent's
+    cost, no longer plan can be cheaper.  Each length in between has its skeleton's
     model with the incumbent as cutoff (``models``, from :func:`_cutoff_models`, run here when
     they did not run beside the schema model); a cheaper plan found there becomes the start.
     Three boxes of task 2: the path bound over 35 - 8 steps is 69.4, above the 6-action optimum
@@ -844,14 +853,14 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     cost = _cost(task, start)
     for i, (L, _, _) in enumerate(modelled):  # beside the schema model, some ran before the final incumbent
         if floor.floor_with(L) >= cost:
-            modelled, exhaustive = modelled[:i], True  # the path bound covers it at the final cost
+            modelled, exhaustive = modelled[:i], True  # the floor covers it at the final cost
             break
     lengths = sorted(sks)
     found = [[lengths[0], record["status"], record["bound"]], *modelled]
     bounds = [max(floor.floor_with(L), -math.inf if b is None else b) for L, _, b in found]
     rest = lengths[len(found):]
-    if rest:  # the path bound grows with L: its value at the first length left covers all of them
-        found.append([rest[0], "path bound", floor.floor_with(rest[0])])
+    if rest:  # the floor at the first length left holds for all of them (it is the least over longer ones)
+        found.append([rest[0], floor.name, floor.floor_with(rest[0])])
         bounds.append(floor.floor_with(rest[0]))
     return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive}
 
@@ -919,6 +928,9 @@ def _share(deadline: float | None, share: float, last: bool) -> float | None:
     if deadline is None or last:
         return deadline
     return time.perf_counter() + share * (deadline - time.perf_counter())
+
+
+ORDER_BOUND_SHARE = 0.1  # of the time left, at most, for the order bound (six boxes: about 5 s)
 
 
 def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:

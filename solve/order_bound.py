@@ -1,0 +1,444 @@
+"""A lower bound over the order of the pivot's landmarks, with the objects they place kept apart.
+
+The path bound (:mod:`solve.path_bound`) lets each landmark's next visit to the adders' set ``Q``
+use the point of ``Q`` nearest to it.  In the warehouse that is one corner of the letter for every
+box, which ignores what costs most: the boxes must end ``d`` apart (:class:`dsl.ir.Separation`), so
+every further box is set down further along the letter.  Six boxes of task 2: path bound 95.5,
+best plan known 111.7.  This bound keeps the order and the separation, in a relaxation that a
+branch and bound over orders solves in well under a second:
+
+- *Cells.*  Cut the space of the separated columns into half-open cubes of side ``d``.  Two points
+  in one cube are closer than ``d`` in every coordinate, so each cube holds at most one object's
+  final value: separation relaxes to an assignment of objects to distinct cells.
+- *Transitions.*  With the landmarks first taken in the order ``a_1, ..., a_n``, the path runs
+  ``y_0, P(a_1), Q(c_1), P(a_2), ..., P(a_n), Q(c_n), G``: after each ``a_k`` the next non-motion
+  action is an adder ``h`` (it writes ``a_k``'s object, at a point of cell ``c_k``), and ``Q(c)``
+  is ``h``'s set with that point in the closed cell.  Splitting the path at each ``P(a)`` gives
+  ``D >= d(y_0, P(a_1)) + sum_k W[a_k, a_{k+1}, c_k]``, ``W[a, s, c] = d(P(a) -> Q(c) -> P(s))``
+  (``s`` the goal for the last), each a small convex program solved once.
+- *Order and cells.*  For a prefix of the order, every transition not yet known takes its
+  cheapest successor among the objects left; an assignment (the Hungarian method) of all
+  transitions to distinct cells is then a bound on every completion, never below its parent's.
+  Best first, the first complete order taken is the least over all orders.
+- *Re-handling.*  A plan with ``L = 2n + e`` non-motion actions re-handles at most ``e // 2``
+  objects (:func:`_structure` checks the argument on the task's symbols); a re-handled object's
+  first placement need not be its last, so up to ``r = e // 2`` transitions may share cells.
+
+So a plan with L non-motion actions has a path of at least ``lengths[r]`` over at most ``T - L``
+moving steps and costs at least ``lengths[r]^2 / (T - L)`` (Cauchy-Schwarz, as for the path
+bound); :meth:`solve.path_bound.PathBound.floor_with` takes the larger of the two bounds.  Nothing
+here knows boxes or letters: where the symbols do not support the argument, there is no bound.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import itertools
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from hfg.ground import GroundTask
+from hfg.landmarks import action_landmarks
+
+from .compress import Compression
+from .path_bound import SLACK, _action_sets, _expr, _first_sets, _goal_sets, _pivot, _Set
+from .skeleton import _abstract_graph
+
+log = logging.getLogger(__name__)
+
+MAX_OBJECTS = 8  # landmarks ordered: the nodes grow as n! (nine boxes: 200,000 per search did not end)
+MAX_CELLS = 400  # pieces of the adders' sets, cell by cell
+MAX_NODES = 20_000  # per search (about a second); past it the queue's least bound is the answer (still a bound)
+_INF = 1e9  # an impossible transition in the assignment (every real cost is far below)
+
+
+@dataclass
+class OrderBound:
+    """Least path lengths over orders, ``lengths[r]`` with up to r objects re-handled, and the search's size."""
+
+    lengths: list[float]
+    objects: int
+    cells: int
+    nodes: int
+    complete: bool  # every search reached a complete order (else its queue's least bound counts)
+    seconds: float
+
+    def floor_at(self, actions: int, horizon: int) -> float:
+        """The bound on plans of ``actions`` non-motion actions at this horizon (inf: there is none)."""
+        n = self.objects
+        moving = horizon - actions
+        if actions < 2 * n or moving <= 0:
+            return math.inf
+        return (1.0 - SLACK) * self.lengths[min(n, (actions - 2 * n) // 2)] ** 2 / moving
+
+    def as_dict(self) -> dict:
+        return {"lengths": self.lengths, "objects": self.objects, "cells": self.cells, "nodes": self.nodes,
+                "complete": self.complete, "seconds": self.seconds}
+
+
+def order_bound(task: GroundTask, comp: Compression, deadline: float | None = None) -> OrderBound | None:
+    """The bound, or None where the task lacks the structure (a pivot, its adders writing separated
+    objects, the re-handling argument), has more than ``MAX_OBJECTS`` landmarks or too many cells.
+    The transitions' costs are always computed (six boxes: about 4 s); the searches over orders stop
+    at the deadline with their queue's least bound, valid and weaker (``complete`` False)."""
+    t0 = time.perf_counter()
+    found = transitions(task, comp)
+    if found is None:
+        return None
+    lengths, nodes, complete = [], 0, True
+    for r in range(len(found.group) + 1):  # past the deadline each search stops at once, with a weaker bound
+        least, used, done = _least_length(found.first, found.W, r, deadline)
+        lengths.append(least)
+        nodes += used
+        complete &= done
+    out = OrderBound(lengths, len(found.group), found.W.shape[2], nodes, complete, time.perf_counter() - t0)
+    log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s", ", ".join(f"{v:.5g}" for v in lengths),
+             out.cells, nodes, out.seconds)
+    return out
+
+
+@dataclass
+class Transitions:
+    """The landmarks ``group`` (ground actions, each placing one object), ``first[i]``: the least path
+    from the start to ``group[i]``'s set, ``W[i, j, c]``: from ``group[i]``'s set through its adders'
+    set with the object in cell c to ``group[j]``'s set (``j = n``: the goal's), inf where impossible."""
+
+    group: list[int]
+    first: np.ndarray
+    W: np.ndarray
+
+    def least_over(self, order: list[int], free: int = 0) -> float:
+        """The bound on the paths that first take the landmarks in this order (indices into ``group``)."""
+        return _node_bound(self.first, self.W, tuple(order), free)
+
+
+def transitions(task: GroundTask, comp: Compression) -> Transitions | None:
+    """The costs the search over orders works on (None where the argument does not hold)."""
+    S = comp.stage_rows
+    reads = sorted(int(c) for c in np.flatnonzero(np.any(S != 0, axis=0)))
+    pivot, group, adders = _pivot(task, action_landmarks(task))
+    if pivot is None or not 2 <= len(group) <= MAX_OBJECTS:
+        return None
+    found = _structure(task, comp, pivot, group, adders)
+    if found is None:
+        return None
+    follow, objects, d = found
+    chains = _Chains(S[:, reads], reads)
+    cells, pieces = _pieces(task, group, follow, objects, d, reads, chains)
+    if cells is None:
+        return None
+    start = _Set(task.n_state, (), tuple((c, float(task.init_state[c])) for c in range(task.n_state)
+                                         if not np.isnan(task.init_state[c])), ())
+    firsts = {a: _first_sets(task, a) for a in group}
+    ends = [firsts[s] for s in group] + [_goal_sets(task)]
+    n = len(group)
+    W = np.full((n, n + 1, len(cells)), math.inf)
+    for i, a in enumerate(group):
+        for j, end in enumerate(ends):
+            if j != i:
+                for c, sets in pieces[a].items():
+                    W[i, j, c] = min(chains.length((p, q, e)) for p in firsts[a] for q in sets for e in end)
+    first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
+    return Transitions(group, first, W)
+
+
+def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int], adders: list[int]):
+    """``(follow, objects, d)`` where the argument holds, else None.
+
+    ``follow[a]``: the adders that can come right after landmark ``a`` (the symbolic abstraction's
+    edges: compressible actions keep the atoms, so the next non-motion action is one applicable
+    after ``a``); ``objects[a]``: the columns of ``a``'s object, each ``(state column, source
+    column)`` with the source the entry of ``z = [x, u]`` every following adder copies into it.
+
+    Checked, with ``H_i`` the *handlers* of object i (the non-motion actions that write its columns,
+    or add an atom that each compressible writer of them needs and that every adder after ``a_i``
+    leaves false): every action after a deleter of the pivot (it requires and deletes it) is an adder,
+    every adder comes right after a deleter (never first), each action handles at most one object,
+    handlers are deleters or adders, a landmark handles only its own object, and a deleter and the
+    adder after it never handle two different objects.  Then an object whose final value is not the
+    one written right after its landmark's first time has a handler later, which is an extra action
+    paired with the adder after it or the deleter before it, distinct pairs for distinct objects:
+    at most ``e // 2`` objects of a plan with ``e`` extra non-motion actions, and every plan takes
+    at least ``2n`` (each landmark's first time, then its adder).
+    """
+    if not task.separations:
+        return None
+    edges_start = _abstract_graph(task, np.flatnonzero(~comp.compressible), "free")
+    if edges_start is None:
+        return None
+    edges, s0 = edges_start
+    after: dict[int, set] = {}  # action -> actions that can come next
+    before: dict[int, set] = {}
+    post: dict[int, list[np.ndarray]] = {}  # action -> the atoms it can leave
+    for s, outs in edges.items():
+        for x, s2 in outs:
+            post.setdefault(x, []).append(np.frombuffer(s2, dtype=bool))
+            for h, _ in edges[s2]:
+                after.setdefault(x, set()).add(h)
+                before.setdefault(h, set()).add(x)
+    deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
+    adds = set(adders)
+    if not all(after.get(x, set()) <= adds for x in deleters) or any(h in adds for h, _ in edges[s0]) \
+            or not all(before.get(h, set()) <= deleters for h in adds):
+        return None
+    cols, d = task.separations[0]
+    owner = {int(c): i for i, row in enumerate(cols) for c in row}
+    objects: dict[int, list] = {}
+    mine: dict[int, int] = {}  # landmark -> object index
+    for a in group:
+        nexts = after.get(a, set())
+        writes = [_copies(task, h, owner) for h in nexts]
+        if not nexts or any(w is None or len(w) != 1 for w in writes) or len({i for w in writes for i in w}) != 1:
+            return None
+        i = next(iter(writes[0]))
+        sources = {tuple(sorted(w[i].items())) for w in writes}
+        if len(sources) != 1 or set(writes[0][i]) != {int(c) for c in cols[i]}:
+            return None  # the adders after a must copy the same entries into all of i's columns
+        copied = dict(sources.pop())
+        objects[a], mine[a] = [(int(c), copied[int(c)]) for c in cols[i]], i  # in the separation's dimension order
+    if len(set(mine.values())) != len(group):
+        return None
+    handlers = _handlers(task, comp, owner, {mine[a]: after[a] for a in group}, post)
+    if handlers is None:
+        return None
+    handled = {}
+    for i, acts in handlers.items():
+        for x in acts:
+            if handled.setdefault(x, i) != i or x not in deleters | adds:
+                return None
+    if any(handled.get(a, mine[a]) != mine[a] for a in group):
+        return None
+    if any(x in handled and h in handled and handled[x] != handled[h] for x in deleters for h in after.get(x, ())):
+        return None
+    return {a: after[a] for a in group}, objects, float(d)
+
+
+def _copies(task: GroundTask, h: int, owner: dict[int, int]) -> dict[int, dict[int, int]] | None:
+    """The separated objects ``h`` writes, each ``{state column: copied entry of z}``; None where a
+    write is not a plain copy."""
+    out: dict[int, dict[int, int]] = {}
+    for c, low in task.actions[h].effects:
+        if c not in owner:
+            continue
+        if not (low.is_affine and len(low.cols) == 1 and low.const == 0.0 and float(low.lin[0]) == 1.0):
+            return None
+        out.setdefault(owner[c], {})[int(c)] = int(low.cols[0])
+    return out
+
+
+def _handlers(task: GroundTask, comp: Compression, owner: dict[int, int], after: dict[int, set],
+              post: dict[int, list]) -> dict[int, set] | None:
+    """``H_i`` for each object i with a landmark (``after[i]``: the adders that can follow it): its
+    non-motion writers and the adders of a gate atom of each compressible writer; None where a
+    compressible writer has no gate."""
+    out: dict[int, set] = {}
+    for i, nexts in after.items():
+        acts: set = set()
+        for act in task.actions:
+            if not any(owner.get(c) == i for c, _ in act.effects):
+                continue
+            if not comp.compressible[act.index]:
+                acts.add(act.index)
+                continue
+            gates = [int(p) for p in act.pre_pos if all(not s[p] for h in nexts for s in post.get(h, []))]
+            if not gates:
+                return None
+            acts |= {int(b) for b in np.flatnonzero(task.add_mask[:, gates[0]]) if not comp.compressible[b]}
+        out[i] = acts
+    return out
+
+
+def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: float, reads: list[int],
+            chains: "_Chains"):
+    """The cells (their grid indices) and, for each landmark, ``{cell: [its adders' sets in that closed cell]}``;
+    ``(None, None)`` where a placement is unbounded or past ``MAX_CELLS``.
+
+    Any grid gives a bound; this one starts just below the least value each coordinate can take
+    (``d / 64`` below), so that its first cells begin where the placements do: two objects at the
+    end of a line then need two cells, as they need ``d`` between them.  A grid through that end
+    would let a closed cell on each side hold one (task 2's six boxes: 108.0 against 111.1 for the
+    bound at 12 non-motion actions).
+    """
+    sets: dict[tuple, tuple] = {}  # one entry per distinct set and copied entries
+    for a in group:
+        sources = tuple(src for _, src in objects[a])
+        for h in follow[a]:
+            for s in _action_sets(task, h, {}):
+                key = (s.key(set(reads) | set(sources)), sources)
+                if key not in sets:
+                    spans = [chains.extent(s, c) for c in sources]
+                    if not all(math.isfinite(lo) and math.isfinite(hi) for lo, hi in spans):
+                        return None, None  # an unbounded placement: no finite grid
+                    sets[key] = (s, spans)
+    dims = {len(spans) for _, spans in sets.values()}
+    origin = [min(spans[k][0] for _, spans in sets.values()) - d / 64 for k in range(dims.pop())]
+    grid: dict[tuple, int] = {}
+    cut = {key: _cells_of(s, key[1], spans, origin, d, chains) for key, (s, spans) in sets.items()}
+    if any(c is None for c in cut.values()):
+        return None, None
+    pieces: dict[int, dict[int, list]] = {}
+    for a in group:
+        sources = tuple(src for _, src in objects[a])
+        by_cell: dict[int, list] = {}
+        for h in follow[a]:
+            for s in _action_sets(task, h, {}):
+                for cell, piece in cut[(s.key(set(reads) | set(sources)), sources)]:
+                    by_cell.setdefault(grid.setdefault(cell, len(grid)), []).append(piece)
+        pieces[a] = by_cell
+    return (list(grid), pieces) if len(grid) <= MAX_CELLS else (None, None)
+
+
+def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chains: "_Chains") -> list | None:
+    """``s`` cut into its nonempty closed cells ``origin + d [k, k + 1]`` over the entries ``sources``."""
+    ranges = [range(math.floor((lo - o) / d), math.floor((hi - o) / d) + 1) for (lo, hi), o in zip(spans, origin)]
+    if math.prod(len(r) for r in ranges) > MAX_CELLS:
+        return None
+    out = []
+    for cell in itertools.product(*ranges):
+        extra = tuple((c, o + k * d, o + (k + 1) * d) for c, k, o in zip(sources, cell, origin))
+        piece = dataclasses.replace(s, bounds=s.bounds + extra)
+        if math.isfinite(chains.length((piece,))):
+            out.append((cell, piece))
+    return out
+
+
+def _least_length(first: np.ndarray, W: np.ndarray, free: int, deadline: float | None) -> tuple[float, int, bool]:
+    """``min over orders of first[o_1] + an assignment of the transitions to distinct cells`` (``free``
+    of them may share), best first; with the nodes used and whether the search ended."""
+    n = len(first)
+    heap = [(_node_bound(first, W, (a,), free), (a,)) for a in range(n)]
+    heapq.heapify(heap)
+    nodes = n
+    while heap:
+        bound, prefix = heapq.heappop(heap)
+        if len(prefix) == n or not math.isfinite(bound):
+            return bound, nodes, True
+        if nodes > MAX_NODES or (deadline is not None and time.perf_counter() > deadline):
+            return bound, nodes, False  # the least open bound: still below every order's
+        for j in range(n):
+            if j not in prefix:
+                nodes += 1
+                heapq.heappush(heap, (_node_bound(first, W, prefix + (j,), free), prefix + (j,)))
+    return math.inf, nodes, True
+
+
+def _node_bound(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int) -> float:
+    """The bound on every order that starts with ``prefix`` (see the module's docstring): the larger of
+    two assignments, the unknown transitions taken by where they start or by where they end."""
+    n = len(first)
+    rest = [j for j in range(n) if j not in prefix]
+    known = [W[a, b] for a, b in zip(prefix, prefix[1:])]
+    if not rest:
+        return float(first[prefix[0]]) + _assigned(known + [W[prefix[-1], n]], free, n)
+    starts = [prefix[-1]] + rest  # every one of them starts a transition, into the rest or the goal
+    out = [W[prefix[-1], rest].min(axis=0)] + [W[a, [j for j in rest if j != a] + [n]].min(axis=0) for a in rest]
+    into = [W[[i for i in starts if i != b], b].min(axis=0) for b in rest] + [W[rest, n].min(axis=0)]
+    return float(first[prefix[0]]) + max(_assigned(known + out, free, n), _assigned(known + into, free, n))
+
+
+def _assigned(rows: list[np.ndarray], free: int, n: int) -> float:
+    """The least sum of one cell per row, distinct cells except for ``free`` rows (inf: impossible)."""
+    M = np.array(rows)
+    if free:
+        M = np.hstack([M, np.repeat(M.min(axis=1, keepdims=True), free, axis=1)])
+    if M.shape[1] < n:
+        return math.inf
+    M = np.where(np.isfinite(M), M, _INF)
+    i, j = linear_sum_assignment(M)
+    total = float(M[i, j].sum())
+    return math.inf if total >= _INF else total
+
+
+class _Chains:
+    """Least lengths ``sum ||S x_i - S x_{i+1}||`` through chains of sets, compiled once per shape.
+
+    A chain's sets are renamed onto the motion's entries first, then the others in order of use, so
+    chains through the reach discs of different boxes share one compiled cvxpy problem: their fixed
+    entries and bounds are its parameters.  Unlike the path bound's distances, an empty chain
+    (a set that cannot hold) is infinitely long: it is a transition no plan takes.
+    """
+
+    def __init__(self, S: np.ndarray, reads: list[int]):
+        self.S, self.reads = S, reads
+        self.compiled: dict[tuple, tuple] = {}
+
+    def length(self, sets: tuple) -> float:
+        """The chain's least length: inf where it is empty, 0 where the solver gives no verdict."""
+        v = self._solve(sets, None)
+        return 0.0 if v == -math.inf else v
+
+    def extent(self, s: _Set, col: int) -> tuple[float, float]:
+        """The least and the largest value of ``z[col]`` over ``s``."""
+        return self._solve((s,), (col, 1.0)), -self._solve((s,), (col, -1.0))
+
+    def _solve(self, sets: tuple, linear) -> float:
+        shapes, values = [], []
+        for s in sets:
+            shape, vals = self._canonical(s, linear[0] if linear else None)
+            shapes.append(shape)
+            values.extend(vals)
+        key = (tuple(shapes), linear is not None and linear[1])
+        if key not in self.compiled:
+            self.compiled[key] = self._compile(shapes, sets, linear)
+        problem, params = self.compiled[key]
+        for p, v in zip(params, values):
+            p.value = v
+        try:
+            problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            return -math.inf  # no verdict
+        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            return math.inf
+        if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            return -math.inf
+        return float(problem.value) if linear else max(0.0, float(problem.value))
+
+    def _canonical(self, s: _Set, extra: int | None) -> tuple[tuple, list[float]]:
+        """``s``'s shape (rows, fixed and bounded entries, renamed) and the numbers its parameters take."""
+        names = {c: i for i, c in enumerate(self.reads)}
+
+        def name(c) -> int:
+            return names.setdefault(int(c), len(names))
+        rows = tuple((sense, tuple(name(c) for c in low.cols), low.const, low.lin.tobytes(), low.quad.tobytes(),
+                      tuple((w, A.tobytes(), b.tobytes()) for w, A, b in low.norms)) for low, sense in s.rows)
+        fixed = tuple(name(c) for c, _ in s.fixed)
+        if extra is not None:
+            name(extra)
+        bounds = [(names[c], lo, hi) for c, lo, hi in s.bounds if c in names]
+        shape = (rows, fixed, tuple((c, lo is None, hi is None) for c, lo, hi in bounds), len(names),
+                 None if extra is None else names[extra])
+        values = [v for _, v in s.fixed] + [v for _, lo, hi in bounds for v in (lo, hi) if v is not None]
+        return shape, values
+
+    def _compile(self, shapes: list[tuple], sets: tuple, linear):
+        r = len(self.reads)
+        zs, cons, params = [], [], []
+        for (rows, fixed, bounds, size, extra), s in zip(shapes, sets):
+            z = cp.Variable(size)
+            zs.append(z)
+            for c in fixed:
+                params.append(cp.Parameter())
+                cons.append(z[c] == params[-1])
+            for c, no_lo, no_hi in bounds:
+                for missing, sign in ((no_lo, 1.0), (no_hi, -1.0)):
+                    if not missing:
+                        params.append(cp.Parameter())
+                        cons.append(sign * (z[c] - params[-1]) >= 0)
+            for (sense, cols, *_), (low, _) in zip(rows, s.rows):
+                e = _expr(dataclasses.replace(low, cols=np.array(cols, dtype=np.int64)), z)
+                if e is not None:
+                    cons.append(e == 0 if sense == "==" else e <= 0)
+        if linear:
+            objective = linear[1] * zs[0][shapes[0][4]]
+        else:
+            objective = cp.sum([cp.norm(self.S @ (a[:r] - b[:r]), 2) for a, b in zip(zs, zs[1:])]) \
+                if len(zs) > 1 else cp.Constant(0.0)
+        return cp.Problem(cp.Minimize(objective), cons), params
+

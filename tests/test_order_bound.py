@@ -1,0 +1,164 @@
+"""The bound over orders with the objects kept apart (solve/order_bound.py): the search is exact on its
+relaxation, the relaxation is below every order's optimum and the brute force, and it refuses tasks
+where its argument does not hold."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from dsl import any_of, delta, sum_squares
+from examples.warehouse.domain import REACH, warehouse
+from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, segment
+from hfg.ground import ground
+from solve import solve
+from solve.compress import analyse
+from solve.order_bound import _least_length, _node_bound, order_bound, transitions
+from solve.path_bound import SLACK, path_bound
+from solve.solver import Options, _cost, _read_start, _sequence_model
+
+from .brute import brute_force
+from .generators import random_hybrid
+
+# the first seeds below 60 with two boxes apart, compressed motion and a plan (seed 34 has none)
+TWO_BOX_SEEDS = [9, 22, 30, 42, 45, 48, 53, 54]
+
+
+def _random_costs(rng, n: int, cells: int):
+    W = rng.uniform(1.0, 10.0, size=(n, n + 1, cells))
+    W[rng.random(W.shape) < 0.2] = math.inf  # impossible transitions
+    W[np.arange(n), np.arange(n)] = math.inf
+    return rng.uniform(0.0, 5.0, size=n), W
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_best_first_search_finds_the_least_order_and_bounds_never_drop_below_a_parent(seed):
+    """Random transition costs: the search's answer is the least over all orders of the complete
+    order's bound (brute force over the permutations), for each number of shared cells; a child's
+    bound is never below its parent's (what makes the first complete order the least)."""
+    rng = np.random.default_rng(seed)
+    n, cells = int(rng.integers(3, 6)), int(rng.integers(4, 9))
+    first, W = _random_costs(rng, n, cells)
+    for free in range(n + 1):
+        brute = min(_node_bound(first, W, order, free) for order in itertools.permutations(range(n)))
+        least, nodes, complete = _least_length(first, W, free, None)
+        assert complete and least == pytest.approx(brute, rel=1e-12) if math.isfinite(brute) else least == brute
+        for order in itertools.permutations(range(n)):
+            for k in range(1, n):
+                assert _node_bound(first, W, order[:k + 1], free) >= _node_bound(first, W, order[:k], free) - 1e-9
+
+
+def test_a_cell_holds_one_object_but_two_neighbours_need_not_be_apart():
+    """Fewer cells than objects: no order places them (inf); sharing lets them all in."""
+    first = np.zeros(3)
+    W = np.ones((3, 4, 2))
+    W[np.arange(3), np.arange(3)] = math.inf
+    assert _least_length(first, W, 0, None)[0] == math.inf
+    assert _least_length(first, W, 1, None)[0] == pytest.approx(3.0)
+
+
+@pytest.mark.parametrize("seed", TWO_BOX_SEEDS)
+def test_order_bound_is_below_the_brute_force_optimum(seed):
+    """Random two-box pick-and-place problems with a separation, at their smallest horizon: where the
+    argument holds, the floor with the order bound is below the optimum over all plans."""
+    problem = random_hybrid(seed)
+    T = solve(problem, max_levels=8, backend="numpy").horizon
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    assert task.separations and comp is not None
+    found = order_bound(task, comp)
+    assert found is not None and found.objects == 2
+    least = min(found.floor_at(L, T) for L in range(T + 1))  # pick and place leave the robot where it is
+    best, _ = brute_force(task, T)
+    assert best is not None and 0.0 < least <= best * (1 + 1e-9), (found, best)
+    floor = path_bound(task, comp, T)
+    if floor is not None:
+        floor.orders = found
+        assert floor.floor <= best * (1 + 1e-9)
+
+
+@pytest.fixture(scope="module")
+def three_i():
+    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    paper = solve(letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True), order="fixed")
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, T = _read_start(task, comp, paper)
+    return task, comp, start, T
+
+
+def test_each_order_of_three_boxes_costs_at_least_its_bound(three_i):
+    """Brute force by orders: each of the 6 orders' model (its disjunctions free, solved to optimality)
+    costs at least the order's own bound over ``T - 6`` moving steps, and the least over them at
+    least the order bound at 6 non-motion actions."""
+    task, comp, _, T = three_i
+    found = transitions(task, comp)
+    names = [task.actions[a].name for a in found.group]
+    assert names == ["pick(b1)", "pick(b2)", "pick(b3)"]
+    ids = {a.name: a.index for a in task.actions}
+    costs = []
+    for order in itertools.permutations(range(3)):
+        seq = [ids[f"{s}(b{i + 1})"] for i in order for s in ("pick", "place")]
+        plan = _sequence_model(task, comp, "problem", Options(), {}, T, [], seq, None, None, None)
+        costs.append(_cost(task, plan))
+        assert (1 - SLACK) * found.least_over(list(order)) ** 2 / (T - 6) <= costs[-1] * (1 + 1e-6)
+    assert order_bound(task, comp).floor_at(6, T) <= min(costs) * (1 + 1e-6)
+
+
+def test_the_bound_keeps_the_boxes_apart_and_grows_past_the_path_bound():
+    """Six boxes of task 2 at horizon 70: the path bound is 95.5; keeping the boxes in distinct cells
+    raises the least over every number of non-motion actions to above 105 (the best plan known costs
+    111.66).  At most r boxes re-handled, the lengths never grow with r; with every box free of the
+    others, the bound is the order's path alone, still above the path bound's length."""
+    task = ground(paper_task(2, boxes=6).ir)
+    comp, _ = analyse(task)
+    floor = path_bound(task, comp, 70)
+    assert 95.0 < floor.floor < 96.0
+    found = order_bound(task, comp)
+    assert found.objects == 6 and found.complete
+    assert all(a >= b - 1e-9 for a, b in zip(found.lengths, found.lengths[1:]))
+    assert found.lengths[-1] >= floor.length * (1 - 1e-6)
+    assert found.floor_at(11, 70) == math.inf  # no plan takes fewer than 12 non-motion actions
+    floor.orders = found
+    assert 105.0 < floor.floor < 111.66 and floor.name == "path and order bounds"
+    assert floor.floor_with(20) >= floor.floor and floor.floor_with(22) >= 111.66
+
+
+def _variant(extra):
+    """Two boxes onto the letter I with one more action (``extra(warehouse)``)."""
+    wh = warehouse()
+    extra(wh)
+    return letter_task("i2", paper_boxes(2), LETTER_I, wh=wh)
+
+
+def test_a_box_moved_without_the_pivot_voids_the_argument():
+    """A ``nudge`` that shifts a box within reach of the robot, hands empty, writes the box's pose without
+    picking it (a handler that neither deletes nor adds the pivot): there is no order bound; nor
+    without a separation."""
+    def nudge(wh):
+        Box = wh.Box  # noqa: F841 (the annotation below names it)
+
+        @wh.domain.action
+        def nudge(a, b: Box):
+            g = a.control("g", shape=2)
+            a.requires(wh.handempty, sum_squares(wh.robot - wh.pose[b]) <= REACH ** 2)
+            a.causes(wh.handempty)
+            a.sets(wh.pose[b], g)
+
+    task = ground(_variant(nudge).ir)
+    comp, _ = analyse(task)
+    assert order_bound(task, comp) is None
+    plain = ground(_variant(lambda wh: None).ir)
+    assert order_bound(plain, analyse(plain)[0]) is not None
+    wh = warehouse()
+    p = wh.domain.problem("i2_anywhere")
+    b1, b2 = p.objects(wh.Box, "b1", "b2")
+    p.init(wh.handempty, wh.robot == [0.1, 0.1], wh.pose[b1] == [-1.0, -7.0], wh.pose[b2] == [-5.5, -2.0])
+    p.goal(wh.handempty, wh.laid(b1), wh.laid(b2))
+    p.when(wh.place, any_of(*[segment(wh.place.g, rows) for rows in LETTER_I]))
+    p.minimize(sum_squares(delta(wh.robot)))
+    anywhere = ground(p.ir)
+    assert order_bound(anywhere, analyse(anywhere)[0]) is None
