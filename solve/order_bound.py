@@ -261,7 +261,7 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
     ``(None, None)`` where a placement is unbounded or past ``MAX_CELLS``.
 
     Any grid gives a bound; this one starts just below the least value each coordinate can take
-    (``d / 64`` below), so that its first cells begin where the placements do: two objects at the
+    (``d / 1000`` below), so that its first cells begin where the placements do: two objects at the
     end of a line then need two cells, as they need ``d`` between them.  A grid through that end
     would let a closed cell on each side hold one (task 2's six boxes: 108.0 against 111.1 for the
     bound at 12 non-motion actions).
@@ -278,7 +278,7 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
                         return None, None  # an unbounded placement: no finite grid
                     sets[key] = (s, spans)
     dims = {len(spans) for _, spans in sets.values()}
-    origin = [min(spans[k][0] for _, spans in sets.values()) - d / 64 for k in range(dims.pop())]
+    origin = [min(spans[k][0] for _, spans in sets.values()) - d / 1000 for k in range(dims.pop())]
     grid: dict[tuple, int] = {}
     cut = {key: _cells_of(s, key[1], spans, origin, d, chains) for key, (s, spans) in sets.items()}
     if any(c is None for c in cut.values()):
