@@ -4,12 +4,14 @@ The path bound (:mod:`solve.path_bound`) lets each landmark's next visit to the 
 use the point of ``Q`` nearest to it.  In the warehouse that is one corner of the letter for every
 box, which ignores what costs most: the boxes must end ``d`` apart (:class:`dsl.ir.Separation`), so
 every further box is set down further along the letter.  Six boxes of task 2: path bound 95.5,
-best plan known 111.7.  This bound keeps the order and the separation, in a relaxation that a
-branch and bound over orders solves in well under a second:
+best plan known 111.66.  This bound keeps the order and the separation, in a relaxation that a
+branch and bound over orders solves exactly (six boxes: 107.3, and 111.1 over the plans that
+handle each box once; about 5 s, most of it the transitions' small convex programs):
 
 - *Cells.*  Cut the space of the separated columns into half-open cubes of side ``d``.  Two points
   in one cube are closer than ``d`` in every coordinate, so each cube holds at most one object's
-  final value: separation relaxes to an assignment of objects to distinct cells.
+  final value: separation relaxes to an assignment of objects to distinct cells.  The grid starts
+  just below the placements' least coordinates (:func:`_pieces`).
 - *Transitions.*  With the landmarks first taken in the order ``a_1, ..., a_n``, the path runs
   ``y_0, P(a_1), Q(c_1), P(a_2), ..., P(a_n), Q(c_n), G``: after each ``a_k`` the next non-motion
   action is an adder ``h`` (it writes ``a_k``'s object, at a point of cell ``c_k``), and ``Q(c)``
@@ -55,7 +57,7 @@ log = logging.getLogger(__name__)
 
 MAX_OBJECTS = 8  # landmarks ordered: the nodes grow as n! (nine boxes: 200,000 per search did not end)
 MAX_CELLS = 400  # pieces of the adders' sets, cell by cell
-MAX_NODES = 20_000  # per search (about a second); past it the queue's least bound is the answer (still a bound)
+MAX_NODES = 200_000  # per search (8 boxes have 109,600 prefixes); past it the queue's least bound is the answer
 _INF = 1e9  # an impossible transition in the assignment (every real cost is far below)
 
 
