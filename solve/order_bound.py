@@ -88,11 +88,11 @@ class OrderBound:
 
 def order_bound(task: GroundTask, comp: Compression, deadline: float | None = None) -> OrderBound | None:
     """The bound, or None where the task lacks the structure (a pivot, its adders writing separated
-    objects, the re-handling argument), has more than ``MAX_OBJECTS`` landmarks or too many cells.
-    The transitions' costs are always computed (six boxes: about 4 s); the searches over orders stop
-    at the deadline with their queue's least bound, valid and weaker (``complete`` False)."""
+    objects, the re-handling argument), has more than ``MAX_OBJECTS`` landmarks or too many cells, or
+    the deadline passes while the transitions are priced (six boxes: about 2 s); the searches over
+    orders stop at the deadline with their queue's least bound, valid and weaker (``complete`` False)."""
     t0 = time.perf_counter()
-    found = transitions(task, comp)
+    found = transitions(task, comp, deadline)
     if found is None:
         return None
     lengths, nodes, complete = [], 0, True
@@ -122,8 +122,9 @@ class Transitions:
         return _node_bound(self.first, self.W, tuple(order), free)
 
 
-def transitions(task: GroundTask, comp: Compression) -> Transitions | None:
-    """The costs the search over orders works on (None where the argument does not hold)."""
+def transitions(task: GroundTask, comp: Compression, deadline: float | None = None) -> Transitions | None:
+    """The costs the search over orders works on (None where the argument does not hold, or when the
+    deadline passes first)."""
     S = comp.stage_rows
     reads = sorted(int(c) for c in np.flatnonzero(np.any(S != 0, axis=0)))
     pivot, group, adders = _pivot(task, action_landmarks(task))
@@ -144,6 +145,8 @@ def transitions(task: GroundTask, comp: Compression) -> Transitions | None:
     n = len(group)
     W = np.full((n, n + 1, len(cells)), math.inf)
     for i, a in enumerate(group):
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
         for j, end in enumerate(ends):
             for part in (pieces[a] if j != i else []):  # the cells of one adder's set: one shape, one solve
                 where = [c for c, _ in part]

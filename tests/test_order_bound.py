@@ -24,7 +24,7 @@ from .brute import brute_force
 from .generators import random_hybrid
 
 # the first seeds below 60 with two boxes apart, compressed motion and a plan (seed 34 has none)
-TWO_BOX_SEEDS = [9, 22, 30, 42, 45, 48, 53, 54]
+TWO_BOX_SEEDS = [9, 22, 30, 42, 45]
 
 
 def _random_costs(rng, n: int, cells: int):

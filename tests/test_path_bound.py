@@ -114,7 +114,7 @@ def test_three_boxes_of_task_2_are_proven_optimal_by_lengths():
     plan = solve(paper_task(2, boxes=3), start=paper, time_limit=60)
     proof = plan.checks["by_lengths"]
     assert plan.status == "optimal" and plan.valid and plan.objective < paper.objective
-    assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path bound")]
+    assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path and order bounds")]
     assert proof["lengths"][1][2] > plan.objective and plan.gap <= 1e-5 and proof["exhaustive"]
 
 
@@ -143,7 +143,7 @@ def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model():
     plan = solve(paper_task(2, boxes=3), start=paper, time_limit=2.5)
     proof = plan.checks["by_lengths"]
     assert plan.valid and plan.objective <= paper.objective and proof["exhaustive"]
-    assert [how for _, how, _ in proof["lengths"]][1:] == ["path bound"]
+    assert [how for _, how, _ in proof["lengths"]][1:] in (["path bound"], ["path and order bounds"])  # its share
     if plan.status != "optimal":
         assert plan.status == "time_limit" and "time limit reached in the skeletons" in plan.message, plan.message
         assert plan.bound >= plan.checks["path_bound"]["floor"] and plan.bound <= plan.objective
