@@ -23,7 +23,7 @@ from solve.solver import Options, _cost, _read_start, _sequence_model
 from .brute import brute_force
 from .generators import random_hybrid
 
-# the first seeds below 60 with two boxes apart, compressed motion and a plan (seed 34 has none)
+# the first seeds with two boxes apart, compressed motion and a plan (seed 34 has none)
 TWO_BOX_SEEDS = [9, 22, 30, 42, 45]
 
 
