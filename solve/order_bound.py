@@ -313,7 +313,7 @@ def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chai
             for cell, box, miss in zip(cells, boxes, misses) if miss <= MISS]
 
 
-MISS = 1e-7  # a cell an adder's set misses by less than this (the solver's tolerance) is kept: a relaxation
+MISS = 1e-6  # a cell an adder's set misses by less than this (above the solver's tolerance) is kept: a relaxation
 
 
 def _least_length(first: np.ndarray, W: np.ndarray, free: int, deadline: float | None) -> tuple[float, int, bool]:
