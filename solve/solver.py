@@ -683,7 +683,8 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
         sks = schema_skeletons(task, comp, opts.order, T)
         if opts.order_bound and _provable(sks, floor):  # before the models: the cutoff models skip what it covers
             floor.orders = order_bound(task, comp, _share(deadline, ORDER_BOUND_SHARE, False))
-            timing["order_bound"] = 0.0 if floor.orders is None else floor.orders.seconds
+            if floor.orders is not None:
+                timing["order_bound"] = floor.orders.seconds
         start, searched, record, models = _skeletons_solved(task, comp, objective, opts, deadline, timing, T, start,
                                                             spent, sks, floor)
         S = max(S, len(start[1]))
