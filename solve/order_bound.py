@@ -52,7 +52,7 @@ from hfg.landmarks import action_landmarks
 
 from .compress import Compression
 from .path_bound import SLACK, _action_sets, _first_sets, _goal_sets, _pivot, _Set
-from .skeleton import _abstract_graph
+from .skeleton import _abstract_graph, _keeps_atoms
 
 log = logging.getLogger(__name__)
 
@@ -176,8 +176,8 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
     at most ``e // 2`` objects of a plan with ``e`` extra non-motion actions, and every plan takes
     at least ``2n`` (each landmark's first time, then its adder).
     """
-    if not task.separations:
-        return None
+    if not task.separations or not all(_keeps_atoms(task, int(a)) for a in np.flatnonzero(comp.compressible)):
+        return None  # (a motion that changes atoms could come between two non-motion actions)
     edges_start = _abstract_graph(task, np.flatnonzero(~comp.compressible), "free")
     if edges_start is None:
         return None
