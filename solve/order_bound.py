@@ -42,16 +42,14 @@ import math
 import time
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from hfg.ground import GroundTask
-from hfg.intervals import IntervalForm
 from hfg.landmarks import action_landmarks
 
 from .compress import Compression
-from .path_bound import SLACK, _action_sets, _first_sets, _goal_sets, _pivot, _Set
+from .path_bound import SLACK, _action_sets, _Chains, _first_sets, _goal_sets, _pivot, _Set
 from .skeleton import _abstract_graph, _keeps_atoms
 
 log = logging.getLogger(__name__)
@@ -264,7 +262,7 @@ def _handlers(task: GroundTask, comp: Compression, owner: dict[int, int], after:
 
 
 def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: float, reads: list[int],
-            chains: "_Chains"):
+            chains: _Chains):
     """The cells (their grid indices) and, for each landmark, one list per set of its adders of
     ``(cell, the set with its placement in that closed cell)``; ``(None, None)`` where a placement is
     unbounded or past ``MAX_CELLS``.
@@ -276,32 +274,30 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
     bound at 12 non-motion actions).
     """
     sets: dict[tuple, tuple] = {}  # one entry per distinct set and copied entries
+    keys: dict[int, list[tuple]] = {}  # each landmark's sets, by their entries' keys
     for a in group:
         sources = tuple(src for _, src in objects[a])
+        keys[a] = []
         for h in follow[a]:
             for s in _action_sets(task, h, {}):
                 key = (s.key(set(reads) | set(sources)), sources)
+                keys[a].append(key)
                 if key not in sets:
                     spans = [chains.extent(s, c) for c in sources]
                     if not all(math.isfinite(lo) and math.isfinite(hi) for lo, hi in spans):
                         return None, None  # an unbounded placement: no finite grid
                     sets[key] = (s, spans)
-    dims = {len(spans) for _, spans in sets.values()}
-    origin = [min(spans[k][0] for _, spans in sets.values()) - d / 1000 for k in range(dims.pop())]
-    grid: dict[tuple, int] = {}
+    origin = list(np.min([[lo for lo, _ in spans] for _, spans in sets.values()], axis=0) - d / 1000)
     cut = {key: _cells_of(s, key[1], spans, origin, d, chains) for key, (s, spans) in sets.items()}
     if any(c is None for c in cut.values()):
         return None, None
-    pieces: dict[int, list] = {}
-    for a in group:
-        sources = tuple(src for _, src in objects[a])
-        pieces[a] = [[(grid.setdefault(cell, len(grid)), piece) for cell, piece in cut[(s.key(set(reads) | set(sources)),
-                                                                                        sources)]]
-                     for h in follow[a] for s in _action_sets(task, h, {})]
+    grid: dict[tuple, int] = {}
+    pieces = {a: [[(grid.setdefault(cell, len(grid)), piece) for cell, piece in cut[key]] for key in keys[a]]
+              for a in group}
     return (list(grid), pieces) if len(grid) <= MAX_CELLS else (None, None)
 
 
-def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chains: "_Chains") -> list | None:
+def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chains: _Chains) -> list | None:
     """``s`` cut into its nonempty closed cells ``origin + d [k, k + 1]`` over the entries ``sources``."""
     ranges = [range(math.floor((lo - o) / d), math.floor((hi - o) / d) + 1) for (lo, hi), o in zip(spans, origin)]
     if math.prod(len(r) for r in ranges) > MAX_CELLS:
@@ -361,135 +357,3 @@ def _assigned(rows: list[np.ndarray], free: int, n: int) -> float:
     i, j = linear_sum_assignment(M)
     total = float(M[i, j].sum())
     return math.inf if total >= _INF else total
-
-
-class _Chains:
-    """Least lengths ``sum ||S x_i - S x_{i+1}||`` through chains of sets, many chains in one solve.
-
-    A chain's sets are renamed onto the motion's entries first, then the others in order of use, so
-    chains through the reach discs of different boxes, or through one adder's set in different
-    cells, have one shape: one compiled cvxpy problem solves a batch of them side by side (column k
-    of each variable is chain k; the chains share nothing, so the least sum is each one's least),
-    their fixed entries and bounds its parameters.  Unlike the path bound's distances, an empty
-    chain (a set that cannot hold) is infinitely long: it is a transition no plan takes.
-    """
-
-    def __init__(self, S: np.ndarray, reads: list[int]):
-        self.S, self.reads = S, reads
-        self.compiled: dict[tuple, tuple] = {}
-
-    def lengths(self, chains: list[tuple]) -> np.ndarray:
-        """Each chain's least length (the chains of one shape): inf where it is empty, 0 where the
-        solver gives no verdict (the weakest value: still a bound)."""
-        return self._solve(chains, "length")
-
-    def length(self, sets: tuple) -> float:
-        return float(self.lengths([sets])[0])
-
-    def misses(self, s: _Set, sources: tuple, boxes: list[list[tuple[float, float]]]) -> np.ndarray:
-        """For each box (a range per entry of ``sources``), the least total amount by which a point of
-        ``s`` falls outside it: 0 where ``s`` meets the box (up to the solver's tolerance)."""
-        extra = [tuple((c, lo, hi) for c, (lo, hi) in zip(sources, box)) for box in boxes]
-        return self._solve([(dataclasses.replace(s, bounds=s.bounds + e),) for e in extra], "miss",
-                           len(sources))
-
-    def extent(self, s: _Set, col: int) -> tuple[float, float]:
-        """The least and the largest value of ``z[col]`` over ``s``."""
-        return float(self._solve([(s,)], ("extent", col, 1.0))[0]), -float(self._solve([(s,)], ("extent", col, -1.0))[0])
-
-    def _solve(self, chains: list[tuple], goal, elastic: int = 0) -> np.ndarray:
-        col = goal[1] if isinstance(goal, tuple) else None
-        canon = [[self._canonical(s, col) for s in sets] for sets in chains]
-        shapes = tuple(shape for shape, _ in canon[0])
-        key = (shapes, len(chains), goal if col is None else goal[0], elastic)
-        if key not in self.compiled:
-            self.compiled[key] = self._compile(shapes, chains[0], len(chains), goal, elastic)
-        problem, params, zs = self.compiled[key]
-        values = np.array([[v for _, vals in c for v in vals] for c in canon])  # chains x parameters
-        for k, p in enumerate(params[:values.shape[1]]):
-            p.value = values[:, k]
-        if col is not None:
-            params[-1].value = np.array([goal[2]])  # the extent's direction
-        try:
-            problem.solve(solver=cp.CLARABEL)
-            status = problem.status
-        except cp.error.SolverError:
-            status = None
-        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) and len(chains) > 1:
-            return np.concatenate([self._solve([c], goal, elastic) for c in chains])  # find the empty ones
-        if status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            return np.array([math.inf])
-        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
-            return np.full(len(chains), 0.0 if goal == "length" else -math.inf)  # no verdict
-        if goal == "length":
-            r = len(self.reads)
-            legs = [np.linalg.norm(self.S @ (a.value[:r] - b.value[:r]), axis=0) for a, b in zip(zs, zs[1:])]
-            return np.maximum(0.0, np.sum(legs, axis=0)) if legs else np.zeros(len(chains))
-        if goal == "miss":
-            return np.maximum(0.0, zs[-1].value.sum(axis=0))
-        return np.array([float(problem.value)])
-
-    def _canonical(self, s: _Set, extra: int | None) -> tuple[tuple, list[float]]:
-        """``s``'s shape (rows, fixed and bounded entries, renamed) and the numbers its parameters take."""
-        names = {c: i for i, c in enumerate(self.reads)}
-
-        def name(c) -> int:
-            return names.setdefault(int(c), len(names))
-        rows = tuple((sense, tuple(name(c) for c in low.cols), low.const, low.lin.tobytes(), low.quad.tobytes(),
-                      tuple((w, A.tobytes(), b.tobytes()) for w, A, b in low.norms)) for low, sense in s.rows)
-        fixed = tuple(name(c) for c, _ in s.fixed)
-        if extra is not None:
-            name(extra)
-        bounds = [(names[c], lo, hi) for c, lo, hi in s.bounds if c in names]
-        shape = (rows, fixed, tuple((c, lo is None, hi is None) for c, lo, hi in bounds), len(names),
-                 None if extra is None else names[extra])
-        values = [v for _, v in s.fixed] + [v for _, lo, hi in bounds for v in (lo, hi) if v is not None]
-        return shape, values
-
-    def _compile(self, shapes: tuple, sets: tuple, m: int, goal, elastic: int):
-        """The batched problem; with ``elastic`` > 0 the last that many bounds of the one set may be
-        missed by a slack per bound and column, whose sum is minimised (:meth:`misses`)."""
-        r = len(self.reads)
-        zs, cons, params = [], [], []
-        for (rows, fixed, bounds, size, _), s in zip(shapes, sets):
-            z = cp.Variable((size, m))
-            zs.append(z)
-            for c in fixed:
-                params.append(cp.Parameter(m))
-                cons.append(z[c] == params[-1])
-            slack = cp.Variable((elastic, m), nonneg=True) if elastic else None
-            for k, (c, no_lo, no_hi) in enumerate(bounds):
-                give = slack[k - len(bounds) + elastic] if slack is not None and k >= len(bounds) - elastic else 0.0
-                for missing, sign in ((no_lo, 1.0), (no_hi, -1.0)):
-                    if not missing:
-                        params.append(cp.Parameter(m))
-                        cons.append(sign * (z[c] - params[-1]) + give >= 0)
-            for (sense, cols, *_), (low, _) in zip(rows, s.rows):
-                e = _batched(dataclasses.replace(low, cols=np.array(cols, dtype=np.int64)), z)
-                if e is not None:
-                    cons.append(e == 0 if sense == "==" else e <= 0)
-        if goal == "length":
-            legs = [cp.sum(cp.norm(self.S @ (a[:r] - b[:r]), 2, axis=0)) for a, b in zip(zs, zs[1:])]
-            objective = cp.sum(legs) if legs else cp.Constant(0.0)
-        elif goal == "miss":
-            objective = cp.sum(slack)
-            zs.append(slack)
-        else:  # an extent: its direction is the last parameter (one compiled problem for both ends)
-            params.append(cp.Parameter(1))
-            objective = params[-1][0] * zs[0][shapes[0][4], 0]
-        return cp.Problem(cp.Minimize(objective), cons), params, zs
-
-
-def _batched(low, z):
-    """``low`` over each column of ``z`` (a vector of values), or None where it is not convex (left out:
-    a relaxation), as :func:`solve.path_bound._expr` for one column."""
-    form = IntervalForm.of(low)
-    if form.concave:
-        return None
-    v = z[low.cols]
-    e = form.c + (form.n @ v if np.any(form.n) else 0.0)
-    if len(form.m):
-        e = e + cp.sum(cp.square(form.V @ v + form.m[:, None]), axis=0)
-    for w, A, b in low.norms:
-        e = e + w * cp.norm(A @ v + b[:, None], 2, axis=0)
-    return e

@@ -931,7 +931,7 @@ def _share(deadline: float | None, share: float, last: bool) -> float | None:
     return time.perf_counter() + share * (deadline - time.perf_counter())
 
 
-ORDER_BOUND_SHARE = 0.1  # of the time left, at most, for the order bound (six boxes: about 5 s)
+ORDER_BOUND_SHARE = 0.1  # of the time left, at most, for the order bound (six boxes: about 2 s)
 
 
 def _path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:
