@@ -1,7 +1,7 @@
 """How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
 
     python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
-                                [--no-order-search] [--no-order-bound]
+                                [--no-order-search] [--no-order-bound] [--no-first-orders]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -24,11 +24,13 @@ and its median seconds; "-" past ``MAX_OBJECTS`` boxes), SCIP's root bound of th
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
 and order bounds and the bound by lengths) and the gap, the bound
 by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
-the path and order bounds), and the schema skeleton's result (free order: each box picked and placed
+the path and order bounds; "over k orders": its model took only the k orders of first times the
+order bound leaves below the incumbent), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
 bound, a certificate over those plans only; last, the plan the order search found before those models
 ran (``solve/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
-solve without it, the search's baseline; ``--no-order-bound`` without the order bound, its baseline.
+solve without it, the search's baseline; ``--no-order-bound`` without the order bound, its baseline;
+``--no-first-orders`` with the order bound but every model over every order, the restriction's baseline.
 Times are medians of ``--runs``; objectives and bounds are the first run's (they differ between runs
 only at the limit).
 """
@@ -49,8 +51,8 @@ from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
 
 
-def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_search: bool = True,
-            order_bound: bool = True) -> dict:
+def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, **free_options) -> dict:
+    """Paper mode, then the free solve from its plan (``free_options``: the solver's, e.g. ``order_bound``)."""
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
@@ -58,8 +60,7 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, order_
     if paper.objective is None:
         return row
     t1 = time.perf_counter()
-    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs,
-                 order_search=order_search, order_bound=order_bound)
+    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs, **free_options)
     # the free solve starts from the paper plan
     row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
     return row
@@ -70,10 +71,13 @@ def _num(v, fmt=".5g") -> str:
 
 
 def _lengths(proof: dict | None) -> str:
-    """``bound (L: how, ...)``, e.g. ``67.959 (6: optimal, 8: path bound)``."""
+    """``bound (L: how, ...)``, e.g. ``81.04 (8: optimal over 4 orders, 10: infeasible over 2 orders, 12: path
+    and order bounds)``."""
     if not proof:
         return "-"
-    return f"{proof['bound']:.5g} (" + ", ".join(f"{L}: {how}" for L, how, _ in proof["lengths"]) + ")"
+    orders = dict(proof.get("first_orders", []))
+    return f"{proof['bound']:.5g} (" + ", ".join(
+        f"{L}: {how}" + (f" over {orders[L]} orders" if L in orders else "") for L, how, _ in proof["lengths"]) + ")"
 
 
 def _ordered(rows: list[dict]) -> str:
@@ -106,18 +110,22 @@ def main() -> int:
                         help="the free solve without its search over orders (the baseline of solve/order_search.py)")
     parser.add_argument("--no-order-bound", action="store_true",
                         help="the free solve without the bound over orders (the baseline of solve/order_bound.py)")
+    parser.add_argument("--no-first-orders", action="store_true",
+                        help="the free solve's models over every order of first times (the restriction's baseline)")
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     jobs = "" if args.jobs is None else f"; free solve with jobs={args.jobs}"
     jobs += "; free solve without the order search" if args.no_order_search else ""
     jobs += "; free solve without the order bound" if args.no_order_bound else ""
+    jobs += "; free solve's models over every order" if args.no_first_orders else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | order bound | root bound | final bound | gap | by lengths "
           "| schema status | schema objective | schema bound | schema root | order search |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task, args.jobs, not args.no_order_search, not args.no_order_bound)
+        rows = [measure(n, args.limit, args.task, args.jobs, order_search=not args.no_order_search,
+                        order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
                 for _ in range(args.runs)]
         r = rows[0]
         paper, free = r["paper"], r.get("free")

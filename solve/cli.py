@@ -46,7 +46,7 @@ def _solve(args: argparse.Namespace) -> int:
     plan = solve(problem, horizon=args.horizon, extra_levels=args.extra_levels, time_limit=args.time_limit,
                  gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels,
                  disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search,
-                 order_bound=not args.no_order_bound)
+                 order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
     plan.timing_s = {"parse": round(parse_s, 4), **plan.timing_s}
     plan.timing_s["total"] = round(time.perf_counter() - t0, 4)
     print(plan.table())
@@ -169,6 +169,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="free order: skip the local search over the order of objects (solve/order_search.py)")
     sol.add_argument("--no-order-bound", action="store_true",
                      help="free order: skip the bound over orders with the objects apart (solve/order_bound.py)")
+    sol.add_argument("--no-first-orders", action="store_true",
+                     help="free order: let each skeleton's model take every order of first times, not only "
+                          "those the order bound leaves below the incumbent")
     sol.add_argument("--max-levels", type=int, default=500)
     sol.add_argument("--disc-sides", type=int, default=None,
                      help="switched disc guards as inscribed polygons with this many sides (fast, not certified)")

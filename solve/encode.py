@@ -91,6 +91,9 @@ class Encoding:
     skeleton: list[tuple[int, bool]] | None = None
     # a group skeleton's counted groups and hull cuts (_counted_groups, _hull_guards): valid, tighter
     hull: bool = True
+    # the orders (ground actions) in which plans may first take the order bound's landmarks, where every
+    # other order is proven too dear (:meth:`solve.order_bound.OrderBound.first_orders`); None: any order
+    first_orders: list[tuple[int, ...]] | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
@@ -395,6 +398,8 @@ class Encoding:
             if len(taken) > 1:  # a single required level fixes it already: no redundant rows for SCIP
                 m.addCons(quicksum(taken) == 1)
         self._landmarks(marks)
+        if self.first_orders is not None:
+            self._first_orders()
         if self.order == "fixed":
             self._fixed_order()
         self._levels_constraints()
@@ -562,6 +567,37 @@ class Encoding:
             else:
                 self.infeasible_reason = self.infeasible_reason or (
                     f"every plan needs {self.task.actions[a].name}, which no step of this horizon can take")
+
+    def _first_orders(self) -> None:
+        """Plans first take the landmarks in one of ``first_orders``.
+
+        The orders as a trie: each prefix with siblings has a binary, its children's binaries sum to
+        it, and along the edge from a prefix that ends in ``a`` to its child ending in ``b``, a step
+        that takes ``b`` needs an earlier one that takes ``a`` where the child's binary is 1.  So
+        the first times follow the order of the leaf whose path is taken.  A cutoff model of four
+        boxes' plans that handle one box twice took 50 s over every order and 11 s over the 2 left.
+        """
+        if not self.first_orders:
+            self.infeasible_reason = self.infeasible_reason or "every order of the landmarks' first times is too dear"
+            return
+        self._order_trie((), 1.0, self.first_orders)
+
+    def _order_trie(self, prefix: tuple, on, orders: list[tuple[int, ...]]) -> None:
+        if len(prefix) == len(orders[0]):
+            return
+        nexts = sorted({o[len(prefix)] for o in orders})
+        ons = [on] if len(nexts) == 1 else [self.model.addVar(vtype="B", name="order_" + "_".join(map(str, prefix + (b,))))
+                                            for b in nexts]
+        if len(nexts) > 1:
+            self.model.addCons(quicksum(ons) == on)
+        for b, y in zip(nexts, ons):
+            if prefix:
+                a = prefix[-1]
+                for t, qt in enumerate(self.q):
+                    if b in qt:
+                        earlier = quicksum(self.q[s][a] for s in range(t) if a in self.q[s])
+                        self.model.addCons(qt[b] <= earlier + 1 - y)
+            self._order_trie(prefix + (b,), y, [o for o in orders if o[len(prefix)] == b])
 
     def _fixed_order(self) -> None:
         """Paper mode: goal atoms become true in the order the goal lists them, and then stay true.

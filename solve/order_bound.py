@@ -57,6 +57,8 @@ log = logging.getLogger(__name__)
 MAX_OBJECTS = 8  # landmarks ordered: the nodes grow as n! (nine boxes: 200,000 per search did not end)
 MAX_CELLS = 400  # pieces of the adders' sets, cell by cell
 MAX_NODES = 200_000  # per search (8 boxes have 109,600 prefixes); past it the queue's least bound is the answer
+# orders a model may be restricted to (:meth:`OrderBound.first_orders`); past it the model takes every order
+MAX_FIRST_ORDERS = 100
 _INF = 1e9  # an impossible transition in the assignment (every real cost is far below)
 
 
@@ -70,6 +72,7 @@ class OrderBound:
     nodes: int
     complete: bool  # every search reached a complete order (else its queue's least bound counts)
     seconds: float
+    costs: Transitions = dataclasses.field(repr=False)  # what the searches ran on: each order's own bound
 
     def floor_at(self, actions: int, horizon: int) -> float:
         """The bound on plans of ``actions`` non-motion actions at this horizon (inf: there is none)."""
@@ -78,6 +81,36 @@ class OrderBound:
         if actions < 2 * n or moving <= 0:
             return math.inf
         return (1.0 - SLACK) * self.lengths[min(n, (actions - 2 * n) // 2)] ** 2 / moving
+
+    def first_orders(self, actions: int, horizon: int, cost: float) -> list[tuple[int, ...]] | None:
+        """The orders of the landmarks' first times (ground actions) in which a plan of ``actions``
+        non-motion actions may cost less than ``cost``: every other order's own bound is at least
+        ``cost``, so a model that looks for a cheaper plan (a cutoff model, or one whose start costs
+        ``cost``) need only take these (:attr:`solve.encode.Encoding.first_orders`).  Four boxes of
+        task 2 at 81.04: 4 of the 24 orders with each box handled once, 2 with one handled twice.
+        None where every order is left, or more than ``MAX_FIRST_ORDERS`` (the model then takes every order).
+
+        A depth-first search over prefixes: a prefix's bound is below each of its completions'
+        (:func:`_node_bound`), so one at ``cost`` or above is not extended."""
+        n, moving = self.objects, horizon - actions
+        if actions < 2 * n or moving <= 0:
+            return []  # no plan takes so few
+        free = min(n, (actions - 2 * n) // 2)
+        found: list[tuple[int, ...]] = []
+        pruned = False
+        stack = [(a,) for a in reversed(range(n))]
+        while stack:
+            prefix = stack.pop()
+            if (1.0 - SLACK) * _node_bound(self.costs.first, self.costs.W, prefix, free) ** 2 / moving >= cost:
+                pruned = True
+                continue
+            if len(prefix) == n:
+                found.append(tuple(self.costs.group[i] for i in prefix))
+                if len(found) > MAX_FIRST_ORDERS:
+                    return None
+                continue
+            stack.extend(prefix + (j,) for j in reversed(range(n)) if j not in prefix)
+        return found if pruned else None
 
     def as_dict(self) -> dict:
         return {"lengths": self.lengths, "objects": self.objects, "cells": self.cells, "nodes": self.nodes,
@@ -99,7 +132,7 @@ def order_bound(task: GroundTask, comp: Compression, deadline: float | None = No
         lengths.append(least)
         nodes += used
         complete &= done
-    out = OrderBound(lengths, len(found.group), found.W.shape[2], nodes, complete, time.perf_counter() - t0)
+    out = OrderBound(lengths, len(found.group), found.W.shape[2], nodes, complete, time.perf_counter() - t0, found)
     log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s", ", ".join(f"{v:.5g}" for v in lengths),
              out.cells, nodes, out.seconds)
     return out

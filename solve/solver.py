@@ -116,6 +116,8 @@ class Options:
     order_search: bool = True
     # with a free order (and skeleton on), bound the lengths by orders with the objects apart (solve.order_bound)
     order_bound: bool = True
+    # and restrict each skeleton's model to the orders of first times that bound leaves below the incumbent
+    first_orders: bool = True
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
@@ -181,13 +183,17 @@ class _Cutoff(Eventhdlr):
     81.26 after 22 s and 81.04 after 28 s, from a start of 89.76).  Each time a node is taken up, a
     cheaper shared incumbent becomes this model's limit (SCIP lets a limit be tightened while it
     solves): 'infeasible' then means no plan of this skeleton is cheaper than ``applied``.  At that
-    cost the path bound may cover the skeleton (the model stops: nothing left to prove), or make it
-    the last model the proof needs (``extend``: its time limit becomes the solve's).
+    cost the path bound may cover the skeleton (the model stops: nothing left to prove), leave so
+    few orders of first times that a model over them only pays (``narrower``: it stops, and
+    ``restart`` says so), or make it the last model the proof needs (``extend``: its time limit
+    becomes the solve's).
     """
 
-    def __init__(self, live: _Incumbent, cutoff: float, extend=None, covered: float = math.inf):
+    def __init__(self, live: _Incumbent, cutoff: float, extend=None, covered: float = math.inf, narrower=None):
         self.live, self.applied, self.extend = live, cutoff, extend  # extend(cost): a later deadline, or None
         self.covered = covered  # at or below this cost the path bound covers the model's plans: it stops
+        self.narrower = narrower  # narrower(cost): whether the model should start again over fewer orders
+        self.restart = False
 
     # a halt is also seen after each LP: a model's root node alone can take longer than 15 s (task 3's
     # 20-action skeleton ran on that long after a Ctrl-C when it was seen at nodes only)
@@ -214,6 +220,11 @@ class _Cutoff(Eventhdlr):
                 log.info("  the path bound covers this skeleton at that cost: it stops")
                 self.model.interruptSolve()
                 return
+            if self.narrower is not None and self.narrower(cost):
+                log.info("  at that cost far fewer orders of first times are left: it starts again over them")
+                self.restart = True
+                self.model.interruptSolve()
+                return
             later = self.extend(cost) if self.extend is not None else None
             if later is not None:  # this model has become the last one the proof needs: all the time left
                 m = self.model
@@ -233,22 +244,26 @@ class _Run:
     first_incumbent_s: float | None = None
     completed: tuple | None = None  # the start completed by the twin (level states, runs), if it was
     cutoff: float | None = None  # the objective limit in force at the end ('infeasible': nothing below it)
+    restart: bool = False  # a cutoff model stopped to start again over fewer orders (:class:`_Cutoff`)
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
          skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None,
-         live: _Incumbent | None = None, extend=None, covered: float = math.inf) -> _Run:
+         live: _Incumbent | None = None, extend=None, covered: float = math.inf,
+         first_orders: list | None = None, narrower=None) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
     cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
     offered this model's incumbents and, with a cutoff, followed by it (:class:`_Cutoff`, which
-    takes ``extend``: the deadline a tighter cutoff earns, if any, and ``covered``: the cost at which
-    the path bound makes the model pointless).
+    takes ``extend``: the deadline a tighter cutoff earns, if any, ``covered``: the cost at which
+    the path bound makes the model pointless, and ``narrower``: whether a cost leaves so few of
+    ``first_orders`` (:attr:`Encoding.first_orders`) that the model should start again over them).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
-    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+    enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
+                   first_orders=first_orders)
     if around is not None:
         enc.fix_choices(*around)
     t1 = time.perf_counter()
@@ -257,7 +272,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
              f", {slots} runs" if comp is not None else "", objective,
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
-        return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict())
+        return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     if opts.stop.is_set():  # the user stopped the solve: this model ends as at its time limit, unsolved
         return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     m = enc.model
@@ -289,7 +304,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setParam("lp/threads", opts.threads)
     progress = _Progress(live)
     m.includeEventhdlr(progress, "gtpmip_progress", "logs incumbents")
-    limit = _Cutoff(live, cutoff, extend, covered) if live is not None and cutoff is not None else None
+    limit = _Cutoff(live, cutoff, extend, covered, narrower) if live is not None and cutoff is not None else None
     if limit is not None:
         m.includeEventhdlr(limit, "gtpmip_cutoff", "follows the shared incumbent")
     completed = None
@@ -323,7 +338,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     root = root if root is not None and abs(root) < 1e19 else None  # SCIP's infinity: solved in presolve
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed,
-                cutoff if limit is None else limit.applied)
+                cutoff if limit is None else limit.applied, limit is not None and limit.restart)
 
 
 DEPTH_FIRST = 1_000_000  # above every other node selector's standard priority (SCIP's largest is 200,000)
@@ -374,7 +389,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     found nothing in 20 s, against its optimum in 0.22 s without.
     """
     for tight in (False, True) if _loose(objective, comp, skeleton) else (False,):
-        twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton)
+        twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
+                        first_orders=enc.first_orders)
         if around is not None:
             twin.fix_choices(*around)
         twin.fix_discrete(*start)
@@ -840,7 +856,8 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
     Three boxes of task 2: the path bound over 35 - 8 steps is 69.4, above the 6-action optimum
     67.96, so that optimum is the problem's.  Returns the start and ``{"bound", "lengths": [[L,
     status, bound]], "exhaustive"}`` (every length had its model or the path bound), None where
-    the path bound or the shortest skeleton's bound is missing.
+    the path bound or the shortest skeleton's bound is missing; ``"first_orders": [[L, k]]``: the
+    models that took only k orders of first times (:func:`_first_orders`).
     """
     if not _provable(sks, floor) or record is None or record["bound"] is None:
         return start, None
@@ -848,7 +865,7 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
         live = _Incumbent(_cost(task, start), opts.stop)
         models = _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor, live, spent,
                                 record["bound"] >= live.cost * (1 - OPTIMALITY_GAP))
-    modelled, exhaustive, better = models
+    modelled, exhaustive, better, narrowed = models
     if better is not None and _cost(task, better) < _cost(task, start) - 1e-9:
         start = better
     cost = _cost(task, start)
@@ -858,12 +875,14 @@ def _by_lengths(task, comp: Compression, objective: str, opts: Options, deadline
             break
     lengths = sorted(sks)
     found = [[lengths[0], record["status"], record["bound"]], *modelled]
+    narrowed = {lengths[0]: record["first_orders"], **narrowed}
+    first_orders = [[L, narrowed[L]] for L, _, _ in found if narrowed.get(L) is not None]  # of the models kept
     bounds = [max(floor.floor_with(L), -math.inf if b is None else b) for L, _, b in found]
     rest = lengths[len(found):]
     if rest:  # the floor at the first length left holds for all of them (it is the least over longer ones)
         found.append([rest[0], floor.name, floor.floor_with(rest[0])])
         bounds.append(floor.floor_with(rest[0]))
-    return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive}
+    return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive, "first_orders": first_orders}
 
 
 def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, sks: dict,
@@ -877,31 +896,43 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
     bound covers every longer one) gets all the time left, also when a tighter incumbent makes it
     the last while it solves: with it the skeletons hold every plan, so the full model could find
     nothing they miss (four boxes: 8 actions optimal in 18 s, 10 infeasible in 41 s, 12 and more
-    by the path bound).  Returns ``[[L, status, bound]]``, whether every length up to the path
-    bound's had its model (``exhaustive``), and the cheapest plan found below the cutoff, or None.
+    by the path bound).  Each model takes only the orders of first times the order bound leaves
+    below its cutoff (:func:`_first_orders`), and starts again when a cheaper incumbent halves
+    them (four boxes: 10 actions over 2 of the 24 orders, infeasible in 11 s against 50 s).
+    Returns ``[[L, status, bound]]``, whether every length up to the path bound's had its model
+    (``exhaustive``), the cheapest plan found below the cutoff, or None, and ``{L: orders}`` for
+    the models restricted to some orders.
     """
     lengths = sorted(sks)
     found: list = []
     better = None
+    narrowed: dict[int, int] = {}
     for i, L in enumerate(lengths[1:], 1):
-        cost = live.cost
-        if floor.floor_with(L) >= cost:
-            return found, True, better  # the path bound covers this length and every longer one
-        if live.halted:
-            return found, False, better
-        if not proven:
-            return found, False, better  # a length is unproven: the full model's time
         longer = lengths[i + 1:]
-        share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
-        levels = sks[L].levels
-        covered = floor.floor_with(L)
-        run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
-                   len(levels), levels, cutoff=cost, live=live,
-                   extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
-                   covered=covered)
-        spent.append(run)
+        restart = True
+        while restart:
+            cost = live.cost
+            if floor.floor_with(L) >= cost:
+                return found, True, better, narrowed  # the path bound covers this length and every longer one
+            if live.halted:
+                return found, False, better, narrowed
+            if not proven:
+                return found, False, better, narrowed  # a length is unproven: the full model's time
+            share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
+            levels = sks[L].levels
+            covered = floor.floor_with(L)
+            orders = _first_orders(floor, opts, L, T, cost)
+            run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
+                       len(levels), levels, cutoff=cost, live=live,
+                       extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
+                       covered=covered, first_orders=orders,
+                       narrower=lambda c, L=L, orders=orders: _narrower(floor, opts, L, T, c, orders))
+            spent.append(run)
+            restart = run.restart
+        if orders is not None:
+            narrowed[L] = len(orders)
         if covered >= live.cost and run.status != "infeasible":
-            return found, True, better  # a cheaper incumbent came while it solved: the path bound covers it
+            return found, True, better, narrowed  # a cheaper incumbent came while it solved: the path bound covers it
         status = run.status
         if run.objective is not None:
             x, steps = run.enc.read()
@@ -912,10 +943,27 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
             elif status == "optimal" and run.objective >= run.cutoff:
                 status = "infeasible"  # its plan came before a tighter cutoff: nothing is below that one
         bound = run.cutoff if status == "infeasible" else run.bound
+        if orders is not None and bound is not None:
+            bound = min(bound, cost)  # the orders left out cost at least the cost they were cut at
         found.append([L, status, bound])
         proven = bound is not None and bound >= live.cost * (1 - OPTIMALITY_GAP)
         log.info("skeleton of %d non-motion actions with cutoff %.6g: %s, bound %s", L, run.cutoff, status, bound)
-    return found, True, better
+    return found, True, better, narrowed
+
+
+def _first_orders(floor: PathBound | None, opts: Options, L: int, T: int, cost: float) -> list | None:
+    """The orders of first times a model of L non-motion actions needs to find a plan cheaper than
+    ``cost`` (:meth:`solve.order_bound.OrderBound.first_orders`); None: every order."""
+    if not opts.first_orders or floor is None or not floor.all_still or floor.orders is None:
+        return None
+    return floor.orders.first_orders(L, T, cost)
+
+
+def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orders: list | None) -> bool:
+    """Whether at ``cost`` at most half of a model's ``orders`` (None: all of them) are left: what a
+    restart over them costs, a new model and its root, is then soon won back."""
+    now = _first_orders(floor, opts, L, T, cost)
+    return now is not None and len(now) <= (math.factorial(floor.orders.objects) if orders is None else len(orders)) // 2
 
 
 def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
@@ -977,21 +1025,26 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
         return start, None
     lengths = sorted(sks)
     shortest = sks[lengths[0]]
-    share = _share(deadline, SCHEMA_SHARE, _last_modelled(floor, lengths[1:], _cost(task, start)))
+    cost = _cost(task, start)
+    share = _share(deadline, SCHEMA_SHARE, _last_modelled(floor, lengths[1:], cost))
     laid = shortest.place(*start)
+    # the start's own order is one of these (its bound is below its cost): the class's optimum stays
+    orders = _first_orders(floor, opts, lengths[0], T, cost) if laid is not None else None
     run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-               len(shortest.levels), shortest.levels, live=live)
+               len(shortest.levels), shortest.levels, live=live, first_orders=orders)
     spent.append(run)
     record = {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None,
-              "root_bound": run.root_bound}
+              "root_bound": run.root_bound, "first_orders": None if orders is None else len(orders)}
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
         return start, record
     x, steps = run.enc.read()
-    cost = _objective(task, x, steps)
-    better = runs_of(task, comp, x[0], steps) if cost < _cost(task, start) - 1e-9 else start
-    log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s", lengths[0],
-             shortest.schemas(task), run.status, cost, run.bound)
-    return better, {**record, "objective": cost, "bound": run.bound}
+    found = _objective(task, x, steps)
+    better = runs_of(task, comp, x[0], steps) if found < cost - 1e-9 else start
+    log.info("schema skeleton of %d non-motion actions (%s): %s %.6g, bound %s%s", lengths[0],
+             shortest.schemas(task), run.status, found, run.bound,
+             "" if orders is None else f", over {len(orders)} orders of first times")
+    # the orders left out cost at least the start's: the bound over every order is the lesser
+    return better, {**record, "objective": found, "bound": None if run.bound is None else min(run.bound, cost)}
 
 
 SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence

@@ -16,9 +16,11 @@ from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_t
 from hfg.ground import ground
 from solve import solve
 from solve.compress import analyse
-from solve.order_bound import _least_length, _node_bound, order_bound, transitions
+from solve import order_bound as ob
+from solve.order_bound import OrderBound, Transitions, _least_length, _node_bound, order_bound, transitions
 from solve.path_bound import SLACK, path_bound
-from solve.solver import Options, _cost, _read_start, _sequence_model
+from solve.skeleton import schema_skeletons
+from solve.solver import Options, _compressed_graph, _cost, _read_start, _run, _sequence_model
 
 from .brute import brute_force
 from .generators import random_hybrid
@@ -49,6 +51,56 @@ def test_best_first_search_finds_the_least_order_and_bounds_never_drop_below_a_p
         for order in itertools.permutations(range(n)):
             for k in range(1, n):
                 assert _node_bound(first, W, order[:k + 1], free) >= _node_bound(first, W, order[:k], free) - 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_first_orders_left_are_those_whose_bound_is_below_the_cost(seed, monkeypatch):
+    """Random transition costs: the orders a model is restricted to are exactly those whose own bound
+    (the complete order's, over the moving steps left) is below the cost, as landmark actions; none
+    where no order is cut, or more are left than a model may take."""
+    rng = np.random.default_rng(100 + seed)
+    n, cells = 4, 6
+    first, W = _random_costs(rng, n, cells)
+    group = [10 + 3 * i for i in range(n)]  # ground actions, not indices
+    found = OrderBound([0.0] * (n + 1), n, cells, 0, True, 0.0, Transitions(group, first, W))
+    T = 30
+    for L in (2 * n, 2 * n + 2):
+        bounds = {o: (1 - SLACK) * _node_bound(first, W, o, (L - 2 * n) // 2) ** 2 / (T - L)
+                  for o in itertools.permutations(range(n))}
+        for cost in sorted(set(bounds.values()))[::5] + [math.inf]:
+            below = {tuple(group[i] for i in o) for o, b in bounds.items() if b < cost}
+            got = found.first_orders(L, T, cost)
+            assert got is None if len(below) == len(bounds) else set(got) == below and len(got) == len(below)
+    assert found.first_orders(2 * n - 1, T, 1e9) == []  # no plan takes fewer than 2n non-motion actions
+    fourth = sorted(bounds.values())[3]  # three orders are below it (at L = 2n + 2)
+    assert len(found.first_orders(2 * n + 2, T, fourth)) == 3
+    monkeypatch.setattr(ob, "MAX_FIRST_ORDERS", 2)
+    assert found.first_orders(2 * n + 2, T, fourth) is None
+
+
+@pytest.mark.parametrize("seed", [22, 42])
+def test_a_model_over_one_order_takes_its_landmarks_first_in_that_order(seed):
+    """Two boxes with a separation: the schema skeleton's model restricted to each order of first
+    picks has a plan that takes them in that order, and the cheaper of the two is the optimum of the
+    model over both."""
+    problem = random_hybrid(seed)
+    T = solve(problem, max_levels=8, backend="numpy").horizon
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    group = transitions(task, comp).group
+    sk = min(schema_skeletons(task, comp, "free", T).items())[1]
+    graph = _compressed_graph(task, comp, T, Options(), {})
+
+    def model(orders):
+        run = _run(task, graph, T, "problem", Options(), None, None, comp, len(sk.levels), sk.levels,
+                   first_orders=orders)
+        assert run.status == "optimal"
+        _, steps = run.enc.read()
+        return run.objective, tuple(sorted(group, key=lambda a: min(t for t, b, _ in steps if b == a)))
+    each = [model([order]) for order in itertools.permutations(group)]
+    assert [taken for _, taken in each] == list(itertools.permutations(group))
+    both, _ = model(None)
+    assert min(cost for cost, _ in each) == pytest.approx(both, rel=1e-6)
 
 
 def test_a_cell_holds_one_object_but_two_neighbours_need_not_be_apart():

@@ -109,13 +109,16 @@ def test_free_order_plan_bound_is_at_least_the_floor():
 def test_three_boxes_of_task_2_are_proven_optimal_by_lengths():
     """Free order, three boxes onto the M: the 6-action skeleton's optimum, and the path bound over
     35 - 8 steps above it for every longer plan, prove the whole problem (the full model's gap was
-    0.9 after 60 s before the path bound, 0.05 with it as a floor)."""
+    0.9 after 60 s before the path bound, 0.05 with it as a floor).  The skeleton's model takes the
+    orders of first picks the order bound leaves below the start's cost."""
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
     plan = solve(paper_task(2, boxes=3), start=paper, time_limit=60)
     proof = plan.checks["by_lengths"]
     assert plan.status == "optimal" and plan.valid and plan.objective < paper.objective
     assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path and order bounds")]
     assert proof["lengths"][1][2] > plan.objective and plan.gap <= 1e-5 and proof["exhaustive"]
+    # the schema model took only the orders of first picks whose own bound is below the start's cost
+    assert [L for L, _ in proof["first_orders"]] == [6] and 0 < proof["first_orders"][0][1] < 6
 
 
 def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():

@@ -13,6 +13,7 @@ from hfg.ground import ground
 from solve import solve
 from solve.cli import main
 from solve.plan import Plan
+from solve.solver import OPTIMALITY_GAP
 from solve.validate import validate
 
 from .brute import brute_force, shortest_symbolic
@@ -82,7 +83,8 @@ def test_dsl_serve_matches_hpd_serve():
 
 def test_two_box_warehouse_problem():
     plan = two_boxes().solve()
-    assert plan.status == "optimal" and plan.valid and plan.gap is not None and plan.gap <= 1e-6
+    # SCIP's gap limit: over the one order of first picks left, the root's bound is within it
+    assert plan.status == "optimal" and plan.valid and plan.gap is not None and plan.gap <= OPTIMALITY_GAP
     picks = [s for s in plan.steps if s.action == "pick"]
     assert len(picks) == 2
     _polish_agrees(plan)
