@@ -112,6 +112,16 @@ class OrderBound:
             stack.extend(prefix + (j,) for j in reversed(range(n)) if j not in prefix)
         return found if pruned else None
 
+    def floor_of(self, actions: list[int], horizon: int) -> float:
+        """The bound on the plans whose non-motion actions are ``actions``: their landmarks' order of
+        first times, over the moving steps they leave (0 where some landmark is missing)."""
+        firsts = {a: i for i, a in reversed(list(enumerate(actions)))}
+        if not all(a in firsts for a in self.costs.group) or len(actions) >= horizon:
+            return 0.0
+        order = sorted(range(self.objects), key=lambda i: firsts[self.costs.group[i]])
+        free = min(self.objects, (len(actions) - 2 * self.objects) // 2)
+        return (1.0 - SLACK) * self.costs.least_over(order, free) ** 2 / (horizon - len(actions))
+
     def as_dict(self) -> dict:
         return {"lengths": self.lengths, "objects": self.objects, "cells": self.cells, "nodes": self.nodes,
                 "complete": self.complete, "seconds": self.seconds}

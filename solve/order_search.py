@@ -19,6 +19,10 @@ choices kept, the start as MIP start):
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
 
+A move whose sequence has a lower bound at or above the current cost (the order bound of its
+objects' order, :meth:`solve.order_bound.OrderBound.floor_of`) is not solved: it cannot improve.
+Six boxes at 111.66: 25 of the 720 orders that handle each box once are left.
+
 It proves nothing: every plan it returns is a plan of the problem, found by a model that restricts
 the full one, and the models after it start from the cheapest.  Moves that rename into actions the
 task does not have (objects of different types), or into a sequence whose preconditions or goal
@@ -58,6 +62,7 @@ class SearchRecord:
     start_cost: float
     cost: float
     moves_tried: int = 0
+    moves_bounded: int = 0  # not solved: their sequence's lower bound was at the current cost or above
     improvements: int = 0
     free_choice_solves: int = 0
     seconds: float = 0.0
@@ -65,7 +70,7 @@ class SearchRecord:
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
-                    improvements=self.improvements, free_choice_solves=self.free_choice_solves,
+                    moves_bounded=self.moves_bounded, improvements=self.improvements, free_choice_solves=self.free_choice_solves,
                     seconds=self.seconds, order=self.order)
 
 
@@ -101,10 +106,11 @@ def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
 
 def search_orders(task: GroundTask, comp: Compression, start: Start, solve_sequence: SolveSequence,
                   cost: Callable[[Start], float], deadline: float | None, stopped: Callable[[], bool],
-                  free_limit: float) -> tuple[Start, SearchRecord]:
+                  free_limit: float, floor: Callable[[list[int]], float] | None = None) -> tuple[Start, SearchRecord]:
     """The cheapest plan the moves and the free-choice models reach from ``start`` (see the module
     docstring) by ``deadline``, and what the search did.  ``free_limit``: the most seconds for one
-    model with free disjunctions (it is a heuristic step: its proof is not needed)."""
+    model with free disjunctions (it is a heuristic step: its proof is not needed); ``floor``: a
+    lower bound on the plans of a sequence of non-motion actions, if one is known."""
     t0 = time.perf_counter()
     rename = _Renamer(task)
     best, best_cost = start, cost(start)
@@ -129,6 +135,9 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             moved = rename(best, pi)
             actions = None if moved is None else sequence_of(comp, moved)
             if actions is None or not symbolically_valid(task, actions):
+                continue
+            if floor is not None and floor(actions) >= best_cost:
+                record.moves_bounded += 1
                 continue
             record.moves_tried += 1
             got = solve_sequence(actions, moved, None, deadline)

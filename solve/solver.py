@@ -194,6 +194,7 @@ class _Cutoff(Eventhdlr):
         self.covered = covered  # at or below this cost the path bound covers the model's plans: it stops
         self.narrower = narrower  # narrower(cost): whether the model should start again over fewer orders
         self.restart = False
+        self.asked = cutoff  # the last cost narrower was asked about
 
     # a halt is also seen after each LP: a model's root node alone can take longer than 15 s (task 3's
     # 20-action skeleton ran on that long after a Ctrl-C when it was seen at nodes only)
@@ -209,20 +210,22 @@ class _Cutoff(Eventhdlr):
         if self.live.halted:
             self.model.interruptSolve()
             return
+        cost = self.live.cost
+        if self.narrower is not None and cost < self.asked * (1 - 1e-9):  # also in a long root: at each LP
+            self.asked = cost
+            if self.narrower(cost):
+                log.info("  at %.6g far fewer orders of first times are left: it starts again over them", cost)
+                self.restart = True
+                self.model.interruptSolve()
+                return
         if event.getType() != SCIP_EVENTTYPE.NODEFOCUSED:
             return
-        cost = self.live.cost
         if cost < self.applied * (1 - 1e-9):
             self.model.setObjlimit(cost)
             self.applied = cost
             log.info("  cutoff tightened to %.6g by the shared incumbent", cost)
             if cost <= self.covered:
                 log.info("  the path bound covers this skeleton at that cost: it stops")
-                self.model.interruptSolve()
-                return
-            if self.narrower is not None and self.narrower(cost):
-                log.info("  at that cost far fewer orders of first times are left: it starts again over them")
-                self.restart = True
                 self.model.interruptSolve()
                 return
             later = self.extend(cost) if self.extend is not None else None
@@ -789,7 +792,8 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
         lengths = _Beside(lambda: _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor,
                                                  live, spent, True)) if beside else None
         try:
-            start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live)
+            start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live,
+                                              floor)
             live.offer(_cost(task, start))
             start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
                                         floor, live)
@@ -1111,10 +1115,11 @@ FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunc
 
 
 def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                    start: tuple, spent: list, live: _Incumbent) -> tuple[tuple, dict | None]:
+                    start: tuple, spent: list, live: _Incumbent, floor: PathBound | None) -> tuple[tuple, dict | None]:
     """The start improved by :func:`solve.order_search.search_orders` (a free order's own objective,
     ``order_search`` on), and its record; ``(start, None)`` where it does not run.  Its models'
-    plans go to ``live`` as they come: the cutoff models beside follow them."""
+    plans go to ``live`` as they come: the cutoff models beside follow them.  With the order bound
+    (and ``first_orders`` on), moves into a sequence it bounds at the current cost are skipped."""
     if not (opts.order_search and opts.order == "free" and objective == "problem"):
         return start, None
     t0 = time.perf_counter()
@@ -1122,8 +1127,11 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
     def model(actions, around, first, until):
         return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live)
 
+    bound = None
+    if opts.first_orders and floor is not None and floor.all_still and floor.orders is not None:
+        bound = lambda actions: floor.orders.floor_of(actions, T)  # noqa: E731
     found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s),
-                                  _share(deadline, ORDER_SHARE, False), opts.stop.is_set, FREE_CHOICES_LIMIT)
+                                  _share(deadline, ORDER_SHARE, False), opts.stop.is_set, FREE_CHOICES_LIMIT, bound)
     timing["order_search"] = time.perf_counter() - t0
     log.info("order search: %.6g -> %.6g in %.1f s (%d moves tried, %d improvements)", record.start_cost, record.cost,
              record.seconds, record.moves_tried, record.improvements)

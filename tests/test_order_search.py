@@ -94,6 +94,25 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
     assert length(found[1]) <= T and validate(problem.ir, plan).valid
 
 
+def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reaches_the_best(three_i):
+    """With the order bound as the sequences' floor, moves into orders it bounds at the current cost or
+    above are not solved; the search still ends at the brute force's cost (above), in fewer models."""
+    from solve.order_bound import order_bound
+
+    problem, task, comp, start, T = three_i
+    model = _model(task, comp, T)
+    orders = list(itertools.permutations(["b1", "b2", "b3"]))
+    costs = {o: _cost(task, model(_order_ids(task, comp, o), None, None, None)) for o in orders}
+    brute = min(costs.values())
+    bound = order_bound(task, comp)
+    for o in orders:  # each order's floor is below its own optimum
+        assert 0 < bound.floor_of(_order_ids(task, comp, o), T) <= costs[o] * (1 + 1e-6)
+    found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s), None, lambda: False, 60.0,
+                                  lambda actions: bound.floor_of(actions, T))
+    assert _cost(task, found) <= brute * (1 + 1e-5) and record.moves_bounded >= 1
+    assert bound.floor_of(_order_ids(task, comp, ["b1", "b2"]), T) == 0.0  # a box never handled: no bound
+
+
 def test_a_stopped_search_returns_its_start_untouched(three_i):
     _, task, comp, start, T = three_i
     found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: _cost(task, s), None,
