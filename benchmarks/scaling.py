@@ -77,7 +77,8 @@ def _lengths(proof: dict | None) -> str:
         return "-"
     orders = dict(proof.get("first_orders", []))
     return f"{proof['bound']:.5g} (" + ", ".join(
-        f"{L}: {how}" + (f" over {orders[L]} orders" if L in orders else "") for L, how, _ in proof["lengths"]) + ")"
+        f"{L}: {how}" + (f" over {orders[L]} order{'s' * (orders[L] != 1)}" if L in orders else "")
+        for L, how, _ in proof["lengths"]) + ")"
 
 
 def _ordered(rows: list[dict]) -> str:

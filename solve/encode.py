@@ -586,8 +586,8 @@ class Encoding:
         if len(prefix) == len(orders[0]):
             return
         nexts = sorted({o[len(prefix)] for o in orders})
-        ons = [on] if len(nexts) == 1 else [self.model.addVar(vtype="B", name="order_" + "_".join(map(str, prefix + (b,))))
-                                            for b in nexts]
+        ons = [on] if len(nexts) == 1 else [
+            self.model.addVar(vtype="B", name="order_" + "_".join(map(str, prefix + (b,)))) for b in nexts]
         if len(nexts) > 1:
             self.model.addCons(quicksum(ons) == on)
         for b, y in zip(nexts, ons):

@@ -119,7 +119,7 @@ class OrderBound:
         if not all(a in firsts for a in self.costs.group) or len(actions) >= horizon:
             return 0.0
         order = sorted(range(self.objects), key=lambda i: firsts[self.costs.group[i]])
-        free = min(self.objects, (len(actions) - 2 * self.objects) // 2)
+        free = min(self.objects, max(0, len(actions) - 2 * self.objects) // 2)
         return (1.0 - SLACK) * self.costs.least_over(order, free) ** 2 / (horizon - len(actions))
 
     def as_dict(self) -> dict:

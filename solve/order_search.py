@@ -70,8 +70,8 @@ class SearchRecord:
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
-                    moves_bounded=self.moves_bounded, improvements=self.improvements, free_choice_solves=self.free_choice_solves,
-                    seconds=self.seconds, order=self.order)
+                    moves_bounded=self.moves_bounded, improvements=self.improvements,
+                    free_choice_solves=self.free_choice_solves, seconds=self.seconds, order=self.order)
 
 
 class _Renamer:
