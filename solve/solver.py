@@ -967,8 +967,9 @@ def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orde
     """Whether at ``cost`` at most half of a model's ``orders`` (None: all of them) are left: what a
     restart over them costs, a new model and its root, is then soon won back."""
     now = _first_orders(floor, opts, L, T, cost)
-    had = math.factorial(floor.orders.objects) if orders is None else len(orders)
-    return now is not None and len(now) <= had // 2
+    if now is None:
+        return False
+    return len(now) <= (math.factorial(floor.orders.objects) if orders is None else len(orders)) // 2
 
 
 def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
