@@ -214,3 +214,24 @@ def test_a_box_moved_without_the_pivot_voids_the_argument():
     p.minimize(sum_squares(delta(wh.robot)))
     anywhere = ground(p.ir)
     assert order_bound(anywhere, analyse(anywhere)[0]) is None
+
+
+def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_left(three_i):
+    """Three boxes on the letter I, plans with one box handled twice: just above the cheapest order's
+    own bound only that order is left, so a model over every order starts again, one over that order
+    does not, and none does with the restriction off."""
+    from solve.solver import _narrower
+
+    task, comp, _, T = three_i
+    floor = path_bound(task, comp, T)
+    floor.orders = order_bound(task, comp)
+    L = 8
+    bounds = sorted((1 - SLACK) * floor.orders.costs.least_over(list(order), 1) ** 2 / (T - L)
+                    for order in itertools.permutations(range(3)))
+    assert bounds[0] < bounds[1]
+    cost = bounds[0] * (1 + 1e-9)
+    left = floor.orders.first_orders(L, T, cost)
+    assert left is not None and len(left) == 1
+    assert _narrower(floor, Options(), L, T, cost, None)
+    assert not _narrower(floor, Options(), L, T, cost, left)
+    assert not _narrower(floor, Options(first_orders=False), L, T, cost, None)
