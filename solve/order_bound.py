@@ -49,7 +49,7 @@ from hfg.ground import GroundTask
 from hfg.landmarks import action_landmarks
 
 from .compress import Compression
-from .path_bound import SLACK, _action_sets, _Chains, _first_sets, _goal_sets, _pivot, _Set
+from .path_bound import _action_sets, _Chains, _first_sets, _goal_sets, _pivot, _Set, least_cost
 from .skeleton import _abstract_graph, _keeps_atoms
 
 log = logging.getLogger(__name__)
@@ -76,11 +76,9 @@ class OrderBound:
 
     def floor_at(self, actions: int, horizon: int) -> float:
         """The bound on plans of ``actions`` non-motion actions at this horizon (inf: there is none)."""
-        n = self.objects
-        moving = horizon - actions
-        if actions < 2 * n or moving <= 0:
+        if actions < 2 * self.objects:
             return math.inf
-        return (1.0 - SLACK) * self.lengths[min(n, (actions - 2 * n) // 2)] ** 2 / moving
+        return least_cost(self.lengths[self._rehandled(actions)], horizon - actions)
 
     def first_orders(self, actions: int, horizon: int, cost: float) -> list[tuple[int, ...]] | None:
         """The orders of the landmarks' first times (ground actions) in which a plan of ``actions``
@@ -95,13 +93,13 @@ class OrderBound:
         n, moving = self.objects, horizon - actions
         if actions < 2 * n or moving <= 0:
             return []  # no plan takes so few
-        free = min(n, (actions - 2 * n) // 2)
+        free = self._rehandled(actions)
         found: list[tuple[int, ...]] = []
         pruned = False
         stack = [(a,) for a in reversed(range(n))]
         while stack:
             prefix = stack.pop()
-            if (1.0 - SLACK) * _node_bound(self.costs.first, self.costs.W, prefix, free) ** 2 / moving >= cost:
+            if least_cost(_node_bound(self.costs.first, self.costs.W, prefix, free), moving) >= cost:
                 pruned = True
                 continue
             if len(prefix) == n:
@@ -119,8 +117,11 @@ class OrderBound:
         if not all(a in firsts for a in self.costs.group) or len(actions) >= horizon:
             return 0.0
         order = sorted(range(self.objects), key=lambda i: firsts[self.costs.group[i]])
-        free = min(self.objects, max(0, len(actions) - 2 * self.objects) // 2)
-        return (1.0 - SLACK) * self.costs.least_over(order, free) ** 2 / (horizon - len(actions))
+        return least_cost(self.costs.least_over(order, self._rehandled(len(actions))), horizon - len(actions))
+
+    def _rehandled(self, actions: int) -> int:
+        """The most objects a plan of ``actions`` non-motion actions re-handles (:func:`_structure`)."""
+        return min(self.objects, max(0, actions - 2 * self.objects) // 2)
 
     def as_dict(self) -> dict:
         return {"lengths": self.lengths, "objects": self.objects, "cells": self.cells, "nodes": self.nodes,

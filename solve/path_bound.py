@@ -97,7 +97,7 @@ class PathBound:
         return self.orders is not None and self.all_still
 
     def _over(self, moving: int) -> float:
-        return math.inf if moving <= 0 else (1.0 - SLACK) * self.length ** 2 / moving
+        return least_cost(self.length, moving)
 
     def as_dict(self) -> dict:
         orders = None if self.orders is None else {
@@ -105,6 +105,12 @@ class PathBound:
         return {"floor": self.floor, "path_floor": self._over(self.moving_steps), "length": self.length,
                 "moving_steps": self.moving_steps, "pivot": self.pivot, "landmarks": self.landmarks,
                 "seconds": self.seconds, "orders": orders}
+
+
+def least_cost(length: float, moving: int) -> float:
+    """``(1 - SLACK) length^2 / moving``: below the cost of every path of that length over that many
+    moving steps (inf where there are none)."""
+    return math.inf if moving <= 0 else (1.0 - SLACK) * length ** 2 / moving
 
 
 @dataclass(frozen=True)

@@ -54,7 +54,7 @@ from hfg.ground import GroundTask, ground
 from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
-from .order_bound import order_bound
+from .order_bound import OrderBound, order_bound
 from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan, gap_of
@@ -185,15 +185,15 @@ class _Cutoff(Eventhdlr):
     solves): 'infeasible' then means no plan of this skeleton is cheaper than ``applied``.  At that
     cost the path bound may cover the skeleton (the model stops: nothing left to prove), leave so
     few orders of first times that a model over them only pays (``narrower``: it stops, and
-    ``restart`` says so), or make it the last model the proof needs (``extend``: its time limit
+    ``restart`` holds them), or make it the last model the proof needs (``extend``: its time limit
     becomes the solve's).
     """
 
     def __init__(self, live: _Incumbent, cutoff: float, extend=None, covered: float = math.inf, narrower=None):
         self.live, self.applied, self.extend = live, cutoff, extend  # extend(cost): a later deadline, or None
         self.covered = covered  # at or below this cost the path bound covers the model's plans: it stops
-        self.narrower = narrower  # narrower(cost): whether the model should start again over fewer orders
-        self.restart = False
+        self.narrower = narrower  # narrower(cost): the fewer orders to start again over, or None
+        self.restart: list | None = None  # the orders it stopped to start again over
         self.asked = cutoff  # the last cost narrower was asked about
 
     # a halt is also seen after each LP: a model's root node alone can take longer than 15 s (task 3's
@@ -213,9 +213,9 @@ class _Cutoff(Eventhdlr):
         cost = self.live.cost
         if self.narrower is not None and cost < self.asked * (1 - 1e-9):  # also in a long root: at each LP
             self.asked = cost
-            if self.narrower(cost):
+            self.restart = self.narrower(cost)
+            if self.restart is not None:
                 log.info("  at %.6g far fewer orders of first times are left: it starts again over them", cost)
-                self.restart = True
                 self.model.interruptSolve()
                 return
         if event.getType() != SCIP_EVENTTYPE.NODEFOCUSED:
@@ -247,7 +247,7 @@ class _Run:
     first_incumbent_s: float | None = None
     completed: tuple | None = None  # the start completed by the twin (level states, runs), if it was
     cutoff: float | None = None  # the objective limit in force at the end ('infeasible': nothing below it)
-    restart: bool = False  # a cutoff model stopped to start again over fewer orders (:class:`_Cutoff`)
+    restart: list | None = None  # a cutoff model stopped to start again over these orders (:class:`_Cutoff`)
 
 
 def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | None,
@@ -260,8 +260,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
     offered this model's incumbents and, with a cutoff, followed by it (:class:`_Cutoff`, which
     takes ``extend``: the deadline a tighter cutoff earns, if any, ``covered``: the cost at which
-    the path bound makes the model pointless, and ``narrower``: whether a cost leaves so few of
-    ``first_orders`` (:attr:`Encoding.first_orders`) that the model should start again over them).
+    the path bound makes the model pointless, and ``narrower``: the orders of first times to start
+    again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
@@ -341,7 +341,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     root = root if root is not None and abs(root) < 1e19 else None  # SCIP's infinity: solved in presolve
     first = 0.0 if start is not None and has_sol and progress.first is None else progress.first
     return _Run(enc, status, obj, bound, seconds, t1 - t0, size.as_dict(), root, first, completed,
-                cutoff if limit is None else limit.applied, limit is not None and limit.restart)
+                cutoff if limit is None else limit.applied, None if limit is None else limit.restart)
 
 
 DEPTH_FIRST = 1_000_000  # above every other node selector's standard priority (SCIP's largest is 200,000)
@@ -913,8 +913,8 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
     narrowed: dict[int, int] = {}
     for i, L in enumerate(lengths[1:], 1):
         longer = lengths[i + 1:]
-        restart = True
-        while restart:
+        restart = None
+        while True:
             cost = live.cost
             if floor.floor_with(L) >= cost:
                 return found, True, better, narrowed  # the path bound covers this length and every longer one
@@ -925,7 +925,8 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
             share = _share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
             levels = sks[L].levels
             covered = floor.floor_with(L)
-            orders = _first_orders(floor, opts, L, T, cost)
+            # after a restart, the orders left at a cost at or above this one: still every one below it
+            orders = restart if restart is not None else _first_orders(floor, opts, L, T, cost)
             run = _run(task, _compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, None, comp,
                        len(levels), levels, cutoff=cost, live=live,
                        extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
@@ -933,6 +934,8 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
                        narrower=lambda c, L=L, orders=orders: _narrower(floor, opts, L, T, c, orders))
             spent.append(run)
             restart = run.restart
+            if restart is None:
+                break
         if orders is not None:
             narrowed[L] = len(orders)
         if covered >= live.cost and run.status != "infeasible":
@@ -955,21 +958,26 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
     return found, True, better, narrowed
 
 
+def _restricting(floor: PathBound | None, opts: Options) -> OrderBound | None:
+    """The order bound that restricts the models' orders of first times and the order search's moves
+    (``first_orders`` on, and an order bound the floor uses), or None."""
+    return floor.orders if opts.first_orders and floor is not None and floor.all_still else None
+
+
 def _first_orders(floor: PathBound | None, opts: Options, L: int, T: int, cost: float) -> list | None:
     """The orders of first times a model of L non-motion actions needs to find a plan cheaper than
     ``cost`` (:meth:`solve.order_bound.OrderBound.first_orders`); None: every order."""
-    if not opts.first_orders or floor is None or not floor.all_still or floor.orders is None:
-        return None
-    return floor.orders.first_orders(L, T, cost)
+    orders = _restricting(floor, opts)
+    return None if orders is None else orders.first_orders(L, T, cost)
 
 
-def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orders: list | None) -> bool:
-    """Whether at ``cost`` at most half of a model's ``orders`` (None: all of them) are left: what a
-    restart over them costs, a new model and its root, is then soon won back."""
+def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orders: list | None) -> list | None:
+    """The orders left at ``cost`` where they are at most half of a model's ``orders`` (None: all of
+    them), else None: what a restart over them costs, a new model and its root, is then soon won back."""
     now = _first_orders(floor, opts, L, T, cost)
-    if now is None:
-        return False
-    return len(now) <= (math.factorial(floor.orders.objects) if orders is None else len(orders)) // 2
+    if now is None or len(now) > (math.factorial(floor.orders.objects) if orders is None else len(orders)) // 2:
+        return None
+    return now
 
 
 def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
@@ -1129,9 +1137,8 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
     def model(actions, around, first, until):
         return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live)
 
-    bound = None
-    if opts.first_orders and floor is not None and floor.all_still and floor.orders is not None:
-        bound = lambda actions: floor.orders.floor_of(actions, T)  # noqa: E731
+    orders = _restricting(floor, opts)
+    bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))
     found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s),
                                   _share(deadline, ORDER_SHARE, False), opts.stop.is_set, FREE_CHOICES_LIMIT, bound)
     timing["order_search"] = time.perf_counter() - t0

@@ -232,6 +232,6 @@ def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_le
     cost = bounds[0] * (1 + 1e-9)
     left = floor.orders.first_orders(L, T, cost)
     assert left is not None and len(left) == 1
-    assert _narrower(floor, Options(), L, T, cost, None)
-    assert not _narrower(floor, Options(), L, T, cost, left)
-    assert not _narrower(floor, Options(first_orders=False), L, T, cost, None)
+    assert _narrower(floor, Options(), L, T, cost, None) == left  # the orders it starts again over
+    assert _narrower(floor, Options(), L, T, cost, left) is None
+    assert _narrower(floor, Options(first_orders=False), L, T, cost, None) is None
