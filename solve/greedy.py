@@ -35,7 +35,8 @@ log = logging.getLogger("gtpmip")
 STAGE_TRIES = 3  # run counts tried per stage: S, S + 2, S + 4
 
 
-def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None, cheapest: bool = False):
+def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None, cheapest: bool = False,
+                finish: bool = True):
     """Unit-step ``(states, steps)`` of a plan for ``task``, or None when a stage fails.
 
     ``solve_stage(sub_task, sub_comp, slots, deadline)`` solves one stage and returns its unit-step
@@ -43,7 +44,9 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     small).  Goal atoms are taken in the listed order, or with ``cheapest`` the one whose stage costs
     least next (every remaining one is tried: a free order, at quadratic cost in the goal's size);
     past ``deadline`` the remaining stages follow the listed order (each stage's SCIP limit is then
-    its minimum, one second).
+    its minimum, one second), or with ``finish`` False the plan is given up (None): a caller that
+    holds a plan already should not wait for these stages (30 boxes of task 2: the cheapest-next
+    plan ran 95 s past its 37 s share, and the free solve ended 83 s past its time limit).
     """
     goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
     x, atoms = task.init_state.copy(), task.init_atoms.copy()
@@ -56,6 +59,10 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
         best = None
         for g in candidates:
             if cheapest and deadline is not None and time.perf_counter() > deadline:
+                if not finish:
+                    log.info("feasible first: the cheapest-next plan given up at its deadline, after %d goal atoms",
+                             len(achieved))
+                    return None
                 cheapest = False  # out of time for comparing: finish in the listed order
                 if best is not None:
                     break

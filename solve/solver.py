@@ -1184,13 +1184,15 @@ def _plan_of_start(task, ir, start: tuple, status: str, bound: float | None, rea
     return plan
 
 
-def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False):
-    """The goal-by-goal plan (:mod:`solve.greedy`) as level states and runs, or None."""
+def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False,
+            finish=True):
+    """The goal-by-goal plan (:mod:`solve.greedy`) as level states and runs, or None (``finish`` False:
+    also when its time share ends first)."""
     t0 = time.perf_counter()
     g_deadline = None if deadline is None else t0 + GREEDY_SHARE * (deadline - t0)
     with _quiet():
         result = greedy_plan(task, comp, lambda sub, sc, S, dl: _solve_stage(sub, sc, S, dl, objective, opts),
-                             g_deadline, cheapest)
+                             g_deadline, cheapest, finish)
     key = "greedy_cheapest" if cheapest else "greedy"
     timing[key] = time.perf_counter() - t0
     if result is None:
@@ -1202,10 +1204,11 @@ def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, ti
 
 
 def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int) -> tuple | None:
-    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs less."""
+    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs less;
+    with a start, it is given up when its time share ends (the start is then kept)."""
     if opts.order != "free" or not opts.greedy_free:
         return start
-    alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True)
+    alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
     if alt is None or length(alt[1]) > T:
         return start
     if start is None or _cost(task, alt) < _cost(task, start) - 1e-9:

@@ -149,6 +149,29 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
     assert [s.args[0] for s in plan.steps if s.action == "pick"] == ["b1", "b2", "b3"]
 
 
+def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
+    """Past its time share the cheapest-next plan of a caller that holds a start ends at once (None);
+    without a start it finishes in the listed order, since it may be the only plan there is."""
+    import time
+
+    from solve.plan import build_plan
+    from solve.solver import Options, _better_start, _cost, _greedy
+    from solve.validate import validate
+
+    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start = _greedy(task, comp, "problem", Options(), None, {})
+    over = time.perf_counter() - 1.0  # the deadline (and so the share) has passed
+    assert _greedy(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
+    assert _better_start(task, comp, "problem", Options(), over, {}, start, 10_000) is start
+    finished = _greedy(task, comp, "problem", Options(), over, {}, cheapest=True)
+    assert finished is not None and _better_start(task, comp, "problem", Options(), over, {}, None, 10_000) is not None
+    x, steps = expand(task, finished[0][0], finished[1])
+    plan = build_plan(task, x, steps, status="feasible", objective=_cost(task, finished))
+    assert validate(problem.ir, plan).valid
+
+
 def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
     """The DSL and HPD versions of task 3 are one model: the same deterministic first plan and cost."""
     import dsl
