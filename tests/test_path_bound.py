@@ -203,9 +203,11 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
 
 
 def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatch):
-    """Four boxes: the 10-action cutoff model beside the schema model takes about 50 s.  When the main
-    thread fails (here: the schema model raises after 2 s), the helper's model stops at its next node
-    and the error reaches the caller at once, instead of after the helper's time limit."""
+    """Four boxes: the 10-action cutoff model beside the schema model runs without a time limit.  When
+    the main thread fails (here: the schema model raises after 2 s), the helper's model stops at its
+    next LP or node (SCIP's 'userinterrupt', a 'time_limit' here, where there is no limit) and the
+    error reaches the caller, instead of after that model has proven its length.  (The time it takes
+    is no test: on a slow machine the stop came 23 s in, mostly building the models.)"""
     import time
 
     from solve import solver
@@ -219,10 +221,11 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
         raise RuntimeError("the schema model failed")
 
     monkeypatch.setattr(solver, "_by_schemas", failing)
-    t0 = time.perf_counter()
+    spent: list = []
     with pytest.raises(RuntimeError, match="the schema model failed"):
-        solver._skeletons_solved(task, comp, "problem", solver.Options(jobs=2), None, {}, T, start, [], sks, floor)
-    assert time.perf_counter() - t0 < 20.0
+        solver._skeletons_solved(task, comp, "problem", solver.Options(jobs=2), None, {}, T, start, spent, sks, floor)
+    helper = [run for run in spent if run.cutoff is not None]  # the cutoff models' runs
+    assert helper and helper[-1].status == "time_limit", [(run.status, run.cutoff) for run in helper]
 
 
 def test_sets_that_pin_the_motion_differently_are_solved_apart():
