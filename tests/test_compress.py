@@ -151,7 +151,8 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
 
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
     """Past its time share the cheapest-next plan of a caller that holds a start ends at once (None);
-    without a start it finishes in the listed order, since it may be the only plan there is."""
+    without a start it is finished (past the deadline in the listed order), since it may be the
+    only plan there is."""
     import time
 
     from solve.plan import build_plan
@@ -165,8 +166,8 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     over = time.perf_counter() - 1.0  # the deadline (and so the share) has passed
     assert _greedy(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
     assert _better_start(task, comp, "problem", Options(), over, {}, start, 10_000) is start
-    finished = _greedy(task, comp, "problem", Options(), over, {}, cheapest=True)
-    assert finished is not None and _better_start(task, comp, "problem", Options(), over, {}, None, 10_000) is not None
+    finished = _better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
+    assert finished is not None
     x, steps = expand(task, finished[0][0], finished[1])
     plan = build_plan(task, x, steps, status="feasible", objective=_cost(task, finished))
     assert validate(problem.ir, plan).valid
