@@ -46,8 +46,14 @@ class NumpyOps:
 
     @staticmethod
     def loop(n, body, carry):
+        """``n`` rounds of ``body``, stopped early at a fixed point: ``body`` (a propagation sweep) is
+        a function of the carry alone, so once a round changes nothing the rest would not either and the
+        result is the one JAX's ``fori_loop`` computes in all ``n`` (30 boxes: 0.6 s of 1.9 s of levels)."""
         for i in range(n):
-            carry = body(i, carry)
+            new = body(i, carry)
+            if all(np.array_equal(a, b) for a, b in zip(new, carry)):
+                return new
+            carry = new
         return carry
 
 

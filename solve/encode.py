@@ -629,11 +629,13 @@ class Encoding:
             box = (lvl.lower.astype(float), lvl.upper.astype(float))
             for union in task.always:
                 self._union(union, self.x[t], box, 1.0, f"level {t}")
-            # atom mutexes of the graph, as cuts
-            for i, j in lvl.atom_mutex:
-                pi, pj = self.p[t][i], self.p[t][j]
-                if _is_var(pi) or _is_var(pj):
-                    self.model.addCons(pi + pj <= 1)
+            # atom mutexes of the graph, as cuts; only pairs with a variable (a skeleton fixes most
+            # atoms: at 30 boxes the pairs of constants were a million Python steps per model)
+            pt = self.p[t]
+            var = np.fromiter((_is_var(v) for v in pt), bool, len(pt))
+            pairs = lvl.atom_mutex
+            for i, j in pairs[var[pairs[:, 0]] | var[pairs[:, 1]]].tolist():
+                self.model.addCons(pt[i] + pt[j] <= 1)
         # idle steps only at the end: safe when an idle step costs nothing (moving it changes nothing);
         # a skeleton's levels are fixed in order (an empty run sits between its actions), no rule needed
         if self._idle_is_free() and self.skeleton is None:
