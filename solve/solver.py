@@ -663,6 +663,12 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         proven = "the fewest" if count.status == "optimal" else "at most (the count model stopped at its limit)"
         reason = f"{why}; {proven} unit steps is {length(start[1])}" + (
             f", + {opts.extra_levels} extra" if opts.extra_levels else "")
+        if deadline is not None and deadline - time.perf_counter() < count.encode_seconds:
+            # the objective's model is as large as the count model: too little time is left to even build
+            # it (30 boxes at time_limit=10: it took the solve to 18.5 s and still returned this plan)
+            return _plan_of_start(task, ir, start, "time_limit", None, reason, timing, t_start, spent,
+                                  "time limit reached before the objective could be optimised: the plan of the "
+                                  "fewest unit steps is returned", count.size)
     # The graph of runs of at most T steps first (its bounds are tighter; on task 1 SCIP proves the
     # optimum in 0.4 s with it and not in 120 s with the count model's); then the count model's graph:
     # with the first, SCIP declared task 5's objective model infeasible although the count model's

@@ -172,3 +172,26 @@ def test_free_order_start_goes_through_the_schema_skeleton():
     assert record["non_motion_actions"] == 6 and record["status"] == "optimal"
     assert record["bound"] <= record["objective"] * (1 + 1e-5)
     assert plan.valid and plan.objective <= record["objective"] * (1 + 1e-5) <= paper.objective
+
+
+def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_objective(monkeypatch):
+    """Past the deadline after the count model, the objective's model (as large) is not even built:
+    30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway."""
+    import solve.solver as solver
+
+    objectives = []
+
+    def spy(*args, **kwargs):
+        objectives.append(args[3])
+        return run(*args, **kwargs)
+
+    run = solver._run
+    monkeypatch.setattr(solver, "_run", spy)
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
+    plan = solve(problem, order="fixed", time_limit=0.01)  # SCIP still gets its one second: a plan
+    assert objectives == ["count"]
+    assert plan.valid and plan.status == "time_limit" and plan.steps
+    assert plan.message.startswith("time limit reached before the objective"), plan.message
+    full = solve(problem, order="fixed", time_limit=60)
+    assert full.status == "optimal" and full.horizon == plan.horizon
+    assert full.objective <= plan.objective
