@@ -1,7 +1,7 @@
 """How the MICP scales with the number of boxes: free order against the authors' fixed order (paper mode).
 
     python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
-                                [--no-order-search] [--no-order-bound] [--no-first-orders]
+                                [--no-order-search] [--no-order-bound] [--no-first-orders] [--paper-only]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -49,20 +49,23 @@ sys.path.insert(0, str(ROOT))
 
 from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
+from solve import solver  # noqa: E402,F401  (imported on first use otherwise: 5 s of cvxpy and JAX in the first row)
 
 
-def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, **free_options) -> dict:
-    """Paper mode, then the free solve from its plan (``free_options``: the solver's, e.g. ``order_bound``)."""
+def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: bool = True,
+            **free_options) -> dict:
+    """Paper mode, then (``free``) the free solve from its plan (``free_options``: the solver's, e.g.
+    ``order_bound``)."""
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
-    row = dict(n=n, paper=paper, paper_s=paper_s)
-    if paper.objective is None:
+    row = dict(n=n, paper=paper, paper_s=paper_s, first_s=paper.timing_s.get("first_plan", paper_s))
+    if paper.objective is None or not free:
         return row
     t1 = time.perf_counter()
     free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs, **free_options)
     # the free solve starts from the paper plan
-    row.update(free=free, free_s=time.perf_counter() - t1, first_s=paper.timing_s.get("first_plan", paper_s))
+    row.update(free=free, free_s=time.perf_counter() - t1)
     return row
 
 
@@ -111,6 +114,8 @@ def main() -> int:
                         help="the free solve without its search over orders (the baseline of solve/order_search.py)")
     parser.add_argument("--no-order-bound", action="store_true",
                         help="the free solve without the bound over orders (the baseline of solve/order_bound.py)")
+    parser.add_argument("--paper-only", action="store_true",
+                        help="paper mode alone: its objective, times and the time to the first plan")
     parser.add_argument("--no-first-orders", action="store_true",
                         help="the free solve's models over every order of first times (the restriction's baseline)")
     args = parser.parse_args()
@@ -119,23 +124,28 @@ def main() -> int:
     jobs += "; free solve without the order search" if args.no_order_search else ""
     jobs += "; free solve without the order bound" if args.no_order_bound else ""
     jobs += "; free solve's models over every order" if args.no_first_orders else ""
+    jobs += "; paper mode only" if args.paper_only else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | order bound | root bound | final bound | gap | by lengths "
           "| schema status | schema objective | schema bound | schema root | order search |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task, args.jobs, order_search=not args.no_order_search,
+        rows = [measure(n, args.limit, args.task, args.jobs, not args.paper_only, order_search=not args.no_order_search,
                         order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
                 for _ in range(args.runs)]
         r = rows[0]
         paper, free = r["paper"], r.get("free")
         paper_s = statistics.median(x["paper_s"] for x in rows)
-        if free is None:
+        first_s = statistics.median(x["first_s"] for x in rows)
+        if paper.objective is None:
             print(f"| {n} | - | - | {paper_s:.2f} | {paper.status}: {paper.message} | - | - | - | - | - | - | - | - "
                   f"| - | - | - | - | - | - | - | - |")
             continue
-        first_s = statistics.median(x["first_s"] for x in rows)
+        if free is None:  # --paper-only
+            print(f"| {n} | {paper.horizon} | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | {first_s:.2f} "
+                  f"| - | - | - | - | - | - | - | - | - | - | - | - | - | - | - |", flush=True)
+            continue
         free_s = statistics.median(x["free_s"] for x in rows)
         ratio = free.objective / paper.objective
         schema = free.checks.get("schema_skeleton") or {}
