@@ -184,48 +184,92 @@ def _check_sequence(task: GroundTask, horizon: int, sequence: list[tuple[int, in
 
 
 @dataclass
+class _Map:
+    """A linear map of ``w`` that reads a few of its entries: ``w -> M @ w[cols]``.
+
+    Why not matrices over all of ``w``: at 30 boxes and 381 steps ``w`` has 24,600 entries and the
+    program about as many rows, so dense rows made one cross-check take 34 s (3 s now); scipy's
+    sparse matrices, made row by row, slowed the brute-force reference's thousands of small programs
+    by 1.7x instead.  Small dense blocks over their own columns cost neither; :func:`_stack`
+    assembles them into one sparse matrix per use.  ``cols`` may repeat (the entries add up).
+    """
+
+    cols: np.ndarray
+    M: np.ndarray  # (rows, len(cols))
+
+    def __neg__(self) -> "_Map":
+        return _Map(self.cols, -self.M)
+
+    def __sub__(self, other: "_Map") -> "_Map":
+        return _Map(np.concatenate([self.cols, other.cols]), np.hstack([self.M, -other.M]))
+
+    def rows(self, idx) -> "_Map":
+        return _Map(self.cols, self.M[idx])
+
+    def after(self, A: np.ndarray) -> "_Map":
+        """``A`` applied to this map's value: ``w -> A @ M @ w[cols]``."""
+        A = np.asarray(A, dtype=float)
+        return _Map(self.cols, (A.reshape(1, -1) if A.ndim == 1 else A) @ self.M)
+
+
+def _stack(maps: list[_Map], size: int) -> sp.csr_matrix:
+    """The maps' rows one below the other, as one sparse matrix over the whole of ``w``."""
+    heights = [m.M.shape[0] for m in maps]
+    starts = np.cumsum([0] + heights[:-1])
+    rows = [np.repeat(np.arange(h) + s, len(m.cols)) for m, h, s in zip(maps, heights, starts)]
+    cols = [np.tile(m.cols, h) for m, h in zip(maps, heights)]
+    data = np.concatenate([m.M.ravel() for m in maps] or [np.zeros(0)])
+    rows = np.concatenate(rows or [np.zeros(0, int)])
+    cols = np.concatenate(cols or [np.zeros(0, int)])
+    kept = data != 0  # a selection's identity block is mostly zeros: cvxpy would carry them (30 boxes: 3M)
+    return sp.csr_matrix((data[kept], (rows[kept], cols[kept])), shape=(sum(heights), size))
+
+
+@dataclass
 class _Convex:
     """A convex function of the stacked variable vector ``w``:
-    ``sum_squares(V @ w + m) + lin @ w + c + sum(weight * ||A @ w + b||)``."""
+    ``sum_squares(V @ w + m) + lin @ w + c + sum(weight * ||A @ w + b||)``, with ``V``, ``lin`` (one
+    row per map) and each ``A`` as :class:`_Map` s."""
 
-    V: np.ndarray
+    V: list[_Map]
     m: np.ndarray
-    lin: np.ndarray
+    lin: list[_Map]
     c: float
-    norms: list[tuple[float, np.ndarray, np.ndarray]]
+    norms: list[tuple[float, _Map, np.ndarray]]
 
     @property
     def is_affine(self) -> bool:
         return not len(self.m) and not self.norms
 
     def expr(self, w: cp.Variable) -> cp.Expression:
-        e = self.c + self.lin @ w
+        size = w.shape[0]
+        e = self.c + cp.sum(_stack([_sum(self.lin)], size) @ w) if self.lin else cp.Constant(self.c)
         if len(self.m):
-            e = e + cp.sum_squares(sp.csr_matrix(self.V) @ w + self.m)
+            e = e + cp.sum_squares(_stack(self.V, size) @ w + self.m)
         for weight, A, b in self.norms:
-            e = e + weight * cp.norm(A @ w + b, 2)
+            e = e + weight * cp.norm(_stack([A], size) @ w + b, 2)
         return e
 
     @staticmethod
-    def total(parts: list["_Convex"], size: int) -> "_Convex":
+    def total(parts: list["_Convex"]) -> "_Convex":
         """The sum of several functions, its squares stacked into one block."""
-        V = np.vstack([p.V for p in parts]) if parts else np.zeros((0, size))
         m = np.concatenate([p.m for p in parts]) if parts else np.zeros(0)
-        lin = sum((p.lin for p in parts), np.zeros(size))
-        return _Convex(V, m, lin, sum(p.c for p in parts), [n for p in parts for n in p.norms])
+        return _Convex([v for p in parts for v in p.V], m, [r for p in parts for r in p.lin],
+                       sum(p.c for p in parts), [n for p in parts for n in p.norms])
 
 
 @dataclass
 class _Block:
-    """Constraints on ``w``: affine rows ``A @ w == b`` and ``A @ w <= b``, and convex ``f(w) <= 0``."""
+    """Constraints on ``w``: affine rows ``A @ w == b`` and ``A @ w <= b`` (maps ``A`` of one or more
+    rows, each with its vector ``b``), and convex ``f(w) <= 0``."""
 
-    eq: list[tuple[np.ndarray, float]] = field(default_factory=list)
-    le: list[tuple[np.ndarray, float]] = field(default_factory=list)
+    eq: list[tuple[_Map, np.ndarray]] = field(default_factory=list)
+    le: list[tuple[_Map, np.ndarray]] = field(default_factory=list)
     cones: list[_Convex] = field(default_factory=list)
 
     def add(self, sense: str, f: _Convex) -> None:
         if f.is_affine:
-            (self.eq if sense == "==" else self.le).append((f.lin, -f.c))
+            (self.eq if sense == "==" else self.le).append((_sum(f.lin), np.array([-f.c])))
         elif sense == "<=":
             self.cones.append(f)
         else:
@@ -234,10 +278,22 @@ class _Block:
     def constraints(self, w: cp.Variable) -> list[cp.Constraint]:
         out: list[cp.Constraint] = []
         for rows, make in ((self.eq, lambda A, b: A @ w == b), (self.le, lambda A, b: A @ w <= b)):
+            rows = [(A, b) for A, b in rows if len(b)]
             if rows:
-                out.append(make(sp.csr_matrix(np.vstack([r for r, _ in rows])), np.array([b for _, b in rows])))
+                out.append(make(_stack([A for A, _ in rows], w.shape[0]), np.concatenate([b for _, b in rows])))
         out.extend(f.expr(w) <= 0 for f in self.cones)
         return out
+
+
+def _sum(rows: list[_Map]) -> _Map:
+    """One row: the sum of single-row maps."""
+    return _Map(np.concatenate([r.cols for r in rows]), np.hstack([r.M for r in rows]))
+
+
+def _select(idx) -> _Map:
+    """The entries ``idx`` of ``w``, one per row (a dense identity: for a level's few entries)."""
+    idx = np.asarray(idx, dtype=np.int64)
+    return _Map(idx, np.eye(len(idx)))
 
 
 class _Program:
@@ -265,28 +321,23 @@ class _Program:
         self._forms: dict[int, IntervalForm] = {}
         base = _Block()
         known = np.flatnonzero(~np.isnan(task.init_state))
-        for i in known:
-            base.eq.append((self._unit(i), float(task.init_state[i])))
+        base.eq.append((_select(known), task.init_state[known]))
+        low, up = np.flatnonzero(np.isfinite(task.state_lower)), np.flatnonzero(np.isfinite(task.state_upper))
         for t in range(T + 1):
-            for i in np.flatnonzero(np.isfinite(task.state_lower)):
-                base.le.append((-self._unit(t * n + i), -float(task.state_lower[i])))
-            for i in np.flatnonzero(np.isfinite(task.state_upper)):
-                base.le.append((self._unit(t * n + i), float(task.state_upper[i])))
+            base.le.append((-_select(t * n + low), -task.state_lower[low]))
+            base.le.append((_select(t * n + up), task.state_upper[up]))
         parts: list[_Convex] = []
         for t in range(T):
             a = task.actions[self.acts[t]] if t in self.acts else None
             set_cols = {col for col, _ in a.effects} if a is not None else set()
-            for i in range(n):
-                if i not in set_cols:
-                    base.eq.append((self._unit((t + 1) * n + i) - self._unit(t * n + i), 0.0))
+            kept = np.array([i for i in range(n) if i not in set_cols], dtype=np.int64)
+            base.eq.append((_select((t + 1) * n + kept) - _select(t * n + kept), np.zeros(len(kept))))
             if a is None:
                 continue
             z = self.frame_z(t)
-            for k, (lo, hi) in enumerate(zip(a.control_lower, a.control_upper)):
-                if np.isfinite(lo):
-                    base.le.append((-self._unit(self.u_at[t][k]), -float(lo)))
-                if np.isfinite(hi):
-                    base.le.append((self._unit(self.u_at[t][k]), float(hi)))
+            lo, hi = np.asarray(a.control_lower, float), np.asarray(a.control_upper, float)
+            base.le.append((-_select(self.u_at[t][np.isfinite(lo)]), -lo[np.isfinite(lo)]))
+            base.le.append((_select(self.u_at[t][np.isfinite(hi)]), hi[np.isfinite(hi)]))
             for g in a.guards:
                 base.add(g.sense, self.form(g.lowered, z))
             for union in a.conditioned:
@@ -295,7 +346,7 @@ class _Program:
                         base.add(c.sense, self.form(c.lowered, z))
             for col, eff in a.effects:
                 f = self.form(eff, z)
-                base.eq.append((self._unit((t + 1) * n + col) - f.lin, f.c))
+                base.eq.append((_select([(t + 1) * n + col]) - _sum(f.lin), np.array([f.c])))
             if a.cost is not None:
                 parts.append(self.form(a.cost, z))
         for union in task.always:
@@ -311,43 +362,34 @@ class _Program:
             base.add(c.sense, self.form(c.lowered, self.frame_x(T)))
         if task.stage_cost is not None:
             for t in range(T):
-                parts.append(self.form(task.stage_cost, np.vstack([self.frame_x(t),
-                                                                    self.frame_x(t + 1) - self.frame_x(t)])))
-        objective = _Convex.total(parts, self.size)
+                x, dx = self.frame_x(t), self.frame_x(t + 1) - self.frame_x(t)
+                stage = _Map(dx.cols, np.vstack([np.hstack([np.zeros_like(x.M), x.M]), dx.M]))
+                parts.append(self.form(task.stage_cost, stage))  # over [x_t, x_t+1 - x_t]
+        objective = _Convex.total(parts)
         if task.count_actions:
             objective.c += len(sequence)
         self.w = cp.Variable(self.size)
         self.base = base.constraints(self.w)
         self.objective = cp.Minimize(objective.expr(self.w))
 
-    # ---- frames: matrices mapping w to the vector an expression is written over
-    def _unit(self, i: int) -> np.ndarray:
-        e = np.zeros(self.size)
-        e[i] = 1.0
-        return e
-
-    def _select(self, idx: np.ndarray) -> np.ndarray:
-        F = np.zeros((len(idx), self.size))
-        F[np.arange(len(idx)), idx] = 1.0
-        return F
-
-    def frame_x(self, t: int) -> np.ndarray:
+    # ---- frames: maps of w onto the vector an expression is written over
+    def frame_x(self, t: int) -> _Map:
         n = self.task.n_state
-        return self._select(t * n + np.arange(n))
+        return _select(t * n + np.arange(n))
 
-    def frame_z(self, t: int) -> np.ndarray:
+    def frame_z(self, t: int) -> _Map:
         n = self.task.n_state
-        return self._select(np.concatenate([t * n + np.arange(n), self.u_at[t]]).astype(np.int64))
+        return _select(np.concatenate([t * n + np.arange(n), self.u_at[t]]))
 
-    def form(self, low: Lowered, frame: np.ndarray) -> _Convex:
+    def form(self, low: Lowered, frame: _Map) -> _Convex:
         """``low`` (over the frame's vector) as a function of ``w``, quadratics split into squares."""
         f = self._forms.get(id(low))
         if f is None:
             f = self._forms[id(low)] = IntervalForm.of(low)
         if f.concave:
             raise NonConvexError("polish: an expression's quadratic part is not positive semidefinite")
-        Fc = frame[low.cols]
-        return _Convex(f.V @ Fc, f.m, f.n @ Fc, float(f.c), [(w, A @ Fc, c) for w, A, c in low.norms])
+        Fc = frame.rows(low.cols)
+        return _Convex([Fc.after(f.V)], f.m, [Fc.after(f.n)], float(f.c), [(w, Fc.after(A), c) for w, A, c in low.norms])
 
     # ---- disjuncts and solving
     def disjunct(self, key: tuple, option: Any) -> _Block:
@@ -359,8 +401,8 @@ class _Program:
             cols, dist = task.separations[s]
             dim, sign = option
             n = task.n_state
-            diff = self._unit(T * n + cols[i][dim]) - self._unit(T * n + cols[j][dim])
-            block.le.append((-sign * diff, -float(dist)))
+            diff = _select([T * n + cols[i][dim], T * n + cols[j][dim]])
+            block.le.append((_Map(diff.cols, -sign * np.array([[1.0, -1.0]])), np.array([-float(dist)])))
             return block
         if kind == "conditioned":
             _, t, k = key
@@ -398,7 +440,8 @@ class _Program:
             log.warning("polish: CLARABEL reports an inaccurate optimum for %s", task.problem.name)
         elif problem.status != cp.OPTIMAL:
             raise PolishError(f"polish: CLARABEL ended with status '{problem.status}' on {task.problem.name}")
-        w = np.asarray(self.w.value, dtype=float)
+        # no value where no term reads w (a purely symbolic task): any value is then optimal
+        w = np.zeros(self.size) if self.w.value is None else np.asarray(self.w.value, dtype=float)
         controls = {t: w[idx] for t, idx in self.u_at.items()}
         known = ~np.isnan(task.init_state)
         x0 = np.where(known, task.init_state, w[:n])
