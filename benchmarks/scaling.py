@@ -38,6 +38,7 @@ only at the limit).
 from __future__ import annotations
 
 import argparse
+import importlib
 import logging
 import statistics
 import sys
@@ -49,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 
 from examples.warehouse.tasks import paper_task  # noqa: E402
 from solve import solve  # noqa: E402
-from solve import solver  # noqa: E402,F401  (imported on first use otherwise: 5 s of cvxpy and JAX in the first row)
+importlib.import_module("solve.solver")  # imported on first use otherwise: 5 s of cvxpy and JAX in the first row
 
 
 def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: bool = True,
