@@ -265,7 +265,9 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
     started, pressed = _press_ctrl_c_in_the_schema_model(monkeypatch)
     t0 = time.perf_counter()
     plan = solve(paper_task(2, boxes=4), start=paper, time_limit=120, jobs=2)
-    assert pressed and time.perf_counter() - t0 < 30.0
+    # promptly: sooner after the press than the solve had run before it (a fixed 30 s failed at 30.3 s on
+    # a slow machine: 22.2 s to the press, 8.1 s after it; without the stop the rest takes minutes there)
+    assert pressed and time.perf_counter() - pressed[0] < pressed[0] - t0
     assert all(t < pressed[0] for t in started), "a model started after the Ctrl-C"
     assert plan.status == "time_limit" and "Ctrl-C" in plan.message, plan.message
     assert plan.validation["valid"] and plan.objective <= paper.objective + 1e-6
