@@ -216,11 +216,10 @@ def _stack(maps: list[_Map], size: int) -> sp.csr_matrix:
     """The maps' rows one below the other, as one sparse matrix over the whole of ``w``."""
     heights = [m.M.shape[0] for m in maps]
     starts = np.cumsum([0] + heights[:-1])
-    rows = [np.repeat(np.arange(h) + s, len(m.cols)) for m, h, s in zip(maps, heights, starts)]
-    cols = [np.tile(m.cols, h) for m, h in zip(maps, heights)]
+    rows = np.concatenate([np.repeat(np.arange(h) + s, len(m.cols)) for m, h, s in zip(maps, heights, starts)]
+                          or [np.zeros(0, int)])
+    cols = np.concatenate([np.tile(m.cols, h) for m, h in zip(maps, heights)] or [np.zeros(0, int)])
     data = np.concatenate([m.M.ravel() for m in maps] or [np.zeros(0)])
-    rows = np.concatenate(rows or [np.zeros(0, int)])
-    cols = np.concatenate(cols or [np.zeros(0, int)])
     kept = data != 0  # a selection's identity block is mostly zeros: cvxpy would carry them (30 boxes: 3M)
     return sp.csr_matrix((data[kept], (rows[kept], cols[kept])), shape=(sum(heights), size))
 
@@ -401,8 +400,8 @@ class _Program:
             cols, dist = task.separations[s]
             dim, sign = option
             n = task.n_state
-            diff = _select([T * n + cols[i][dim], T * n + cols[j][dim]])
-            block.le.append((_Map(diff.cols, -sign * np.array([[1.0, -1.0]])), np.array([-float(dist)])))
+            pair = np.array([T * n + cols[i][dim], T * n + cols[j][dim]])
+            block.le.append((_Map(pair, np.array([[-sign, sign]], dtype=float)), np.array([-float(dist)])))
             return block
         if kind == "conditioned":
             _, t, k = key
