@@ -740,16 +740,18 @@ class Encoding:
         m = self.model
         return ModelSize(m.getNBinVars(), m.getNVars() - m.getNBinVars() - m.getNIntVars(), m.getNConss())
 
-    def read_runs(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
-        """States per level (L+1, n) and the levels' actions ``(level, action, controls, unit steps)``."""
+    def read_runs(self, sol=None, up: float | None = None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
+        """States per level (L+1, n) and the levels' actions ``(level, action, controls, unit steps)``;
+        ``up``: run lengths rounded up, less that tolerance (lengths made continuous, :mod:`solve.rounding`)."""
         m = self.model
         val = (lambda v: m.getSolVal(sol, v)) if sol is not None else m.getVal
+        whole = round if up is None else (lambda v: math.ceil(v - up))
         states = np.array([[val(v) if _is_var(v) else float(v) for v in xt] for xt in self.x])
         runs = []
         for t, qt in enumerate(self.q):
             for a, qa in qt.items():
                 if val(qa) > 0.5:
-                    k = int(round(val(self.k[t][a]))) if a in self.k[t] else 1
+                    k = int(whole(val(self.k[t][a]))) if a in self.k[t] else 1
                     runs.append((t, a, np.array([val(v) for v in self.u[t][a]]), k))
         return states, runs
 

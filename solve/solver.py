@@ -58,6 +58,7 @@ from .order_bound import OrderBound, order_bound
 from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import Plan, build_plan, gap_of
+from .rounding import rounded_plan
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
@@ -254,7 +255,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
          skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None,
          live: _Incumbent | None = None, extend=None, covered: float = math.inf,
-         first_orders: list | None = None, narrower=None) -> _Run:
+         first_orders: list | None = None, narrower=None, before=None) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
     cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
@@ -262,6 +263,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     takes ``extend``: the deadline a tighter cutoff earns, if any, ``covered``: the cost at which
     the path bound makes the model pointless, and ``narrower``: the orders of first times to start
     again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
+    ``before``: called with the encoding once it is built, before SCIP solves it (:mod:`solve.rounding`).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
@@ -276,6 +278,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
         return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
+    if before is not None:
+        before(enc)
     if opts.stop.is_set():  # the user stopped the solve: this model ends as at its time limit, unsolved
         return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     m = enc.model
@@ -640,8 +644,11 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
     """A forced sequence (:mod:`solve.skeleton`): its model alone, exact for the whole problem.
 
     The fewest unit steps come from its count model (a few integers: the run lengths), then the
-    objective is minimised at that horizon from the count model's plan.  ``horizon=T`` (or a
-    ``start`` plan's horizon) skips the count model; the start itself is not needed as a MIP start.
+    objective is minimised at that horizon from the count model's plan.  Before SCIP branches on the
+    count model, its run lengths relaxed and rounded up give the first plan (:mod:`solve.rounding`),
+    the answer where the count model finds none in time.  (As a MIP start it cost more than it saved:
+    at 30 boxes the count model then ran to the 300 s limit, against 4 s without.)  ``horizon=T``
+    (or a ``start`` plan's horizon) skips both; the start itself is not needed as a MIP start.
     """
     S, why, spent = len(sk.levels), sk.describe(task), []
     log.info("forced skeleton: %s (%d levels)", why, S)
@@ -651,13 +658,24 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         reason = f"{why}; horizon {T} " + ("fixed by the caller" if opts.horizon else "of the start plan")
     else:
         K = opts.max_levels
+        rounded = []
+
+        def first_plan(enc: Encoding) -> None:
+            t0 = time.perf_counter()
+            rounded.append(rounded_plan(task, ir, enc, deadline, opts.stop))
+            timing["rounded"] = time.perf_counter() - t0
+            if rounded[0] is not None:
+                timing["first_plan"] = time.perf_counter() - t_start  # validated: neither the shortest nor cheap
+
         count = _run(task, _compressed_graph(task, comp, K, opts, timing), K, "count", opts, deadline,
-                     comp=comp, slots=S, skeleton=sk.levels)
+                     comp=comp, slots=S, skeleton=sk.levels, before=first_plan)
         reason = f"{why}; the fewest unit steps"
+        if count.objective is None and rounded and rounded[0] is not None:
+            return _rounded_answer(rounded[0][1], count, reason, timing, t_start)
         if count.objective is None or (objective == "count" and opts.extra_levels == 0):
             return _finish(task, count, reason, timing, t_start, opts, ir)
         spent.append(count)
-        timing["first_plan"] = time.perf_counter() - t_start  # the count model's plan: valid, not yet cheap
+        timing.setdefault("first_plan", time.perf_counter() - t_start)  # the count model's plan
         start = count.enc.read_runs()
         T = length(start[1]) + opts.extra_levels
         proven = "the fewest" if count.status == "optimal" else "at most (the count model stopped at its limit)"
@@ -685,6 +703,19 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
     if run.objective is None and start is not None and length(start[1]) <= T:
         return _plan_of_runs(task, ir, start, run, reason, timing, t_start)
     return _finish(task, run, reason, timing, t_start, opts, ir)
+
+
+def _rounded_answer(plan: Plan, count: _Run, reason: str, timing, t_start) -> Plan:
+    """The rounded plan (validated), where the count model found none in the time left (or was
+    stopped): its status is the count model's, 'time_limit', with no bound."""
+    _add_runs(timing, [count])
+    plan.status = "time_limit"
+    plan.horizon_reason = f"{reason}: not found in time; {plan.horizon_reason}"
+    plan.message = ("time limit reached before the count model found a plan: the plan of the run lengths "
+                    "relaxed and rounded up is returned")
+    plan.model = count.size
+    plan.timing_s = _total(timing, t_start)
+    return plan
 
 
 def _read_start(task, comp: Compression, plan) -> tuple[tuple, int]:

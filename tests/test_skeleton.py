@@ -195,3 +195,68 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
     full = solve(problem, order="fixed", time_limit=60)
     assert full.status == "optimal" and full.horizon == plan.horizon
     assert full.objective <= plan.objective
+
+
+def _rounded_plans(monkeypatch):
+    """Every plan :func:`solve.rounding.rounded_plan` gives during the solves that follow (None where it
+    gives none), with the runs it rounded."""
+    import solve.solver as solver
+
+    got = []
+
+    def spy(*args):
+        result = rounded(*args)
+        got.append(result)
+        return result
+
+    rounded = solver.rounded_plan
+    monkeypatch.setattr(solver, "rounded_plan", spy)
+    return got
+
+
+ROUNDED_CASES = [(f"hybrid {s}", lambda s=s: random_hybrid(s), dict(max_levels=12, backend="numpy"))
+                 for s in HYBRID_SEEDS[:8]] + [
+    ("two boxes", two_boxes, {}),
+    ("three boxes on the I", lambda: letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True), {})]
+
+
+@pytest.mark.parametrize("name, make, options", ROUNDED_CASES, ids=[c[0] for c in ROUNDED_CASES])
+def test_rounded_run_lengths_give_a_valid_plan_no_shorter_than_the_fewest_steps(name, make, options, monkeypatch):
+    """The first plan of a forced sequence (its count model with continuous run lengths, each rounded up)
+    validates on its own, and its horizon lies between the fewest unit steps and that plus one per run
+    (the relaxed optimum is at most the fewest, and rounding adds less than one step to a run).  With
+    lengths rounded to the nearest integer instead, the plans of hybrid 24 and of three boxes break
+    a velocity bound and none is given."""
+    from solve.validate import validate
+
+    got = _rounded_plans(monkeypatch)
+    problem = make()
+    fewest = solve(problem, order="fixed", **options)  # its horizon: the fewest unit steps
+    assert fewest.status == "optimal" and len(got) == 1 and got[0] is not None, "the relaxation gave no plan"
+    (_, runs), plan = got[0]
+    assert validate(problem.ir, plan).valid
+    comp, _ = analyse(ground(problem.ir))
+    moves = sum(1 for _, a, _, _ in runs if comp.compressible[a])
+    assert fewest.horizon <= plan.horizon <= fewest.horizon + moves, (plan.horizon, fewest.horizon, moves)
+
+
+def test_paper_mode_returns_the_rounded_plan_when_the_count_model_gives_none(monkeypatch):
+    """A solve stopped (here: the stop a Ctrl-C sets) after the rounded plan and before the count model
+    has one returns the rounded plan, valid, never shorter than the optimum's horizon."""
+    import solve.solver as solver
+
+    def stopped(task, ir, enc, deadline, stop):
+        result = rounded(task, ir, enc, deadline, stop)
+        stop.set()
+        return result
+
+    rounded = solver.rounded_plan
+    monkeypatch.setattr(solver, "rounded_plan", stopped)
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
+    plan = solve(problem, order="fixed", time_limit=60)
+    assert plan.valid and plan.status == "time_limit" and plan.steps and plan.bound is None
+    assert plan.message == "stopped by the user (Ctrl-C): the best plan found by then", plan.message
+    assert "rounded up" in plan.horizon_reason
+    monkeypatch.undo()
+    full = solve(problem, order="fixed", time_limit=60)
+    assert full.status == "optimal" and full.horizon <= plan.horizon
