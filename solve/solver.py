@@ -263,7 +263,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     takes ``extend``: the deadline a tighter cutoff earns, if any, ``covered``: the cost at which
     the path bound makes the model pointless, and ``narrower``: the orders of first times to start
     again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
-    ``before``: called with the encoding once it is built, before SCIP solves it (:mod:`solve.rounding`).
+    ``before``: called with the encoding once it is built; when it returns True (it holds a plan and
+    the time is up), SCIP does not solve it and the model ends as at its time limit.
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
@@ -278,9 +279,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
         return _Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
-    if before is not None:
-        before(enc)
-    if opts.stop.is_set():  # the user stopped the solve: this model ends as at its time limit, unsolved
+    # the user stopped the solve, or the caller has its answer: this model ends as at its time limit, unsolved
+    if (before is not None and before(enc)) or opts.stop.is_set():
         return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     m = enc.model
     if opts.verbose:
@@ -660,12 +660,15 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         K = opts.max_levels
         rounded = []
 
-        def first_plan(enc: Encoding) -> None:
+        def first_plan(enc: Encoding) -> bool:
+            """The rounded plan; True (the count model is not solved) where the time limit has passed."""
             t0 = time.perf_counter()
             rounded.append(rounded_plan(task, ir, enc, deadline, opts.stop))
             timing["rounded"] = time.perf_counter() - t0
-            if rounded[0] is not None:
-                timing["first_plan"] = time.perf_counter() - t_start  # validated: neither the shortest nor cheap
+            if rounded[0] is None:
+                return False
+            timing["first_plan"] = time.perf_counter() - t_start  # validated: neither the shortest nor cheap
+            return deadline is not None and time.perf_counter() >= deadline
 
         count = _run(task, _compressed_graph(task, comp, K, opts, timing), K, "count", opts, deadline,
                      comp=comp, slots=S, skeleton=sk.levels, before=first_plan)

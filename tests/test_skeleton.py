@@ -176,7 +176,8 @@ def test_free_order_start_goes_through_the_schema_skeleton():
 
 def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_objective(monkeypatch):
     """Past the deadline after the count model, the objective's model (as large) is not even built:
-    30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway."""
+    30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway.
+    (Without the rounded plan, which would otherwise be the answer before the count model is solved.)"""
     import solve.solver as solver
 
     objectives = []
@@ -187,6 +188,7 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
 
     run = solver._run
     monkeypatch.setattr(solver, "_run", spy)
+    monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
     plan = solve(problem, order="fixed", time_limit=0.01)  # SCIP still gets its one second: a plan
     assert objectives == ["count"]
@@ -260,3 +262,13 @@ def test_paper_mode_returns_the_rounded_plan_when_the_count_model_gives_none(mon
     monkeypatch.undo()
     full = solve(problem, order="fixed", time_limit=60)
     assert full.status == "optimal" and full.horizon <= plan.horizon
+
+
+def test_past_the_time_limit_the_rounded_plan_is_the_answer_and_the_count_model_is_not_solved():
+    """30 boxes at time_limit=3 returned at 4.9 s: the rounded plan came at 3.9 s, and SCIP still had
+    its one second on the count model, which found nothing in it."""
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
+    plan = solve(problem, order="fixed", time_limit=0.01)
+    assert plan.valid and plan.status == "time_limit" and plan.steps and plan.bound is None
+    assert plan.message.startswith("time limit reached before the count model found a plan"), plan.message
+    assert plan.timing_s["solve"] == 0.0  # SCIP never ran on the count model
