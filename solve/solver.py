@@ -760,7 +760,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
             plan = _plan_of_start(task, ir, start, "optimal" if proven else "time_limit", proof["bound"], reason,
                                   timing, t_start, spent, message, spent[-1].size if spent else None)
             if proven and opts.polish:
-                _cross_check(task, plan)
+                plan = _cross_check(task, ir, plan)
             return _with_proofs(plan, record, proof, floor, searched)
     S = min(S, T)
     cgraph = _compressed_graph(task, comp, T, opts, timing)
@@ -1458,7 +1458,7 @@ def _finish(task: GroundTask, run: _Run, reason: str, timing, t_start, opts: Opt
     _record_check(plan, check)
     plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
     if opts.polish and run.status == "optimal" and steps and task.n_state and not opts.disc_sides:
-        _cross_check(task, plan)
+        plan = _cross_check(task, ir, plan)
     plan.timing_s = _total(timing, t_start)
     return plan
 
@@ -1483,12 +1483,12 @@ def _repair(task: GroundTask, ir, plan: Plan, check):
     return fixed, fixed_check
 
 
-def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | None):
-    """The plan's own action sequence with cvxpy's exact continuous optimum, and the validator's check
-    of it; None when cvxpy finds no optimum."""
+def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | None, pol=None):
+    """The plan's own action sequence with cvxpy's exact continuous optimum (``pol``, where it is
+    already known), and the validator's check of it; None when cvxpy finds no optimum."""
     from .polish import polish_plan
 
-    pol = polish_plan(task, plan)
+    pol = pol or polish_plan(task, plan)
     if pol.status != "optimal":
         return None
     read, _ = read_steps(task, plan)
@@ -1505,24 +1505,44 @@ def _record_check(plan: Plan, check, what: str = "the solver's plan") -> None:
         raise SolverError(f"{what} does not validate:\n  " + "\n  ".join(check.errors))
 
 
-def _cross_check(task: GroundTask, plan: Plan) -> None:
+def _cross_check(task: GroundTask, ir, plan: Plan) -> Plan:
     """Re-optimise the continuous part of the plan's action sequence with cvxpy and compare.
 
-    A polish *below* the MICP's objective would mean the MICP's continuous part is wrong or not
-    optimal: that is warned about.  A polish slightly *above* is expected where guards are tangent
-    (the MICP meets them to SCIP's feasibility tolerance, and the optimum moves like its square root).
+    A polish slightly *above* is expected where guards are tangent (the MICP meets them to SCIP's
+    feasibility tolerance, and the optimum moves like its square root).  A polish *below* by more
+    than ``POLISH_TOL`` means SCIP stopped short of the sequence's continuous optimum (paper mode on
+    19 and 30 boxes: 2.6e-5 and 1.5e-5 dearer, where its gap limit and its 1e-6 feasibility tolerance
+    meet): the polished plan (the same actions, validated) is returned instead, its bound no higher
+    than its cost, and ``checks["polished_from"]`` keeps the MICP's objective.  Below SCIP's own bound
+    by more than the tolerance, the MICP's continuous part would be wrong: that is warned about.
     """
     from .polish import polish_plan
 
     pol = polish_plan(task, plan)
     if pol.status != "optimal":
         plan.checks["polish_status"] = pol.status
-        return
+        return plan
     diff = (pol.objective - plan.objective) / max(1.0, abs(plan.objective))
     plan.checks["polish_objective"] = pol.objective
     plan.checks["polish_relative_difference"] = diff
-    if diff < -POLISH_TOL:
-        log.warning("cvxpy finds the plan's action sequence %.3g (relative) cheaper than the MICP did", -diff)
+    if diff >= -POLISH_TOL:
+        return plan
+    if plan.bound is not None and pol.objective < plan.bound - POLISH_TOL * max(1.0, abs(plan.bound)):
+        log.warning("SCIP's bound %.8g lies %.3g (relative) above a plan of its own actions (cvxpy's, %.8g): "
+                    "numerically off; the bound becomes that plan's cost", plan.bound,
+                    (plan.bound - pol.objective) / max(1.0, abs(plan.bound)), pol.objective)
+    got = _reoptimised(task, ir, plan, plan.status, plan.bound, pol)
+    if not got[1].valid:
+        return plan
+    better = got[0]
+    log.info("cvxpy re-solved the plan's continuous part %.3g (relative) cheaper: %.8g -> %.8g", -diff,
+             plan.objective, better.objective)
+    _record_check(better, got[1])
+    better.bound = None if plan.bound is None else min(plan.bound, better.objective)
+    better.gap = gap_of(better.objective, better.bound)
+    better.timing_s, better.message = plan.timing_s, plan.message
+    better.checks = dict(plan.checks, polished_from=plan.objective)
+    return better
 
 
 JAX_ABOVE = 200_000  # funnels x state entries beyond which JAX's 1-3 s compile pays for itself

@@ -272,3 +272,29 @@ def test_past_the_time_limit_the_rounded_plan_is_the_answer_and_the_count_model_
     assert plan.valid and plan.status == "time_limit" and plan.steps and plan.bound is None
     assert plan.message.startswith("time limit reached before the count model found a plan"), plan.message
     assert plan.timing_s["solve"] == 0.0  # SCIP never ran on the count model
+
+
+def test_a_cheaper_polish_of_the_same_actions_replaces_the_plan(monkeypatch, caplog):
+    """The cross-check returns cvxpy's plan where it is cheaper beyond POLISH_TOL (paper mode on 19 and
+    30 boxes: SCIP's optimum was 2.6e-5 and 1.5e-5 dearer): the same actions, validated, its bound
+    lowered to its cost, and a warning where it lies below the MICP's bound.  The rounded plan, whose
+    continuous part minimised the steps and not the cost, stands in for a MICP plan short of its optimum."""
+    import logging
+
+    import solve.solver as solver
+    from solve.validate import validate
+
+    got = _rounded_plans(monkeypatch)
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
+    solve(problem, order="fixed", time_limit=60)
+    plan = got[0][1]
+    plan.status, plan.bound = "optimal", plan.objective  # as if SCIP had proven it
+    task = ground(problem.ir)
+    with caplog.at_level(logging.WARNING, logger="gtpmip"):
+        better = solver._cross_check(task, problem.ir, plan)
+    assert better is not plan and better.objective < plan.objective * (1 - 1e-3)
+    assert validate(problem.ir, better).valid and better.valid
+    assert [s.action for s in better.steps] == [s.action for s in plan.steps] and better.horizon == plan.horizon
+    assert better.status == "optimal" and better.bound == better.objective and better.gap == 0
+    assert better.checks["polished_from"] == plan.objective
+    assert "SCIP's bound" in caplog.text and "numerically off" in caplog.text
