@@ -15,8 +15,9 @@ HPD file) onto its letter M.  Per size:
   valid plan exists as soon as paper mode's does, and it is never worse).
 
 Columns: horizon, paper mode's objective and time, the time to the first
-valid plan (paper mode's first: the count model's plan of its forced
-sequence, ``solve/skeleton.py``, or else the goal-by-goal plan,
+valid plan (paper mode's first: its forced sequence's count model with the
+run lengths relaxed and rounded up, ``solve/rounding.py``, else that model's
+own plan, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
 (``solve/path_bound.py``: valid for every plan of the horizon), the order bound
 (``solve/order_bound.py``: the boxes kept apart, its least over every number of non-motion actions,
