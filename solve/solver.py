@@ -598,6 +598,14 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     if first is not None and length(first[1]) > opts.max_levels:
         log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
         first = None
+    if first is None and deadline is not None and time.perf_counter() >= deadline:
+        # no model started past the limit could help: 30 boxes of task 2 with a free order at time_limit=60
+        # spent 44 s more encoding two count models of 330k rows, and ended at 132 s with no plan anyway
+        return Plan(**base, status="time_limit", objective=None, bound=None, gap=None, horizon=0,
+                    timing_s=_total(timing, t_start),
+                    message="no plan: the time limit was reached and the goal-by-goal plans found none (a stage "
+                    "had no plan, or they ran out of time); a start plan (start=...), such as order='fixed' "
+                    "gives, is a free order's first plan")
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
         K = length(first[1])  # the fewest unit steps are at most the goal-by-goal plan's

@@ -317,3 +317,29 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
     t0 = time.perf_counter()
     assert beside.result(stop) == "stopped" and stop.is_set()
     assert time.perf_counter() - t0 < 5.0
+
+
+def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monkeypatch):
+    """Where the goal-by-goal plans found none and the time limit has passed, the solve ends at once with
+    no plan, saying what to do: 30 boxes with a free order at time_limit=60 went on to encode two count
+    models for 44 s and ended at 132 s, with no plan either."""
+    import time
+
+    import solve.solver as solver
+
+    models = []
+
+    def no_plan(*args, **kwargs):
+        time.sleep(0.3)  # past the limit below, as the 30-box stages were
+        return None
+
+    def spy(*args, **kwargs):
+        models.append(args[3])
+        return run(*args, **kwargs)
+
+    run = solver._run
+    monkeypatch.setattr(solver, "_greedy", no_plan)
+    monkeypatch.setattr(solver, "_run", spy)
+    plan = solve(two_boxes(), time_limit=0.2)
+    assert models == [] and plan.status == "time_limit" and plan.objective is None and not plan.steps
+    assert plan.message.startswith("no plan: the time limit was reached") and "start=" in plan.message
