@@ -155,7 +155,8 @@ def compressed_task(task: GroundTask, comp: Compression, K: int) -> GroundTask:
 
     Its graph over-approximates what a plan of runs can reach: level s bounds the state after s
     runs of at most K unit steps each.  Guards on controls are dropped there (a relaxation, so sound):
-    they bound the mean control, which the encoder enforces.
+    they bound the mean control, which the encoder enforces.  Every model over this graph has at
+    most K unit steps in all, so the state bounds also get :func:`_budget_bounds`.
     """
     n = task.n_state
     actions = []
@@ -164,7 +165,45 @@ def compressed_task(task: GroundTask, comp: Compression, K: int) -> GroundTask:
             a = dataclasses.replace(a, control_lower=a.control_lower * K, control_upper=a.control_upper * K,
                                     guards=[g for g in a.guards if not is_control_guard(g, n)])
         actions.append(a)
-    return dataclasses.replace(task, actions=actions)
+    lower, upper = _budget_bounds(task, comp, K)
+    return dataclasses.replace(task, actions=actions, state_lower=lower, state_upper=upper)
+
+
+def _budget_bounds(task: GroundTask, comp: Compression, K: int) -> tuple[np.ndarray, np.ndarray]:
+    """The state bounds, tightened where K unit steps in all reach less far.
+
+    Why: level s of the compressed graph allows s runs of K steps each, so a moving robot's bounds
+    grow by K steps of motion per level: on 30 boxes of task 2, 121 levels took them to about
+    +-90,000, and the encoder's big-M constants of the reach discs to 5e9 (its LP failed at 1e-8).
+    An entry that only compressible actions change, each by a pure increment ``x_i' = x_i + (B u)_i``,
+    moves by at most one increment per unit step, so within K steps it stays in
+    ``x0_i + K [min(0, least increment), max(0, largest increment)]``, over the unit control boxes.
+    Other entries (a box set down where the robot stands) keep their bounds, and the graph
+    propagates them from the capped ones.
+    """
+    n = task.n_state
+    lower, upper = task.state_lower.astype(float).copy(), task.state_upper.astype(float).copy()
+    steps: dict[int, list[tuple[float, float]]] = {}
+    capped = np.isfinite(task.init_state)
+    for a, flag in zip(task.actions, comp.compressible):
+        pure = _composes(a, n) if flag else None
+        for col, eff in a.effects:
+            col = int(col)
+            if pure is None or col not in pure:
+                capped[col] = False
+                continue
+            lo = hi = 0.0
+            for c, w in zip(eff.cols, eff.lin):
+                if c >= n:
+                    ends = (w * a.control_lower[int(c) - n], w * a.control_upper[int(c) - n])
+                    lo, hi = lo + min(ends), hi + max(ends)
+            steps.setdefault(col, []).append((lo, hi))
+    for col, incs in steps.items():
+        if capped[col]:
+            x0 = float(task.init_state[col])
+            lower[col] = max(lower[col], x0 + K * min(0.0, min(lo for lo, _ in incs)))
+            upper[col] = min(upper[col], x0 + K * max(0.0, max(hi for _, hi in incs)))
+    return lower, upper
 
 
 def expand(task: GroundTask, x0: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]):

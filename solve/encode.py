@@ -740,7 +740,8 @@ class Encoding:
         m = self.model
         return ModelSize(m.getNBinVars(), m.getNVars() - m.getNBinVars() - m.getNIntVars(), m.getNConss())
 
-    def read_runs(self, sol=None, up: float | None = None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
+    def read_runs(self, sol=None, up: float | None = None
+                  ) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
         """States per level (L+1, n) and the levels' actions ``(level, action, controls, unit steps)``;
         ``up``: run lengths rounded up, less that tolerance (lengths made continuous, :mod:`solve.rounding`)."""
         m = self.model

@@ -603,9 +603,9 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         # spent 44 s more encoding two count models of 330k rows, and ended at 132 s with no plan anyway
         return Plan(**base, status="time_limit", objective=None, bound=None, gap=None, horizon=0,
                     timing_s=_total(timing, t_start),
-                    message="no plan: the time limit was reached and the goal-by-goal plans found none (a stage "
-                    "had no plan, or they ran out of time); a start plan (start=...), such as order='fixed' "
-                    "gives, is a free order's first plan")
+                    message="no plan: the time limit was reached, and the goal-by-goal plans found none (a stage "
+                    "had no plan, or time ran out); give a free order its first plan with start=..., e.g. the "
+                    "plan of order='fixed'")
     if first is not None:
         S = max(S, len(first[1]) + opts.extra_slots)
         K = length(first[1])  # the fewest unit steps are at most the goal-by-goal plan's
@@ -718,7 +718,7 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
 
 def _rounded_answer(plan: Plan, count: _Run, reason: str, timing, t_start) -> Plan:
     """The rounded plan (validated), where the count model found none in the time left (or was
-    stopped): its status is the count model's, 'time_limit', with no bound."""
+    stopped): status 'time_limit', no bound."""
     _add_runs(timing, [count])
     plan.status = "time_limit"
     plan.horizon_reason = f"{reason}: not found in time; {plan.horizon_reason}"
@@ -1496,7 +1496,7 @@ def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | N
     already known), and the validator's check of it; None when cvxpy finds no optimum."""
     from .polish import polish_plan
 
-    pol = pol or polish_plan(task, plan)
+    pol = polish_plan(task, plan) if pol is None else pol
     if pol.status != "optimal":
         return None
     read, _ = read_steps(task, plan)

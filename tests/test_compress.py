@@ -188,3 +188,78 @@ def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
         costs.append((length(start[1]), _cost(task, start)))
     assert costs[0][0] == costs[1][0]
     assert _rel(costs[0][1], costs[1][1]) <= 1e-6, costs
+
+
+@pytest.mark.parametrize("seed", HYBRID_SEEDS[:12])
+def test_budget_bounds_hold_after_any_k_unit_steps(seed):
+    """Every entry the compressed graph's state bounds cap for a budget of K unit steps stays inside
+    them along random sequences of K steps of any actions (preconditions ignored: a superset of plans),
+    controls drawn from their boxes with their ends favoured, where every increment is largest."""
+    from solve.compress import _budget_bounds
+
+    task = ground(random_hybrid(seed).ir)
+    comp, _ = analyse(task)
+    K = 7
+    lower, upper = _budget_bounds(task, comp, K)
+    capped = np.flatnonzero(np.isfinite(lower) & ~np.isfinite(task.state_lower)
+                            | np.isfinite(upper) & ~np.isfinite(task.state_upper))
+    assert capped.size, "a compressible motion leaves some entry capped"
+    rng = np.random.default_rng(seed)
+    for _ in range(200):
+        x = task.init_state.copy()
+        for _ in range(K):
+            act = task.actions[rng.integers(len(task.actions))]
+            lo, hi = np.maximum(act.control_lower, -10.0), np.minimum(act.control_upper, 10.0)  # unbounded: any
+            ends = rng.random(act.n_controls) < 0.5
+            u = np.where(ends, np.where(rng.random(act.n_controls) < 0.5, lo, hi), rng.uniform(lo, hi))
+            z = np.concatenate([np.nan_to_num(x), u])
+            nxt = x.copy()
+            for col, eff in act.effects:
+                nxt[col] = eff.value(z)
+            x = nxt
+            assert np.all(lower[capped] - 1e-9 <= x[capped]) and np.all(x[capped] <= upper[capped] + 1e-9)
+
+
+def test_budget_bounds_cap_the_robot_at_k_steps_of_motion():
+    """The warehouse robot moves 1.5 per axis per step: within K steps it stays within 1.5 K of its start;
+    the boxes, set down where the robot stands, keep their (infinite) bounds."""
+    from solve.compress import _budget_bounds
+
+    task = ground(two_boxes().ir)
+    comp, _ = analyse(task)
+    lower, upper = _budget_bounds(task, comp, 40)
+    robot = [i for i, name in enumerate(task.state_names) if name.startswith("robot")]
+    assert np.allclose(lower[robot], task.init_state[robot] - 60) and np.allclose(upper[robot],
+                                                                                   task.init_state[robot] + 60)
+    boxes = [i for i in range(task.n_state) if i not in robot]
+    assert np.all(np.isinf(lower[boxes])) and np.all(np.isinf(upper[boxes]))
+
+
+def test_an_entry_another_action_also_sets_keeps_its_bounds():
+    """A jump (``x := 0 x + 9``, not an increment) takes x far in one step: no budget caps it."""
+    from solve.compress import _budget_bounds
+
+    d = Domain("jumps")
+    x = d.variable("x", shape=2)
+    ready = d.predicate("ready")
+
+    @d.action
+    def step(a):
+        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
+        a.requires(ready)
+        a.sets(x, x + v)
+
+    @d.action
+    def jump(a):
+        a.requires(ready)
+        a.sets(x, x * 0.0 + 9.0)
+
+    p = d.problem("jumps")
+    p.init(ready, x == [0.0, 0.0])
+    p.goal(x == [3.0, 0.0])
+    p.minimize(sum_squares(delta(x)))
+    task = ground(p.ir)
+    comp, why = analyse(task)
+    assert comp is not None and comp.compressible.tolist() == [True, False], why
+    lower, upper = _budget_bounds(task, comp, 4)
+    assert np.all(np.isinf(lower)) and np.all(np.isinf(upper))
