@@ -10,7 +10,7 @@ from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, 
 from hfg.ground import ground
 from hfg.landmarks import action_landmarks
 from solve import solve
-from solve.compress import analyse, expand, length, runs_of
+from solve.compress import _budget_bounds, analyse, expand, length, runs_of
 
 from .conftest import shared_path
 from .generators import random_hybrid
@@ -29,7 +29,8 @@ def test_warehouse_moves_compress_and_pick_place_do_not():
     assert comp.stage_rows.shape == (2, task.n_state)
 
 
-def _line_domain(stage):
+def _line_domain(stage, jump: bool = False):
+    """x moved by bounded steps; ``jump``: also an action that sets x to [9, 9] in one step."""
     d = Domain("line")
     x = d.variable("x", shape=2)
     ready = d.predicate("ready")
@@ -39,6 +40,12 @@ def _line_domain(stage):
         v = a.control("v", shape=2, lower=-1.0, upper=1.0)
         a.requires(ready)
         a.sets(x, x + v)
+
+    if jump:
+        @d.action
+        def leap(a):
+            a.requires(ready)
+            a.sets(x, x * 0.0 + 9.0)
 
     p = d.problem("line")
     p.init(ready, x == [0.0, 0.0])
@@ -195,8 +202,6 @@ def test_budget_bounds_hold_after_any_k_unit_steps(seed):
     """Every entry the compressed graph's state bounds cap for a budget of K unit steps stays inside
     them along random sequences of K steps of any actions (preconditions ignored: a superset of plans),
     controls drawn from their boxes with their ends favoured, where every increment is largest."""
-    from solve.compress import _budget_bounds
-
     task = ground(random_hybrid(seed).ir)
     comp, _ = analyse(task)
     K = 7
@@ -223,8 +228,6 @@ def test_budget_bounds_hold_after_any_k_unit_steps(seed):
 def test_budget_bounds_cap_the_robot_at_k_steps_of_motion():
     """The warehouse robot moves 1.5 per axis per step: within K steps it stays within 1.5 K of its start;
     the boxes, set down where the robot stands, keep their (infinite) bounds."""
-    from solve.compress import _budget_bounds
-
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
     lower, upper = _budget_bounds(task, comp, 40)
@@ -237,27 +240,7 @@ def test_budget_bounds_cap_the_robot_at_k_steps_of_motion():
 
 def test_an_entry_another_action_also_sets_keeps_its_bounds():
     """A jump (``x := 0 x + 9``, not an increment) takes x far in one step: no budget caps it."""
-    from solve.compress import _budget_bounds
-
-    d = Domain("jumps")
-    x = d.variable("x", shape=2)
-    ready = d.predicate("ready")
-
-    @d.action
-    def step(a):
-        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
-        a.requires(ready)
-        a.sets(x, x + v)
-
-    @d.action
-    def jump(a):
-        a.requires(ready)
-        a.sets(x, x * 0.0 + 9.0)
-
-    p = d.problem("jumps")
-    p.init(ready, x == [0.0, 0.0])
-    p.goal(x == [3.0, 0.0])
-    p.minimize(sum_squares(delta(x)))
+    p = _line_domain(lambda x: sum_squares(delta(x)), jump=True)
     task = ground(p.ir)
     comp, why = analyse(task)
     assert comp is not None and comp.compressible.tolist() == [True, False], why
