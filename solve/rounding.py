@@ -58,8 +58,8 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     for _, v in pairs:
         if v.vtype() == "INTEGER":  # the run lengths: the only general integers of a count model
             m.chgVarType(v, "CONTINUOUS")
-    # SCIP's default tolerances: at the 1e-8 of the solver's models, its LP failed on 30 boxes, whose
-    # late levels carry big-M constants near 5e9; the validator, at 1e-6, has the last word
+    # SCIP's default tolerances, the validator's 1e-6 having the last word: at the 1e-8 of the solver's
+    # models its LP failed on 30 boxes while the graph's bounds were not yet capped (big-M near 5e9)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)
     if deadline is not None:
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
