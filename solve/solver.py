@@ -655,8 +655,9 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
     objective is minimised at that horizon from the count model's plan.  Before SCIP branches on the
     count model, its run lengths relaxed and rounded up give the first plan (:mod:`solve.rounding`),
     the answer where the count model finds none in time.  (As a MIP start it cost more than it saved:
-    at 30 boxes the count model then ran to the 300 s limit, against 4 s without.)  ``horizon=T``
-    (or a ``start`` plan's horizon) skips both; the start itself is not needed as a MIP start.
+    in one 30-box run the solve then went to its 300 s limit, ending at 828.58, where without it the
+    count model takes about 4 s and the optimum 816.57 is proven.)  ``horizon=T`` (or a ``start``
+    plan's horizon) skips both; the start itself is not needed as a MIP start.
     """
     S, why, spent = len(sk.levels), sk.describe(task), []
     log.info("forced skeleton: %s (%d levels)", why, S)
@@ -1485,15 +1486,13 @@ def _repair(task: GroundTask, ir, plan: Plan, check):
     log.info("the MICP's plan missed %d check(s) by solver tolerance; its continuous part was re-solved "
              "with cvxpy (objective %.6g -> %.6g)", len(check.errors), plan.objective, fixed.objective)
     fixed.checks["repaired"] = list(check.errors)
-    if plan.bound is not None and fixed.objective < plan.bound:
-        fixed.bound = fixed.objective
-    fixed.gap = gap_of(fixed.objective, fixed.bound)
     return fixed, fixed_check
 
 
 def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | None, pol=None):
     """The plan's own action sequence with cvxpy's exact continuous optimum (``pol``, where it is
-    already known), and the validator's check of it; None when cvxpy finds no optimum."""
+    already known), and the validator's check of it; None when cvxpy finds no optimum.  The bound
+    is kept, but never above the new cost (the same actions: SCIP's bound can only be numerically off)."""
     from .polish import polish_plan
 
     pol = polish_plan(task, plan) if pol is None else pol
@@ -1501,6 +1500,7 @@ def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | N
         return None
     read, _ = read_steps(task, plan)
     sequence = [(s.t, s.action.index) for s in read.steps]
+    bound = None if bound is None else min(bound, pol.objective)
     new = build_plan(task, pol.states, pol.steps(sequence), status=status, objective=pol.objective, bound=bound,
                      horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason)
     return new, validate(ir, new)
@@ -1546,8 +1546,6 @@ def _cross_check(task: GroundTask, ir, plan: Plan) -> Plan:
     log.info("cvxpy re-solved the plan's continuous part %.3g (relative) cheaper: %.8g -> %.8g", -diff,
              plan.objective, better.objective)
     _record_check(better, got[1])
-    better.bound = None if plan.bound is None else min(plan.bound, better.objective)
-    better.gap = gap_of(better.objective, better.bound)
     better.timing_s, better.message = plan.timing_s, plan.message
     better.checks = dict(plan.checks, polished_from=plan.objective)
     return better
