@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,10 +95,15 @@ class Encoding:
     # the orders (ground actions) in which plans may first take the order bound's landmarks, where every
     # other order is proven too dear (:meth:`solve.order_bound.OrderBound.first_orders`); None: any order
     first_orders: list[tuple[int, ...]] | None = None
+    # past it (time.perf_counter()) the levels stop being built: the model is then :attr:`unfinished`
+    deadline: float | None = None
     model: Model = field(init=False)
     infeasible_reason: str | None = field(default=None, init=False)
     # a violated constraint over entries no action changes: no horizon can help
     permanent: bool = field(default=False, init=False)
+    # the deadline came while the levels were built: a part of the model, never to be solved (30 boxes of
+    # task 2 at the goal-by-goal plan's 335 unit steps: 25 s to encode, where the solve had 60 s in all)
+    unfinished: bool = field(default=False, init=False)
 
     def __post_init__(self) -> None:
         self.L = self.slots if self.compression is not None else self.T
@@ -285,6 +291,9 @@ class Encoding:
         marks = action_landmarks(task)
         self._once, never = self._counted_groups(set(marks))
         for t in range(self.L):
+            if self.deadline is not None and time.perf_counter() > self.deadline:
+                self.unfinished = True
+                return
             lvl, nxt = g.level(t), g.level(t + 1)
             acts = [int(a) for a in lvl.actions]
             if self.skeleton is not None:
@@ -681,7 +690,9 @@ class Encoding:
         for a, b in zip(ci, cj):
             for sign in (1.0, -1.0):
                 if not (_is_var(xT[a]) or _is_var(xT[b])):
-                    if sign * (xT[a] - xT[b]) >= d - 1e-9:
+                    # apart within the validator's tolerance: a solver's plan (a greedy stage's) leaves
+                    # two boxes d - 1e-7 apart, which a tighter test called too close
+                    if sign * (xT[a] - xT[b]) >= d - 1e-6 * max(1.0, d):
                         return  # fixed values already apart
                     continue
                 pick = self.model.addVar(vtype="B", name="sep")

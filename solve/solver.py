@@ -255,7 +255,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
          start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
          skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None,
          live: _Incumbent | None = None, extend=None, covered: float = math.inf,
-         first_orders: list | None = None, narrower=None, before=None) -> _Run:
+         first_orders: list | None = None, narrower=None, before=None, small: bool = False) -> _Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
     cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
@@ -264,12 +264,21 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     the path bound makes the model pointless, and ``narrower``: the orders of first times to start
     again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
     ``before``: called with the encoding once it is built; when it returns True (it holds a plan and
-    the time is up), SCIP does not solve it and the model ends as at its time limit.
+    the time is up), SCIP does not solve it and the model ends as at its time limit, as it does when the
+    deadline comes while it is built (:attr:`Encoding.unfinished`), unless there is a hook.  ``small``: a
+    goal-by-goal stage, built whole past its deadline (SCIP still gives it its minimum second: the stages
+    left past the goal-by-goal plan's share must still be solved), and its start given to SCIP as it is:
+    SCIP completes a small model's start in its presolve at no cost, where completing it in a twin
+    (:func:`_complete_start`) took half of each stage's time (30 boxes of task 2: 25 s against 11 s).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
-                   first_orders=first_orders)
+                   first_orders=first_orders, deadline=None if small or before is not None else deadline)
+    if enc.unfinished:
+        log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, time.perf_counter() - t0)
+        return _Run(enc, "time_limit", None, None, 0.0, time.perf_counter() - t0, enc.size().as_dict(),
+                    cutoff=cutoff)
     if around is not None:
         enc.fix_choices(*around)
     t1 = time.perf_counter()
@@ -315,13 +324,13 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if limit is not None:
         m.includeEventhdlr(limit, "gtpmip_cutoff", "follows the shared incumbent")
     completed = None
-    if start is not None:
+    if start is not None and not small:
         completed = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start, skeleton,
                                     around)
-        if completed is None:
-            for param, value in START_SETTINGS.items():
-                m.setParam(param, value)
-            enc.set_start(*start)
+    if start is not None and completed is None:
+        for param, value in START_SETTINGS.items():
+            m.setParam(param, value)
+        enc.set_start(*start)
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with _soplex_filtered(not opts.verbose):
@@ -397,7 +406,10 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     """
     for tight in (False, True) if _loose(objective, comp, skeleton) else (False,):
         twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
-                        first_orders=enc.first_orders)
+                        first_orders=enc.first_orders, deadline=enc.deadline)
+        if twin.unfinished:
+            log.info("the start could not be completed: the time limit came while its twin was built")
+            return None
         if around is not None:
             twin.fix_choices(*around)
         twin.fix_discrete(*start)
@@ -1282,7 +1294,7 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     if cg.first_goal_level is None:
         return None
     S = max(S, cg.first_goal_level)
-    run = _run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S)
+    run = _run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S, small=True)
     if run.objective is None:
         return None
     states, runs = run.enc.read_runs()
@@ -1290,7 +1302,7 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     if T == 0 or objective == "count":
         return (*run.enc.read(), run.objective)
     cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
-    best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T))
+    best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T), small=True)
     best = best if best.objective is not None else run
     return (*best.enc.read(), best.objective)
 

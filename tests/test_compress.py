@@ -140,20 +140,34 @@ def test_paper_mode_orders_the_boxes_and_the_free_plan_is_never_worse():
     assert free.objective <= paper.objective + 1e-6
 
 
-def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order():
+def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
+    """Each box's stage needs only that box's actions: the boxes laid before are fixed, and apart
+    within the validator's tolerance (a stage's plan leaves two boxes 0.5 - 1e-7 apart; a tighter
+    test called them too close, and from the third box on every stage was solved again with every
+    action, 41 s for the first 19 boxes of task 2 against 10 s)."""
+    import solve.solver as solver
     from solve.plan import build_plan
-    from solve.solver import Options, _greedy
     from solve.validate import objective_value, validate
 
-    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    stages = []
+
+    def spy(sub, *args):
+        stages.append((len(sub.actions), len(sub.separations[0][0]) if sub.separations else 0))
+        return solve_stage(sub, *args)
+
+    solve_stage = solver._solve_stage
+    monkeypatch.setattr(solver, "_solve_stage", spy)
+    problem = letter_task("i4", paper_boxes(4), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    states, runs = _greedy(task, comp, "problem", Options(), None, {})
+    states, runs = solver._greedy(task, comp, "problem", solver.Options(), None, {})
     x, steps = expand(task, states[0], runs)
     plan = build_plan(task, x, steps, status="feasible",
                       objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
     assert validate(problem.ir, plan).valid
-    assert [s.args[0] for s in plan.steps if s.action == "pick"] == ["b1", "b2", "b3"]
+    assert [s.args[0] for s in plan.steps if s.action == "pick"] == ["b1", "b2", "b3", "b4"]
+    own = len([a for a in task.actions if a.args == ("b1",)]) + 1  # with move
+    assert stages[:4] == [(own, 0), (own, 2), (own, 3), (own, 4)], stages  # one try each, own actions
 
 
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():

@@ -343,3 +343,53 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
     plan = solve(two_boxes(), time_limit=0.2)
     assert models == [] and plan.status == "time_limit" and plan.objective is None and not plan.steps
     assert plan.message.startswith("no plan: the time limit was reached") and "start=" in plan.message
+
+
+def _fixed_pair(gap: float):
+    """A robot to move; two markers that no action moves, ``gap`` apart, to be kept 0.5 apart."""
+    d = dsl.Domain("markers")
+    Marker = d.type("marker")
+    robot = d.variable("robot", shape=2)
+    pose = d.variable("pose", Marker, shape=2)
+
+    @d.action
+    def move(a):
+        v = a.control("v", shape=2, lower=-1.0, upper=1.0)
+        a.sets(robot, robot + v)
+
+    p = d.problem("fixed_pair")
+    m1, m2 = p.objects(Marker, "m1", "m2")
+    p.init(robot == [0, 0], pose[m1] == [0, 0], pose[m2] == [gap, 0.2])
+    p.goal(robot == [2, 0])
+    p.separate(pose, [m1, m2], 0.5)
+    p.minimize(dsl.sum_squares(dsl.delta(robot)))
+    return p
+
+
+def test_fixed_objects_apart_within_the_validators_tolerance_are_apart():
+    """Objects no action moves are apart as the validator counts it (1e-6): a goal-by-goal stage's
+    plan left two boxes 0.5 - 1e-7 apart, and the next stage's model called them too close."""
+    plan = solve(_fixed_pair(0.5 - 1e-7), time_limit=30)
+    assert plan.status == "optimal" and plan.valid and abs(plan.objective - 2.0) <= 1e-5
+    close = solve(_fixed_pair(0.49), time_limit=30)
+    assert close.status == "infeasible" and close.objective is None
+    assert "pose(m1)[0] and pose(m2)[0] are fixed closer than the separation 0.5" in close.message
+
+
+def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
+    """Past its deadline a model stops being built and ends as at its time limit, unsolved (30 boxes of
+    task 2: 25 s to encode a count model where the whole solve had 60 s); a goal-by-goal stage is built
+    whole and solved (``small``), since it may be the only plan there is."""
+    import time
+
+    import solve.solver as solver
+    from solve.compress import analyse
+
+    task = ground(two_boxes().ir)
+    comp, _ = analyse(task)
+    graph = solver._compressed_graph(task, comp, 40, solver.Options(), {})
+    past = time.perf_counter() - 1.0
+    cut = solver._run(task, graph, 40, "problem", solver.Options(), past, comp=comp, slots=9)
+    assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
+    whole = solver._run(task, graph, 40, "count", solver.Options(), past, comp=comp, slots=9, small=True)
+    assert not whole.enc.unfinished and whole.objective is not None
