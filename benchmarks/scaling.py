@@ -2,6 +2,7 @@
 
     python benchmarks/scaling.py [--runs 3] [--limit 300] [--sizes 2,3,4,6,9,19,30] [--jobs N]
                                 [--no-order-search] [--no-order-bound] [--no-first-orders] [--paper-only]
+                                [--no-start]
 
 Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
@@ -31,7 +32,9 @@ once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective,
 bound, a certificate over those plans only; last, the plan the order search found before those models
 ran (``solve/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
 solve without it, the search's baseline; ``--no-order-bound`` without the order bound, its baseline;
-``--no-first-orders`` with the order bound but every model over every order, the restriction's baseline.
+``--no-first-orders`` with the order bound but every model over every order, the restriction's baseline;
+``--no-start`` the free solve as a user calls it, with no start: its first plan is its goal-by-goal
+plan, "first plan s" its own, paper mode the baseline of its objective.
 Times are medians of ``--runs``; objectives and bounds are the first run's (they differ between runs
 only at the limit).
 """
@@ -41,6 +44,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import math
 import statistics
 import sys
 import time
@@ -55,9 +59,9 @@ importlib.import_module("solve.solver")  # imported on first use otherwise: 5 s 
 
 
 def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: bool = True,
-            **free_options) -> dict:
-    """Paper mode, then (``free``) the free solve from its plan (``free_options``: the solver's, e.g.
-    ``order_bound``)."""
+            from_paper: bool = True, **free_options) -> dict:
+    """Paper mode, then (``free``) the free solve from its plan, or with ``from_paper`` False from
+    nothing, its own first plan timed (``free_options``: the solver's, e.g. ``order_bound``)."""
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
@@ -65,9 +69,11 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: 
     if paper.objective is None or not free:
         return row
     t1 = time.perf_counter()
-    free = solve(paper_task(task, boxes=n), start=paper, time_limit=limit, jobs=jobs, **free_options)
-    # the free solve starts from the paper plan
+    free = solve(paper_task(task, boxes=n), start=paper if from_paper else None, time_limit=limit, jobs=jobs,
+                 **free_options)
     row.update(free=free, free_s=time.perf_counter() - t1)
+    if not from_paper:
+        row["first_s"] = free.timing_s.get("first_plan", math.nan)
     return row
 
 
@@ -118,6 +124,9 @@ def main() -> int:
                         help="the free solve without the bound over orders (the baseline of solve/order_bound.py)")
     parser.add_argument("--paper-only", action="store_true",
                         help="paper mode alone: its objective, times and the time to the first plan")
+    parser.add_argument("--no-start", action="store_true",
+                        help="the free solve from no start (its goal-by-goal plan first): 'first plan s' is then "
+                        "its own, and its horizon the one it chooses")
     parser.add_argument("--no-first-orders", action="store_true",
                         help="the free solve's models over every order of first times (the restriction's baseline)")
     args = parser.parse_args()
@@ -127,13 +136,15 @@ def main() -> int:
     jobs += "; free solve without the order bound" if args.no_order_bound else ""
     jobs += "; free solve's models over every order" if args.no_first_orders else ""
     jobs += "; paper mode only" if args.paper_only else ""
+    jobs += "; free solve from no start (first plan s: its own)" if args.no_start else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
           "| free objective | free / paper | path bound | order bound | root bound | final bound | gap | by lengths "
           "| schema status | schema objective | schema bound | schema root | order search |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):
-        rows = [measure(n, args.limit, args.task, args.jobs, not args.paper_only, order_search=not args.no_order_search,
+        rows = [measure(n, args.limit, args.task, args.jobs, not args.paper_only, not args.no_start,
+                        order_search=not args.no_order_search,
                         order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
                 for _ in range(args.runs)]
         r = rows[0]
@@ -149,6 +160,10 @@ def main() -> int:
                   f"| - | - | - | - | - | - | - | - | - | - | - | - | - | - | - |", flush=True)
             continue
         free_s = statistics.median(x["free_s"] for x in rows)
+        if free.objective is None:  # --no-start: no plan by the limit
+            print(f"| {n} | - | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | - | {free_s:.1f} "
+                  f"| {free.status}: {free.message} | - | - | - | - | - | - | - | - | - | - | - | - | - |", flush=True)
+            continue
         ratio = free.objective / paper.objective
         schema = free.checks.get("schema_skeleton") or {}
         floor = (free.checks.get("path_bound") or {}).get("path_floor")

@@ -264,17 +264,19 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     the path bound makes the model pointless, and ``narrower``: the orders of first times to start
     again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
     ``before``: called with the encoding once it is built; when it returns True (it holds a plan and
-    the time is up), SCIP does not solve it and the model ends as at its time limit, as it does when the
-    deadline comes while it is built (:attr:`Encoding.unfinished`), unless there is a hook.  ``small``: a
-    goal-by-goal stage, built whole past its deadline (SCIP still gives it its minimum second: the stages
-    left past the goal-by-goal plan's share must still be solved), and its start given to SCIP as it is:
-    SCIP completes a small model's start in its presolve at no cost, where completing it in a twin
-    (:func:`_complete_start`) took half of each stage's time (30 boxes of task 2: 25 s against 11 s).
+    the time is up), SCIP does not solve it and the model ends as at its time limit.  So it does when
+    the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`), unless there
+    is a hook (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past
+    its deadline (the stages left past the goal-by-goal plan's share must still be solved), and its
+    start given to SCIP as it is.  SCIP completes a small model's start in its presolve at no cost,
+    where completing it in a twin (:func:`_complete_start`) took half of each stage's time (30 boxes of
+    task 2: 25 s against 11 s).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
+    built_by = None if small or before is not None or deadline is None else deadline + BUILD_GRACE
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
-                   first_orders=first_orders, deadline=None if small or before is not None else deadline)
+                   first_orders=first_orders, deadline=built_by)
     if enc.unfinished:
         log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, time.perf_counter() - t0)
         return _Run(enc, "time_limit", None, None, 0.0, time.perf_counter() - t0, enc.size().as_dict(),
@@ -357,6 +359,10 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
                 cutoff if limit is None else limit.applied, None if limit is None else limit.restart)
 
 
+# past its deadline a model is still built for this long, as SCIP still solves it for its least time
+# limit (one second): a model built just past its deadline keeps its second, as before the cut (a
+# three-box schema model at time_limit=2.5 gave its bound so), and one of 25 s stops there
+BUILD_GRACE = 1.0
 DEPTH_FIRST = 1_000_000  # above every other node selector's standard priority (SCIP's largest is 200,000)
 
 

@@ -377,9 +377,9 @@ def test_fixed_objects_apart_within_the_validators_tolerance_are_apart():
 
 
 def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
-    """Past its deadline a model stops being built and ends as at its time limit, unsolved (30 boxes of
-    task 2: 25 s to encode a count model where the whole solve had 60 s); a goal-by-goal stage is built
-    whole and solved (``small``), since it may be the only plan there is."""
+    """A second past its deadline a model stops being built and ends as at its time limit, unsolved (30
+    boxes of task 2: 25 s to encode a count model where the whole solve had 60 s); a goal-by-goal stage
+    is built whole and solved (``small``), since it may be the only plan there is."""
     import time
 
     import solve.solver as solver
@@ -388,7 +388,7 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
     graph = solver._compressed_graph(task, comp, 40, solver.Options(), {})
-    past = time.perf_counter() - 1.0
+    past = time.perf_counter() - solver.BUILD_GRACE - 5.0  # past the deadline and the grace after it
     cut = solver._run(task, graph, 40, "problem", solver.Options(), past, comp=comp, slots=9)
     assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
     whole = solver._run(task, graph, 40, "count", solver.Options(), past, comp=comp, slots=9, small=True)
