@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -427,7 +428,9 @@ class _Program:
         problem = cp.Problem(self.objective, self.base + extra.constraints(self.w))
         self.solves += 1
         try:
-            problem.solve(solver=cp.CLARABEL)
+            with warnings.catch_warnings():  # cvxpy's advice to try another solver: the status is handled below
+                warnings.filterwarnings("ignore", "Solution may be inaccurate", UserWarning)
+                problem.solve(solver=cp.CLARABEL)
         except cp.error.SolverError as err:
             raise PolishError(f"polish: CLARABEL failed on {task.problem.name}: {err}") from err
         if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
