@@ -278,9 +278,9 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
                    first_orders=first_orders, deadline=built_by)
     if enc.unfinished:
-        log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, time.perf_counter() - t0)
-        return _Run(enc, "time_limit", None, None, 0.0, time.perf_counter() - t0, enc.size().as_dict(),
-                    cutoff=cutoff)
+        built = time.perf_counter() - t0
+        log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, built)
+        return _Run(enc, "time_limit", None, None, 0.0, built, enc.size().as_dict(), cutoff=cutoff)
     if around is not None:
         enc.fix_choices(*around)
     t1 = time.perf_counter()
