@@ -7,6 +7,8 @@ continuous part solved exactly by :func:`solve.polish.polish`.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from hfg.ground import GroundTask
@@ -47,8 +49,17 @@ def symbolic_sequences(task: GroundTask, max_len: int):
         frontier = grown
 
 
-def brute_force(task: GroundTask, horizon: int) -> tuple[float | None, list[tuple[int, int]]]:
-    """The optimum over all plans with horizon ``horizon``: (objective or None, [(t, action index)]).
+class Optimum(NamedTuple):
+    """What :func:`brute_force` found: the optimum, a plan that attains it, and the fewest actions of
+    any feasible plan (the smallest feasible horizon: idle steps go last), or None for each."""
+
+    objective: float | None
+    seq: list[tuple[int, int]]
+    shortest: int | None
+
+
+def brute_force(task: GroundTask, horizon: int) -> Optimum:
+    """The optimum over all plans with horizon ``horizon``, with ``seq`` as ``[(t, action index)]``.
 
     Idle steps are placed only at the end.  That loses nothing: an idle step keeps the state
     (so every constraint that held before it holds after it, and the symbolic state is unchanged)
@@ -57,18 +68,21 @@ def brute_force(task: GroundTask, horizon: int) -> tuple[float | None, list[tupl
     with the same objective.  For a stage cost that also reads the state that argument fails,
     and this function refuses such a task.  Each complete sequence of ``k`` actions is polished
     with horizon ``k`` (the trailing idle steps change nothing) and all disjunction choices,
-    cut off at the best objective so far.
+    cut off at the best objective so far.  Sequences come shortest first and nothing is cut off
+    before the first feasible one, so its length is the smallest feasible horizon.
     """
     if not idle_is_free(task):
         raise ValueError("brute_force assumes idle steps cost nothing (a stage cost of delta only)")
     best: float | None = None
     best_seq: list[tuple[int, int]] = []
+    shortest: int | None = None
     for actions in symbolic_sequences(task, horizon):
         seq = list(enumerate(actions))
         res = polish(task, len(seq), seq, cutoff=best)
         if res.status == "optimal":
             best, best_seq = res.objective, seq
-    return best, best_seq
+            shortest = len(seq) if shortest is None else shortest
+    return Optimum(best, best_seq, shortest)
 
 
 def shortest_symbolic(task: GroundTask, max_len: int) -> int | None:

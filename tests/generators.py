@@ -29,6 +29,8 @@ from __future__ import annotations
 import numpy as np
 
 from dsl import Domain, Problem, any_of, between, delta, sum_squares
+from hfg.ground import ground
+from solve.compress import analyse
 
 
 def random_hybrid(seed: int) -> Problem:
@@ -101,6 +103,12 @@ def random_hybrid(seed: int) -> Problem:
         p.separate(pose, boxes, round(float(rng.uniform(0.2, 0.6)), 2))
     p.minimize(sum_squares(delta(robot)))
     return p
+
+
+def compressible_seeds(count: int) -> list[int]:
+    """The first ``count`` seeds (of 40) whose :func:`random_hybrid` problem has compressible motion:
+    the problems on which the compressed encoding is compared with the unit-step one."""
+    return [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:count]
 
 
 def _round(v) -> list[float]:

@@ -13,7 +13,7 @@ from solve import solve
 from solve.compress import _budget_bounds, analyse, expand, length, runs_of
 
 from .conftest import shared_path
-from .generators import random_hybrid
+from .generators import compressible_seeds, random_hybrid
 
 
 def _rel(a: float, b: float) -> float:
@@ -69,7 +69,7 @@ def test_a_run_costs_the_square_of_its_length_over_its_duration():
     assert solve(problem).horizon == 3  # the fewest unit steps: |3| / 1 per step
 
 
-HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
+HYBRID_SEEDS = compressible_seeds(14)
 EXACT_SEEDS = HYBRID_SEEDS[:3]  # with as many runs as unit steps (slower), on a few
 
 

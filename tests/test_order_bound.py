@@ -124,7 +124,7 @@ def test_order_bound_is_below_the_brute_force_optimum(seed):
     found = order_bound(task, comp)
     assert found is not None and found.objects == 2
     least = min(found.floor_at(L, T) for L in range(T + 1))  # pick and place leave the robot where it is
-    best, _ = brute_force(task, T)
+    best = brute_force(task, T).objective
     assert best is not None and 0.0 < least <= best * (1 + 1e-9), (found, best)
     floor = path_bound(task, comp, T)
     if floor is not None:

@@ -16,9 +16,9 @@ from solve.compress import analyse
 from solve.path_bound import SLACK, path_bound
 
 from .brute import brute_force
-from .generators import corner, random_hybrid
+from .generators import compressible_seeds, corner, random_hybrid
 
-HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:10]
+HYBRID_SEEDS = compressible_seeds(10)
 
 
 def _bound(problem, T: int):
@@ -61,7 +61,7 @@ def test_path_bound_is_below_the_brute_force_optimum(seed):
     problem = random_hybrid(seed)
     T = solve(problem, max_levels=8, backend="numpy").horizon
     task, found = _bound(problem, T)
-    best, _ = brute_force(task, T)
+    best = brute_force(task, T).objective
     assert best is not None
     assert found is not None and 0.0 < found.floor <= best * (1 + 1e-9), (found, best)
 

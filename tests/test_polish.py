@@ -77,7 +77,7 @@ def test_unreachable_in_one_step_is_infeasible():
     _, task = _line(vmax=1.0)  # B - A = (1.2, 1.6): needs two steps
     assert polish(task, 1, [(0, 0)]).status == "infeasible"
     assert polish(task, 2, [(0, 0), (1, 0)]).objective == pytest.approx(2.0, rel=1e-6)
-    best, seq = brute_force(task, 3)
+    best, seq, _ = brute_force(task, 3)
     assert best == pytest.approx(4.0 / 3, rel=1e-6) and seq == [(0, 0), (1, 0), (2, 0)]
 
 
@@ -145,7 +145,7 @@ def test_brute_force_refuses_a_stage_cost_on_the_state():
 def test_brute_force_plans_validate(seed):
     problem = random_hybrid(seed)
     task = ground(problem.ir)
-    best, seq = brute_force(task, 6)
+    best, seq, _ = brute_force(task, 6)
     assert best is not None and seq
     res = polish(task, len(seq), seq)
     assert res.objective == pytest.approx(best, rel=1e-6)
@@ -159,7 +159,7 @@ def test_brute_force_plans_validate(seed):
 def test_brute_force_on_symbolic_problems_is_the_shortest_plan(seed):
     task = ground(random_symbolic(seed).ir)
     length = shortest_symbolic(task, 6)
-    best, seq = brute_force(task, 6)
+    best, seq, _ = brute_force(task, 6)
     if length is None:
         assert best is None
     else:

@@ -10,9 +10,9 @@ from solve import solve
 from solve.compress import analyse
 from solve.skeleton import forced_skeleton, schema_skeletons
 
-from .generators import corner, random_hybrid
+from .generators import compressible_seeds, corner, random_hybrid
 
-HYBRID_SEEDS = [s for s in range(40) if analyse(ground(random_hybrid(s).ir))[0] is not None][:14]
+HYBRID_SEEDS = compressible_seeds(14)
 
 
 def _skeleton(problem, order):

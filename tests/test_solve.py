@@ -32,22 +32,23 @@ def _polish_agrees(plan) -> None:
     assert -1e-5 <= diff <= 1e-3, diff
 
 
-@pytest.mark.parametrize("seed", range(100))
+# 70 seeds: the brute force's cvxpy solves (about 0.1 s a sequence, up to 480 sequences a seed) made 100
+# seeds half the suite's time and the suite longer than its 10 minutes
+@pytest.mark.parametrize("seed", range(70))
 def test_hybrid_optimum_equals_brute_force(seed):
     problem = random_hybrid(seed)
     plan = solve(problem, max_levels=8, backend="numpy")  # small graphs: no JAX compile per problem
     task = ground(problem.ir)
     if plan.objective is None:
-        best, _ = brute_force(task, 6)
+        best = brute_force(task, 6).objective
         assert best is None, f"brute force found {best} but the solver said: {plan.message}"
         return
     assert plan.valid and plan.status == "optimal"
-    best, seq = brute_force(task, plan.horizon)
+    best, seq, shortest = brute_force(task, plan.horizon)
     assert best is not None
     assert _rel(plan.objective, best) <= 1e-5, (plan.table(), best, seq)
     _polish_agrees(plan)
-    if plan.horizon > 1:  # the horizon is the smallest feasible one
-        assert brute_force(task, plan.horizon - 1)[0] is None
+    assert shortest == plan.horizon  # the horizon is the smallest feasible one
 
 
 @pytest.mark.parametrize("seed", range(50))
