@@ -267,10 +267,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     the time is up), SCIP does not solve it and the model ends as at its time limit.  So it does when
     the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`), unless there
     is a hook (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past
-    its deadline (the stages left past the goal-by-goal plan's share must still be solved), and its
-    start given to SCIP as it is.  SCIP completes a small model's start in its presolve at no cost,
-    where completing it in a twin (:func:`_complete_start`) took half of each stage's time (30 boxes of
-    task 2: 25 s against 11 s).
+    its deadline (the stages left past the goal-by-goal plan's share must still be solved).
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
@@ -307,6 +304,12 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     # bound either way (four boxes, ten non-motion actions: 6.4 with cuts, 0.9 without, against the
     # cutoff 81.04): separating there costs more than it prunes, 69 s against 44 s to 'infeasible'
     m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None else SCIP_PARAMSETTING.FAST)
+    if small:
+        # A goal-by-goal stage is solved in tenths of a second, and cuts and repeated propagation of its
+        # nonlinear rows were most of that: without them the 31 stages of 30 boxes of task 2 took 3.3 s of
+        # SCIP, not 6.2 s (greedy 8.4 s -> 5.4 s, the same plan to 1e-6; 19 boxes 3.9 s -> 3.0 s)
+        m.setSeparating(SCIP_PARAMSETTING.OFF)
+        m.setParam("constraints/nonlinear/maxproprounds", 1)
     if cutoff is not None:
         # and its heuristics look for plans it is there to rule out (39-42 s against 44-48 s); off, it
         # calls no NLP solver, so it may run beside another model (Ipopt's MUMPS is not thread-safe).
@@ -326,7 +329,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if limit is not None:
         m.includeEventhdlr(limit, "gtpmip_cutoff", "follows the shared incumbent")
     completed = None
-    if start is not None and not small:
+    if start is not None:
         completed = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start, skeleton,
                                     around)
     if start is not None and completed is None:
@@ -1303,12 +1306,15 @@ def _solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options)
     run = _run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S, small=True)
     if run.objective is None:
         return None
-    states, runs = run.enc.read_runs()
-    T = length(runs)
+    T = length(run.enc.read_runs()[1])
     if T == 0 or objective == "count":
         return (*run.enc.read(), run.objective)
+    # No start: completing the count model's plan took most of the objective model's time, in a twin
+    # (:func:`_complete_start`) or in SCIP's completesol (0.45 of 0.61 s on a stage of 30 boxes of task
+    # 2), and SCIP finds the optimum of so small a model without one (30 boxes: the stages' SCIP time
+    # 4.9 s -> 3.1 s, the same plan)
     cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
-    best = _run(sub, cg, T, objective, opts, deadline, (states, runs), sub_comp, min(S, T), small=True)
+    best = _run(sub, cg, T, objective, opts, deadline, None, sub_comp, min(S, T), small=True)
     best = best if best.objective is not None else run
     return (*best.enc.read(), best.objective)
 
