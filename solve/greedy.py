@@ -5,7 +5,7 @@ search before it holds any plan.  Achieving the goal's atoms in the order
 the goal lists them, each from where the previous stage ended and touching
 only that atom's objects, gives stages of a handful of runs and actions that
 SCIP solves in tenths of a second (30 boxes of task 2: 31 stages in about
-11 s).  Their concatenation is a valid plan of the whole task (the validator
+6 s).  Their concatenation is a valid plan of the whole task (the validator
 checks it), an upper bound on the horizon, and the MIP start of the whole
 model, so every solve holds a valid plan early.
 
