@@ -32,9 +32,7 @@ def _polish_agrees(plan) -> None:
     assert -1e-5 <= diff <= 1e-3, diff
 
 
-# 70 seeds: the brute force's cvxpy solves (about 0.1 s a sequence, up to 480 sequences a seed) made 100
-# seeds half the suite's time and the suite longer than its 10 minutes
-@pytest.mark.parametrize("seed", range(70))
+@pytest.mark.parametrize("seed", range(100))
 def test_hybrid_optimum_equals_brute_force(seed):
     problem = random_hybrid(seed)
     plan = solve(problem, max_levels=8, backend="numpy")  # small graphs: no JAX compile per problem
