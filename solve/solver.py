@@ -267,7 +267,8 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     the time is up), SCIP does not solve it and the model ends as at its time limit.  So it does when
     the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`), unless there
     is a hook (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past
-    its deadline (the stages left past the goal-by-goal plan's share must still be solved).
+    its deadline (the stages left past the goal-by-goal plan's share must still be solved) and solved
+    without cuts and with one round of nonlinear propagation.
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
@@ -303,12 +304,11 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     # A cutoff model (a longer skeleton, :func:`_by_lengths`) is an infeasibility proof with a weak root
     # bound either way (four boxes, ten non-motion actions: 6.4 with cuts, 0.9 without, against the
     # cutoff 81.04): separating there costs more than it prunes, 69 s against 44 s to 'infeasible'
-    m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None else SCIP_PARAMSETTING.FAST)
+    # A goal-by-goal stage (small) is solved in tenths of a second, and cuts and repeated propagation of
+    # its nonlinear rows were most of that: without them the 31 stages of 30 boxes of task 2 took 3.3 s
+    # of SCIP, not 6.2 s (greedy 8.4 s -> 5.4 s, the same plan to 1e-6; 19 boxes 3.9 s -> 3.0 s)
+    m.setSeparating(SCIP_PARAMSETTING.OFF if cutoff is not None or small else SCIP_PARAMSETTING.FAST)
     if small:
-        # A goal-by-goal stage is solved in tenths of a second, and cuts and repeated propagation of its
-        # nonlinear rows were most of that: without them the 31 stages of 30 boxes of task 2 took 3.3 s of
-        # SCIP, not 6.2 s (greedy 8.4 s -> 5.4 s, the same plan to 1e-6; 19 boxes 3.9 s -> 3.0 s)
-        m.setSeparating(SCIP_PARAMSETTING.OFF)
         m.setParam("constraints/nonlinear/maxproprounds", 1)
     if cutoff is not None:
         # and its heuristics look for plans it is there to rule out (39-42 s against 44-48 s); off, it
