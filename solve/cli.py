@@ -199,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     except GtpmipError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # outside a SCIP solve (one inside ends with the best plan, see solve.solve)
+    except KeyboardInterrupt:  # a second Ctrl-C, or one outside a solve (the first ends it with its best plan)
         print("interrupted", file=sys.stderr)
         return 130
 

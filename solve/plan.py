@@ -29,6 +29,10 @@ class Step:
     after: dict[str, Any]
 
 
+# how the message of a plan cut short by the user's Ctrl-C begins
+STOPPED = "stopped by the user (Ctrl-C)"
+
+
 @dataclass
 class Plan:
     domain: str
@@ -73,6 +77,11 @@ class Plan:
     @property
     def valid(self) -> bool:
         return bool(self.validation.get("valid"))
+
+    @property
+    def stopped(self) -> bool:
+        """The user's Ctrl-C ended the solve that made this plan."""
+        return self.message.startswith(STOPPED)
 
     def table(self) -> str:
         """The plan for people: one row per real step with its parameters."""

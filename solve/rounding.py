@@ -32,6 +32,7 @@ from hfg.ground import GroundTask
 
 from .compress import expand, length
 from .encode import Encoding
+from .interrupt import optimize
 from .plan import Plan, build_plan
 from .validate import objective_value, validate
 
@@ -46,7 +47,7 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     """A forced sequence's count model (``enc``, not yet solved) with continuous run lengths, each
     rounded up: its plan as level states and runs ``(level, action, U, k)`` and as a validated Plan.
     None where SCIP finds no relaxed plan in time or the rounded one does not validate.  A Ctrl-C
-    in SCIP sets ``stop``, as in the solver's own models.
+    sets ``stop``, as in the solver's own models.
 
     The relaxation is solved on a copy of the model (0.13 s at 30 boxes, against 1.3-2.2 s to encode
     it again), so the count model itself is left as it was built, for SCIP to solve next."""
@@ -63,9 +64,7 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     m.setHeuristics(SCIP_PARAMSETTING.FAST)
     if deadline is not None:
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
-    m.optimizeNogil()
-    if m.getStatus() == "userinterrupt":
-        stop.set()
+    optimize(m, stop)
     if m.getNSols() == 0:
         log.info("rounded run lengths: the relaxed model has no plan (%s)", m.getStatus())
         return None

@@ -54,10 +54,11 @@ from hfg.ground import GroundTask, ground
 from .compress import Compression, analyse, compressed_task, expand, length, runs_of
 from .encode import Encoding
 from .greedy import greedy_plan
+from .interrupt import optimize, stop_on_ctrl_c
 from .order_bound import OrderBound, order_bound
 from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
-from .plan import Plan, build_plan, gap_of
+from .plan import STOPPED, Plan, build_plan, gap_of
 from .rounding import rounded_plan
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
@@ -319,8 +320,6 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
         m.setHeuristics(SCIP_PARAMSETTING.OFF)
         m.setParam("nodeselection/dfs/stdpriority", DEPTH_FIRST)
         m.setObjlimit(cutoff)
-    if threading.current_thread() is not threading.main_thread():
-        m.setParam("misc/catchctrlc", False)  # the signal handler is the process's: the main thread's model owns it
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     progress = _Progress(live)
@@ -339,13 +338,9 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with _soplex_filtered(not opts.verbose):
-        m.optimizeNogil()
+        optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
     seconds = m.getSolvingTime()
     scip = m.getStatus()
-    if scip == "userinterrupt" and limit is None:
-        # Ctrl-C (a cutoff model's own stop has a limit): it reaches the main thread's model only, since a
-        # helper's does not catch it; the models beside stop at their next LP or node, and no other starts
-        opts.stop.set()
     has_sol = m.getNSols() > 0
     if scip == "gaplimit" and m.getGap() <= OPTIMALITY_GAP:
         scip = "optimal"
@@ -429,9 +424,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         if deadline is not None:
             tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
         with _soplex_filtered():
-            tm.optimizeNogil()
-        if tm.getStatus() == "userinterrupt":
-            opts.stop.set()  # the user's Ctrl-C: see _run
+            optimize(tm, opts.stop)
         if tm.getNSols() == 0:
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
             return None
@@ -462,9 +455,9 @@ def solve(problem, **options: Any) -> Plan:
     (with a free order, a local search over the order of objects gives the models their start:
     :mod:`solve.order_search`; default on), ``order_bound`` (with a free order, a bound over the
     orders of the objects with their placements apart: :mod:`solve.order_bound`; default on).
-    Returns a validated :class:`Plan`.  A Ctrl-C while SCIP solves ends the solve: no other model
-    starts, and the best plan found by then comes back with status ``time_limit`` and a message that
-    says so (a Ctrl-C elsewhere raises ``KeyboardInterrupt`` as usual).
+    Returns a validated :class:`Plan`.  A Ctrl-C ends the solve (:mod:`solve.interrupt`): no other
+    model starts, and the best plan found by then comes back with status ``time_limit`` and a message
+    that says so (:attr:`Plan.stopped`); a second one outside SCIP raises ``KeyboardInterrupt``.
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
     opts = Options(**options)
@@ -474,9 +467,10 @@ def solve(problem, **options: Any) -> Plan:
         raise ValueError(f"jobs={opts.jobs}: at least one model must be solved at a time")
     t_start = time.perf_counter()
     task = ground(ir)
-    plan = _solve(ir, task, opts, t_start)
+    with stop_on_ctrl_c(opts.stop):
+        plan = _solve(ir, task, opts, t_start)
     if opts.stop.is_set():  # what ended the solve (the models after the Ctrl-C were not solved)
-        plan.message = "stopped by the user (Ctrl-C): " + (
+        plan.message = STOPPED + ": " + (
             "the best plan found by then" if plan.objective is not None else "no plan had been found by then")
     return _exact_guards(ir, task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
 

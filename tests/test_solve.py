@@ -291,11 +291,67 @@ def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
 
 
+def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypatch):
+    """The order search builds a model in Python between SCIP's solves (three boxes from paper mode's
+    plan: dozens of them).  A Ctrl-C there was a KeyboardInterrupt that lost the plans found; now it
+    ends the solve as one inside SCIP does: no model is solved after it, and the best plan comes back."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from examples.warehouse.tasks import paper_task
+    from solve import solver
+
+    _main_thread_only()
+    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
+    runs, pressed = [], []
+
+    def spy(*args, **kwargs):
+        main = threading.current_thread() is threading.main_thread()
+        if main and kwargs.get("live") is not None and not pressed and len(runs) >= 3:
+            pressed.append(time.perf_counter())
+            os.kill(os.getpid(), signal.SIGINT)  # in Python, before the model is built
+        entered = time.perf_counter()
+        run = real(*args, **kwargs)
+        runs.append((entered, run.seconds))
+        return run
+
+    real = solver._run
+    monkeypatch.setattr(solver, "_run", spy)
+    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=120)
+    assert pressed and plan.stopped and plan.status == "time_limit", plan.message
+    assert plan.message == "stopped by the user (Ctrl-C): the best plan found by then"
+    assert plan.valid and plan.objective <= paper.objective + 1e-6
+    assert all(seconds == 0.0 for entered, seconds in runs if entered > pressed[0]), runs
+
+
+def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt():
+    """The first Ctrl-C of a solve only sets its stop (it ends with its best plan); a user who will not
+    wait presses again, and outside SCIP that is the usual KeyboardInterrupt."""
+    import os
+    import signal
+    import threading
+
+    from solve.interrupt import stop_on_ctrl_c
+
+    _main_thread_only()
+    stop = threading.Event()
+    with stop_on_ctrl_c(stop):
+        os.kill(os.getpid(), signal.SIGINT)
+        assert stop.is_set()
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100):  # Python runs the handler at the next bytecode
+                pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes():
     """The main thread may wait for the cutoff model beside it (four boxes: its own models end at about
-    30 s, the helper's at 51 s).  A Ctrl-C then is the user's stop: the helper ends at its next check
-    and its result is used, as after a Ctrl-C inside SCIP, instead of a KeyboardInterrupt that leaves
-    the helper solving on."""
+    30 s, the helper's at 51 s).  A KeyboardInterrupt there (a second Ctrl-C: the first only sets the
+    solve's stop) still stops the helper at its next check and uses its result, instead of leaving the
+    helper solving on."""
     import os
     import signal
     import threading

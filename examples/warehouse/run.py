@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
             paper = paper_task(number, args.boxes, fixed_slots=True).solve(order="fixed", time_limit=left())
             _report("paper mode", paper)
         plan = paper
-        if args.mode == "free" or (args.mode == "both" and paper is not None and paper.objective is not None):
+        if args.mode == "free" or (args.mode == "both" and paper is not None and paper.objective is not None
+                                   and not paper.stopped):  # the user's Ctrl-C stops the whole run
             plan = paper_task(number, args.boxes).solve(start=paper, time_limit=left())
             _report("free order", plan)
             if paper is not None and paper.objective is not None:
@@ -83,4 +84,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # a second Ctrl-C (the first ends the solve with its best plan)
+        sys.exit(130)
