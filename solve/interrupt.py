@@ -94,11 +94,9 @@ def stop_on_ctrl_c(stop: threading.Event):
         yield
         return
     presses = 0
-    told = threading.Event()
 
     def first() -> None:  # whichever of the two below sees the press first
-        if not told.is_set():
-            told.set()
+        if not stop.is_set():
             log.warning("Ctrl-C: the solve stops now with the best plan so far (again to abort)")
         _interrupt(stop)
 
