@@ -47,16 +47,25 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     past ``deadline`` the remaining stages follow the listed order (each stage's SCIP limit is then
     its minimum, one second), or with ``finish`` False the plan is given up (None): a caller that
     holds a plan already should not wait for these stages (30 boxes of task 2: the cheapest-next
-    plan ran 95 s past its 37 s share, and the free solve ended 83 s past its time limit).
+    plan ran 95 s past its 37 s share, and the free solve ended 83 s past its time limit).  With
+    ``finish`` False it is also given up as soon as the stages left, at the mean time of those
+    solved so far, would end past ``deadline``: the share is then not spent on a plan that cannot
+    come.
     """
     goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
     x, atoms = task.init_state.copy(), task.init_atoms.copy()
     states, steps = [x.copy()], []
     settled: set[str] = set()
     achieved: list[int] = []
+    t_begin, solved = time.perf_counter(), 0
     while True:
         last = len(achieved) == len(goals)
         candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
+        to_go = len(goals) - len(achieved)
+        if cheapest and not finish and _out_of_time(t_begin, solved, to_go, deadline):
+            log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages left "
+                     "would end past its deadline", len(achieved), _stages_left(to_go))
+            return None
         best = None
         for g in candidates:
             if cheapest and deadline is not None and time.perf_counter() > deadline:
@@ -68,6 +77,7 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
                 if best is not None:
                     break
             found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
+            solved += 1
             if found is not None and (best is None or found[0][2] < best[0][2]):
                 best = found
         if best is None:
@@ -86,6 +96,21 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
             return np.array(states), steps
         achieved.append(g)
         settled |= set(task.atoms[g].args)
+
+
+def _stages_left(m: int) -> int:
+    """Stages the cheapest-next plan has left with ``m`` goal atoms to go: each of them, then one
+    fewer, ..., and the last stage."""
+    return m * (m + 1) // 2 + 1
+
+
+def _out_of_time(t_begin: float, solved: int, m: int, deadline: float | None) -> bool:
+    """Whether the stages left with ``m`` goal atoms to go, at the mean time of the ``solved`` ones
+    since ``t_begin``, would end past ``deadline`` (30 boxes of task 2: 466 stages of about 0.15 s)."""
+    if deadline is None or not solved:
+        return False
+    now = time.perf_counter()
+    return now + _stages_left(m) * (now - t_begin) / solved > deadline
 
 
 def _stage(task, comp, solve_stage, x, atoms, achieved: list[int], g: int | None, settled: set, deadline):

@@ -1228,7 +1228,9 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
     return plan
 
 
-GREEDY_SHARE = 0.25  # of the time left, for the goal-by-goal plan
+# of the time left, for the goal-by-goal plan: the cheapest-next plan of 30 boxes of task 2 takes
+# 65-75 s, and from paper mode's plan costs 595 where the rest of a 300 s solve reaches 803
+GREEDY_SHARE = 0.5
 
 
 def _plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reason: str, timing, t_start,

@@ -170,6 +170,22 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
     assert stages[:4] == [(own, 0), (own, 2), (own, 3), (own, 4)], stages  # one try each, own actions
 
 
+def test_the_cheapest_next_plan_projects_its_stages_left_from_the_mean_so_far():
+    """With m goal atoms to go it has m + (m - 1) + ... + 1 stages and the last one left; a caller
+    holding a start gives it up as soon as those, at the mean time so far, would end past the
+    deadline, rather than spend its whole share on it."""
+    import time
+
+    from solve.greedy import _out_of_time, _stages_left
+
+    assert [_stages_left(m) for m in (0, 1, 2, 5)] == [1, 2, 4, 16]
+    now = time.perf_counter()
+    assert _out_of_time(now - 1.0, 10, 5, now + 1.0)  # 16 stages of 0.1 s left: 1.6 s
+    assert not _out_of_time(now - 1.0, 10, 5, now + 3.0)
+    assert not _out_of_time(now - 1.0, 0, 5, now + 0.1)  # nothing solved yet: nothing to project from
+    assert not _out_of_time(now - 1.0, 10, 5, None)
+
+
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
     """Past its time share the cheapest-next plan of a caller that holds a start ends at once (None);
     without a start it is finished (past the deadline in the listed order), since it may be the
