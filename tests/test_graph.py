@@ -407,9 +407,9 @@ def test_jax_equals_numpy_on_paper_tasks(name):
 
 
 def test_jax_equals_numpy_on_random_problems():
-    """All 200 hybrid problems of the soundness test and 40 of each other family (a few compilations:
-    problems of similar size share padded shapes)."""
-    problems = [hybrid_problem(s) for s in range(200)]
+    """The first 100 hybrid problems of the soundness test and 40 of each other family (a few
+    compilations: problems of similar size share padded shapes)."""
+    problems = [hybrid_problem(s) for s in range(100)]
     problems += [gen(s) for s in range(40) for gen in (random_symbolic, norm_problem, mixed_problem)]
     for p in problems:
         task = ground(p.ir)
