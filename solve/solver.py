@@ -1229,7 +1229,7 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
 
 
 # of the time left, for the goal-by-goal plan: the cheapest-next plan of 30 boxes of task 2 takes
-# 65-75 s, and from paper mode's plan costs 595 where the rest of a 300 s solve reaches 803
+# 65-83 s; from it (743.88) a 300 s solve reaches 594.96, from paper mode's plan alone 803.35
 GREEDY_SHARE = 0.5
 
 
