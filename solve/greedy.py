@@ -59,9 +59,9 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     achieved: list[int] = []
     t_begin, solved = time.perf_counter(), 0
     while True:
-        last = len(achieved) == len(goals)
-        candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
         to_go = len(goals) - len(achieved)
+        last = not to_go
+        candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
         if cheapest and not finish and _out_of_time(t_begin, solved, to_go, deadline):
             log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages left "
                      "would end past its deadline", len(achieved), _stages_left(to_go))
