@@ -34,6 +34,9 @@ from .compress import Compression
 log = logging.getLogger("gtpmip")
 
 STAGE_TRIES = 3  # run counts tried per stage: S, S + 2, S + 4
+# goal atoms priced per round of the cheapest-next plan after its first: those whose stages cost least
+# when last priced (30 boxes of task 2: 166 stages, not 466; 738.99 in 34 s, not 743.88 in 100 s)
+CHEAPEST_TRIED = 5
 
 
 def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None, cheapest: bool = False,
@@ -43,7 +46,9 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     ``solve_stage(sub_task, sub_comp, slots, deadline)`` solves one stage and returns its unit-step
     ``(states, steps, cost)`` or None (the solver's own machinery, passed in to keep this module
     small).  Goal atoms are taken in the listed order, or with ``cheapest`` the one whose stage costs
-    least next (every remaining one is tried: a free order, at quadratic cost in the goal's size);
+    least next (a free order: the first round prices every goal atom; each later one prices the
+    ``CHEAPEST_TRIED`` whose stages cost least when last priced, and more only while none of those has
+    a plan, so the stages grow linearly in the goal's size, not quadratically);
     past ``deadline`` the remaining stages follow the listed order (each stage's SCIP limit is then
     its minimum, one second), or with ``finish`` False the plan is given up (None): a caller that
     holds a plan already should not wait for these stages (30 boxes of task 2: the cheapest-next
@@ -57,6 +62,7 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     states, steps = [x.copy()], []
     settled: set[str] = set()
     achieved: list[int] = []
+    priced = {g: 0.0 for g in goals}  # each goal atom's stage cost when last priced
     t_begin, solved = time.perf_counter(), 0
     while True:
         to_go = len(goals) - len(achieved)
@@ -66,8 +72,11 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
             log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages left "
                      "would end past its deadline", len(achieved), _stages_left(to_go))
             return None
-        best = None
+        candidates.sort(key=lambda g: priced.get(g, 0.0))  # stable: the listed order among equals
+        best, tried = None, 0
         for g in candidates:
+            if achieved and tried >= CHEAPEST_TRIED and best is not None:
+                break
             if cheapest and deadline is not None and time.perf_counter() > deadline:
                 if not finish:
                     log.info("feasible first: the cheapest-next plan given up at its deadline, after %d goal atoms",
@@ -77,7 +86,9 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
                 if best is not None:
                     break
             found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
-            solved += 1
+            solved, tried = solved + 1, tried + 1
+            if g is not None:
+                priced[g] = np.inf if found is None else found[0][2]
             if found is not None and (best is None or found[0][2] < best[0][2]):
                 best = found
         if best is None:
@@ -99,9 +110,9 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
 
 
 def _stages_left(m: int) -> int:
-    """Stages the cheapest-next plan has left with ``m`` goal atoms to go: each of them, then one
-    fewer, ..., and the last stage."""
-    return m * (m + 1) // 2 + 1
+    """Stages the cheapest-next plan has left with ``m`` goal atoms to go, past its first round: at
+    most ``CHEAPEST_TRIED`` of them, then of one fewer, ..., and the last stage."""
+    return sum(min(j, CHEAPEST_TRIED) for j in range(1, m + 1)) + 1
 
 
 def _out_of_time(t_begin: float, solved: int, m: int, deadline: float | None) -> bool:

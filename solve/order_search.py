@@ -65,13 +65,16 @@ class SearchRecord:
     moves_bounded: int = 0  # not solved: their sequence's lower bound was at the current cost or above
     improvements: int = 0
     free_choice_solves: int = 0
+    # the plan found has had its own sequence's model solved (with its choices kept, or free)
+    own_sequence: bool = False
     seconds: float = 0.0
     order: list[str] = field(default_factory=list)  # the objects in the found plan's order
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
                     moves_bounded=self.moves_bounded, improvements=self.improvements,
-                    free_choice_solves=self.free_choice_solves, seconds=self.seconds, order=self.order)
+                    free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, seconds=self.seconds,
+                    order=self.order)
 
 
 class _Renamer:
@@ -124,6 +127,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
 
     if not over():  # the start's own sequence first, its choices kept: the moves compare with its best timing
         got = solve_sequence(sequence_of(comp, best), best, best, deadline)
+        record.own_sequence = got is not None  # the start was its MIP start: what it returns is at least as cheap
         if cheaper(got):
             best, best_cost = got, cost(got)
             record.improvements += 1
@@ -154,6 +158,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             break
         best, best_cost = found, cost(found)
         record.improvements += 1
+        record.own_sequence = True
         log.info("order search: %.6g (%s)", best_cost, ", ".join(_objects(task, comp, best)))
     record.cost, record.seconds = best_cost, time.perf_counter() - t0
     record.order = _objects(task, comp, best)

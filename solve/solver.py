@@ -834,7 +834,8 @@ LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with th
 def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
                       start: tuple, spent: list, sks: dict, floor: PathBound | None):
     """The search over orders (:func:`_order_searched`), the shortest schema skeleton's model
-    (:func:`_by_schemas`), then the start's own sequence (:func:`_sequence_optimised`); with two
+    (:func:`_by_schemas`), then the start's own sequence (:func:`_sequence_optimised`), unless the
+    start is still the search's plan, whose own sequence's model the search solved; with two
     jobs, the proof by lengths' cutoff models (:func:`_cutoff_models`) run meanwhile in a second
     thread.
 
@@ -858,11 +859,13 @@ def _skeletons_solved(task, comp: Compression, objective: str, opts: Options, de
         try:
             start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live,
                                               floor)
+            settled = start if searched is not None and searched["own_sequence"] else None
             live.offer(_cost(task, start))
             start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
                                         floor, live)
             live.offer(_cost(task, start))
-            start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
+            if start is not settled:  # else the search solved this very model (30 boxes of task 2: 37 s)
+                start = _sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
             live.offer(_cost(task, start))
         except BaseException:
             live.halt()  # the helper's model stops at its next LP or node instead of running to its limit
@@ -1229,7 +1232,7 @@ def _plan_of_runs(task, ir, start: tuple, run: _Run, reason: str, timing, t_star
 
 
 # of the time left, for the goal-by-goal plan: the cheapest-next plan of 30 boxes of task 2 takes
-# 65-83 s; from it (743.88) a 300 s solve reaches 594.96, from paper mode's plan alone 803.35
+# 34-43 s; from it (738.99) a 300 s solve reaches 600.34, from paper mode's plan alone 803.35
 GREEDY_SHARE = 0.5
 
 

@@ -170,15 +170,42 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
     assert stages[:4] == [(own, 0), (own, 2), (own, 3), (own, 4)], stages  # one try each, own actions
 
 
+def test_the_cheapest_next_plan_prices_every_goal_atom_first_then_the_cheapest_few(monkeypatch):
+    """Round one prices all seven boxes; each later round only the CHEAPEST_TRIED (5) cheapest when
+    last priced, and more when none of those has a plan.  Stages are faked: box i costs i + 1 each
+    time, except that in round two the four cheapest left have no plan."""
+    import solve.greedy as greedy
+
+    task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
+    goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
+    box = {g: int(task.atoms[g].args[0][1:]) for g in goals}
+    priced: list[tuple[int, int | None]] = []
+
+    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
+        priced.append((len(achieved), None if g is None else box[g]))
+        if g is not None and len(achieved) == 1 and box[g] <= 5:
+            return None
+        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
+
+    monkeypatch.setattr(greedy, "_stage", fake_stage)
+    greedy.greedy_plan(task, None, None, None, cheapest=True)
+    rounds = [[b for r, b in priced if r == k] for k in range(8)]
+    assert rounds[0] == [1, 2, 3, 4, 5, 6, 7]
+    assert rounds[1] == [2, 3, 4, 5, 6]  # 2-5 fail, 6 is the first with a plan: 7 is not priced
+    assert rounds[2] == [7, 2, 3, 4, 5]  # 7 at its round-one cost, then 2-5, which had no plan last
+    assert rounds[3:] == [[3, 4, 5, 7], [4, 5, 7], [5, 7], [7], [None]]
+    assert len(priced) == 7 + 5 + 5 + 4 + 3 + 2 + 1 + 1
+
+
 def test_the_cheapest_next_plan_projects_its_stages_left_from_the_mean_so_far():
-    """With m goal atoms to go it has m + (m - 1) + ... + 1 stages and the last one left; a caller
-    holding a start gives it up as soon as those, at the mean time so far, would end past the
-    deadline, rather than spend its whole share on it."""
+    """With m goal atoms to go past its first round it has min(m, 5) + min(m - 1, 5) + ... + 1 stages
+    and the last one left; a caller holding a start gives it up as soon as those, at the mean time so
+    far, would end past the deadline, rather than spend its whole share on it."""
     import time
 
     from solve.greedy import _out_of_time, _stages_left
 
-    assert [_stages_left(m) for m in (0, 1, 2, 5)] == [1, 2, 4, 16]
+    assert [_stages_left(m) for m in (0, 1, 2, 5, 7)] == [1, 2, 4, 16, 26]
     now = time.perf_counter()
     assert _out_of_time(now - 1.0, 10, 5, now + 1.0)  # 16 stages of 0.1 s left: 1.6 s
     assert not _out_of_time(now - 1.0, 10, 5, now + 3.0)

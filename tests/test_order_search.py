@@ -88,7 +88,7 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
     found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s), None, lambda: False, 60.0)
     assert _cost(task, found) <= brute * (1 + 1e-5)
     assert record.cost == pytest.approx(_cost(task, found)) and record.start_cost == pytest.approx(_cost(task, start))
-    assert record.moves_tried >= 5 and record.free_choice_solves >= 1
+    assert record.moves_tried >= 5 and record.free_choice_solves >= 1 and record.own_sequence
     x, steps = expand(task, found[0][0], found[1])
     plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
     assert length(found[1]) <= T and validate(problem.ir, plan).valid
@@ -118,6 +118,7 @@ def test_a_stopped_search_returns_its_start_untouched(three_i):
     found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: _cost(task, s), None,
                                   lambda: True, 60.0)
     assert found is start and record.moves_tried == 0 and record.cost == record.start_cost
+    assert not record.own_sequence  # so the solver re-optimises the start's own sequence itself
 
 
 def test_free_order_solve_records_the_search_and_can_turn_it_off():
