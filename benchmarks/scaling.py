@@ -72,6 +72,9 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: 
     free = solve(paper_task(task, boxes=n), start=paper if from_paper else None, time_limit=limit, jobs=jobs,
                  **free_options)
     row.update(free=free, free_s=time.perf_counter() - t1)
+    # where each run's time went, on stderr beside the table: a run past its limit shows what overran
+    print(f"{n} boxes, free solve: {row['free_s']:.1f} s, {free.status} {_num(free.objective)}, timing_s "
+          f"{ {k: round(v, 1) for k, v in free.timing_s.items()} }", file=sys.stderr, flush=True)
     if not from_paper:
         row["first_s"] = free.timing_s.get("first_plan", math.nan)
     return row
