@@ -72,9 +72,10 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
             log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages left "
                      "would end past its deadline", len(achieved), _stages_left(to_go))
             return None
-        candidates.sort(key=lambda g: priced.get(g, 0.0))  # stable: the listed order among equals
-        best, tried = None, 0
-        for g in candidates:
+        if not last:
+            candidates.sort(key=priced.__getitem__)  # stable: the listed order among equals
+        best = None
+        for tried, g in enumerate(candidates):
             if achieved and tried >= CHEAPEST_TRIED and best is not None:
                 break
             if cheapest and deadline is not None and time.perf_counter() > deadline:
@@ -86,7 +87,7 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
                 if best is not None:
                     break
             found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
-            solved, tried = solved + 1, tried + 1
+            solved += 1
             if g is not None:
                 priced[g] = np.inf if found is None else found[0][2]
             if found is not None and (best is None or found[0][2] < best[0][2]):
