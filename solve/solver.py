@@ -302,6 +302,11 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     _set_tolerances(m, objective, comp, skeleton)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it
+    if start is not None:
+        # Randomized rounding looks for a first plan, which a start already is, and it does not watch
+        # the clock: in 19 boxes' full model (115k rows after presolve, 367k cliques) its one call at the
+        # root took 59 s, and the solve ended 15-50 s past its time limit (scaling.py: 310.8 / 342.6 s)
+        m.setParam("heuristics/randrounding/freq", -1)
     # A cutoff model (a longer skeleton, :func:`_by_lengths`) is an infeasibility proof with a weak root
     # bound either way (four boxes, ten non-motion actions: 6.4 with cuts, 0.9 without, against the
     # cutoff 81.04): separating there costs more than it prunes, 69 s against 44 s to 'infeasible'

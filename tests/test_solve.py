@@ -448,3 +448,23 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
     whole = solver._run(task, graph, 40, "count", solver.Options(), past, comp=comp, slots=9, small=True)
     assert not whole.enc.unfinished and whole.objective is not None
+
+
+def test_a_model_that_holds_a_start_does_not_round_at_random():
+    """SCIP's randomized rounding does not watch the clock (one call took 59 s at the root of 19 boxes'
+    full model, and that solve ended past its time limit); a model that holds a start has a plan, which
+    is all that heuristic looks for, so it is off there and on elsewhere."""
+    import solve.solver as solver
+    from solve.compress import analyse
+
+    problem = two_boxes()
+    paper = solve(problem, order="fixed")
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, T = solver._read_start(task, comp, paper)
+    graph = solver._compressed_graph(task, comp, T, solver.Options(), {})
+    held = solver._run(task, graph, T, "problem", solver.Options(), None, start, comp, len(start[1]))
+    assert held.objective is not None and held.objective <= paper.objective + 1e-6
+    assert held.enc.model.getParam("heuristics/randrounding/freq") == -1
+    bare = solver._run(task, graph, T, "count", solver.Options(), None, comp=comp, slots=len(start[1]))
+    assert bare.enc.model.getParam("heuristics/randrounding/freq") > 0
