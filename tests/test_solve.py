@@ -32,7 +32,7 @@ def _polish_agrees(plan) -> None:
     assert -1e-5 <= diff <= 1e-3, diff
 
 
-@pytest.mark.parametrize("seed", range(70))  # 100 took 475 s of the suite's 1110 s (two workers: 645 s)
+@pytest.mark.parametrize("seed", range(50))  # 70 took 343 s of the suite's 1120 s on two workers (581 s)
 def test_hybrid_optimum_equals_brute_force(seed):
     problem = random_hybrid(seed)
     plan = solve(problem, max_levels=8, backend="numpy")  # small graphs: no JAX compile per problem
