@@ -341,7 +341,15 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
             m.setParam(param, value)
         enc.set_start(*start)
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
-        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+        left = deadline - time.perf_counter()
+        if start is not None and t1 - t0 > BUILD_GRACE and left < t1 - t0:
+            # SCIP's presolve checks the clock rarely, and it takes about as long as the build: 30 boxes'
+            # full model (328k rows, built in 37 s) given its last 2 s ended the solve 4.5 s late, with
+            # nothing better than the start it holds
+            log.info("horizon %d: %.1f s left, less than its model's build (%.1f s): not solved", T, left, t1 - t0)
+            return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed,
+                        cutoff=cutoff)
+        m.setParam("limits/time", max(1.0, left))
     with _soplex_filtered(not opts.verbose):
         optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
     seconds = m.getSolvingTime()

@@ -468,3 +468,41 @@ def test_a_model_that_holds_a_start_does_not_round_at_random():
     assert held.enc.model.getParam("heuristics/randrounding/freq") == -1
     bare = solver._run(task, graph, T, "count", solver.Options(), None, comp=comp, slots=len(start[1]))
     assert bare.enc.model.getParam("heuristics/randrounding/freq") > 0
+
+
+def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_its_build(monkeypatch):
+    """SCIP's presolve checks the clock rarely and takes about as long as the model's build: 30 boxes'
+    full model (37 s to build) given its last 2 s ended the solve 4.5 s late.  With builds slowed to
+    1.3 s and the deadline 1.5 s away, the full model is built but SCIP never starts on it, and the
+    answer is the start it holds; a model that builds fast enough still gets its solve."""
+    import time
+
+    import solve.solver as solver
+    from solve.compress import analyse
+
+    problem = two_boxes()
+    paper = solve(problem, order="fixed")
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, T = solver._read_start(task, comp, paper)
+    graph = solver._compressed_graph(task, comp, T, solver.Options(), {})
+
+    fast = solver.Encoding
+
+    class Slow(fast):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            time.sleep(1.3)
+
+    monkeypatch.setattr(solver, "Encoding", Slow)
+    late = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 1.5, start, comp,
+                       len(start[1]))
+    assert late.status == "time_limit" and late.objective is None and late.seconds == 0.0
+    assert late.enc.model.getStatus() == "unknown"  # never optimised
+    assert late.encode_seconds > solver.BUILD_GRACE
+    plan = solver._answer(task, problem.ir, solver.Options(), start, late, T, "test", {}, time.perf_counter())
+    assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
+    monkeypatch.setattr(solver, "Encoding", fast)
+    timely = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
+                         len(start[1]))
+    assert timely.seconds > 0.0 and timely.objective is not None
