@@ -407,10 +407,10 @@ def test_jax_equals_numpy_on_paper_tasks(name):
 
 
 def test_jax_equals_numpy_on_random_problems():
-    """The first 50 hybrid problems of the soundness test and 20 of each other family (a few
-    compilations: problems of similar size share padded shapes; 100 and 40 took 41 s of the suite)."""
-    problems = [hybrid_problem(s) for s in range(50)]
-    problems += [gen(s) for s in range(20) for gen in (random_symbolic, norm_problem, mixed_problem)]
+    """The first 100 hybrid problems of the soundness test and 40 of each other family (a few
+    compilations: problems of similar size share padded shapes)."""
+    problems = [hybrid_problem(s) for s in range(100)]
+    problems += [gen(s) for s in range(40) for gen in (random_symbolic, norm_problem, mixed_problem)]
     for p in problems:
         task = ground(p.ir)
         a, b = build_graph(task, max_levels=8, backend="jax"), build_graph(task, max_levels=8, backend="numpy")
