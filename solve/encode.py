@@ -816,32 +816,25 @@ class Encoding:
             if discrete:
                 self.model.fixVar(v, val)
 
-    def choices_of(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> list[int | None]:
-        """For each disjunction (which region a placement uses, which side separates two objects), the
-        first of its options a known solution meets; -1 where the disjunction is off (its action not
-        taken), None where no option holds at the known values."""
+    def fix_choices(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
+        """Fix every disjunction (which region a placement uses, which side separates two objects) to
+        the one a known solution meets: a restriction around it (used to re-optimise a start's own
+        sequence, :func:`solve.solver._sequence_optimised`), never a relaxation."""
         known = {id(v): val for v, val, _ in self._assignment(states, runs)}
 
         def value(z) -> float:
             return known.get(id(z), np.nan) if _is_var(z) else float(z)
 
-        out: list[int | None] = []
         for on, zs, options in self._choices:
             if value(on) < 0.5:
-                out.append(-1)
+                for pick, _ in options:
+                    self.model.fixVar(pick, 0.0)
                 continue
             z = np.array([value(v) for v in zs])
             held = [holds(z) for _, holds in options]
-            out.append(held.index(True) if True in held else None)
-        return out
-
-    def fix_choices(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
-        """Fix every disjunction to the one a known solution meets (:meth:`choices_of`; those it does
-        not decide stay free): a restriction around it (used to re-optimise a start's own sequence,
-        :func:`solve.solver._sequence_optimised`, and to complete a start), never a relaxation."""
-        for (_, _, options), chosen in zip(self._choices, self.choices_of(states, runs)):
-            if chosen is None:
-                continue
+            if True not in held:
+                continue  # not decided by the known values: left free
+            chosen = held.index(True)
             for i, (pick, _) in enumerate(options):
                 self.model.fixVar(pick, 1.0 if i == chosen else 0.0)
 

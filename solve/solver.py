@@ -417,12 +417,6 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
     plan from its first second.  Returns the completed plan (level states, runs), or None.
 
-    The twin also keeps the start's own disjunctions (which region, which side of each other), as
-    ``around`` does where given: with them free it is a search over those binaries, which at 19
-    boxes of task 2 (paper mode's plan as the start) found nothing in 60 s, and at 30 boxes the
-    full model then spent its whole time completing the start itself; kept, it is one convex
-    program, solved in 2.1 s (30 boxes: 15.8 s).
-
     A skeleton's twin keeps SCIP's default bound relaxation: with the absolute one of
     ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
     found nothing in 20 s, against its optimum in 0.22 s without.
@@ -433,7 +427,8 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         if twin.unfinished:
             log.info("the start could not be completed: the time limit came while its twin was built")
             return None
-        twin.fix_choices(*(around if around is not None else start))
+        if around is not None:
+            twin.fix_choices(*around)
         twin.fix_discrete(*start)
         tm = twin.model
         _set_tolerances(tm, objective, comp, skeleton, twin=True)  # the model's own: a start it accepts completes

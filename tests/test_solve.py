@@ -506,31 +506,3 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     timely = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
                          len(start[1]))
     assert timely.seconds > 0.0 and timely.objective is not None
-
-
-def test_a_start_is_completed_with_its_own_disjunctions(monkeypatch):
-    """The twin that completes a start keeps the start's choices (which segment of the letter each box
-    goes to, which side of each other): one convex program.  With them free it was a search over
-    those binaries (19 boxes of task 2: no completion in 60 s, against 2.1 s kept); at three boxes
-    that search happens to keep them too, so the twin's fixing is watched as well."""
-    import solve.solver as solver
-    from examples.warehouse.tasks import paper_task
-    from solve.compress import analyse
-
-    problem = paper_task(2, boxes=3)
-    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed")
-    task = ground(problem.ir)
-    comp, _ = analyse(task)
-    start, T = solver._read_start(task, comp, paper)
-    opts = solver.Options()
-    graph = solver._compressed_graph(task, comp, T, opts, {})
-    enc = solver.Encoding(task, graph, T, "problem", comp, len(start[1]), opts.order, opts.disc_sides, None)
-    fixed = []
-    keep = solver.Encoding.fix_choices
-    monkeypatch.setattr(solver.Encoding, "fix_choices", lambda self, *known: (fixed.append(known), keep(self, *known)))
-    completed = solver._complete_start(enc, task, graph, T, "problem", opts, None, comp, len(start[1]), start,
-                                       None, None)
-    assert completed is not None and [k[1] for k in fixed] == [start[1]]
-    before, after = enc.choices_of(*start), enc.choices_of(*completed)
-    assert sum(c is not None and c >= 0 for c in before) >= 6  # three placements and three pairs, at least
-    assert all(b is None or a == b for b, a in zip(before, after)), (before, after)
