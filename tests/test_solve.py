@@ -450,10 +450,9 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     assert not whole.enc.unfinished and whole.objective is not None
 
 
-def test_a_model_that_holds_a_start_does_not_round_at_random():
-    """SCIP's randomized rounding does not watch the clock (one call took 59 s at the root of 19 boxes'
-    full model, and that solve ended past its time limit); a model that holds a start has a plan, which
-    is all that heuristic looks for, so it is off there and on elsewhere."""
+def _two_boxes_from_paper_mode():
+    """Two boxes with paper mode's plan read as a start of the free compressed model: the problem, that
+    plan, the ground task, its compression, the start, its horizon and the compressed graph."""
     import solve.solver as solver
     from solve.compress import analyse
 
@@ -463,6 +462,16 @@ def test_a_model_that_holds_a_start_does_not_round_at_random():
     comp, _ = analyse(task)
     start, T = solver._read_start(task, comp, paper)
     graph = solver._compressed_graph(task, comp, T, solver.Options(), {})
+    return problem, paper, task, comp, start, T, graph
+
+
+def test_a_model_that_holds_a_start_does_not_round_at_random():
+    """SCIP's randomized rounding does not watch the clock (one call took 59 s at the root of 19 boxes'
+    full model, and that solve ended past its time limit); a model that holds a start has a plan, which
+    is all that heuristic looks for, so it is off there and on elsewhere."""
+    import solve.solver as solver
+
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     held = solver._run(task, graph, T, "problem", solver.Options(), None, start, comp, len(start[1]))
     assert held.objective is not None and held.objective <= paper.objective + 1e-6
     assert held.enc.model.getParam("heuristics/randrounding/freq") == -1
@@ -478,15 +487,8 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     import time
 
     import solve.solver as solver
-    from solve.compress import analyse
 
-    problem = two_boxes()
-    paper = solve(problem, order="fixed")
-    task = ground(problem.ir)
-    comp, _ = analyse(task)
-    start, T = solver._read_start(task, comp, paper)
-    graph = solver._compressed_graph(task, comp, T, solver.Options(), {})
-
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     fast = solver.Encoding
 
     class Slow(fast):
