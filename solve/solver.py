@@ -332,10 +332,16 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     limit = _Cutoff(live, cutoff, extend, covered, narrower) if live is not None and cutoff is not None else None
     if limit is not None:
         m.includeEventhdlr(limit, "gtpmip_cutoff", "follows the shared incumbent")
-    completed = None
+    completed, out_of_time = None, False
     if start is not None:
-        completed = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start, skeleton,
-                                    around)
+        completed, out_of_time = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start,
+                                                 skeleton, around)
+    if out_of_time and t1 - t0 > BUILD_GRACE:
+        # SCIP would complete the start itself first (completesol), the same search with the same discrete
+        # part fixed: 30 boxes' full model (328k rows) spent all its 101 s there, found nothing, and ended
+        # the solve 2.1 s past its limit, with the start's plan; so the answer is the start, now
+        log.info("horizon %d: its twin ran out of time completing the start: not solved", T)
+        return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
     if start is not None and completed is None:
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
@@ -410,12 +416,13 @@ def _loose(objective: str, comp, skeleton) -> bool:
 
 
 def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
-                    skeleton, around) -> tuple | None:
+                    skeleton, around) -> tuple[tuple | None, bool]:
     """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
 
     SCIP's own completion of a partial start runs after presolving, which on large models can use
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
-    plan from its first second.  Returns the completed plan (level states, runs), or None.
+    plan from its first second.  Returns the completed plan (level states, runs) or None, and
+    whether the twin ran out of its time with none.
 
     A skeleton's twin keeps SCIP's default bound relaxation: with the absolute one of
     ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
@@ -426,7 +433,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
                         first_orders=enc.first_orders, deadline=enc.deadline)
         if twin.unfinished:
             log.info("the start could not be completed: the time limit came while its twin was built")
-            return None
+            return None, True
         if around is not None:
             twin.fix_choices(*around)
         twin.fix_discrete(*start)
@@ -440,12 +447,12 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
             optimize(tm, opts.stop)
         if tm.getNSols() == 0:
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
-            return None
+            return None, tm.getStatus() == "timelimit"
         best = tm.getBestSol()
         if enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
-            return twin.read_runs(best)
+            return twin.read_runs(best), False
         log.info("the completed start misses the model's tolerance%s", "" if tight else ": again, tighter")
-    return None
+    return None, False
 
 
 def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray, int]:

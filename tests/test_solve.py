@@ -465,6 +465,24 @@ def _two_boxes_from_paper_mode():
     return problem, paper, task, comp, start, T, graph
 
 
+def _slow_builds(monkeypatch):
+    """Every model of :mod:`solve.solver` takes 1.3 s more to build (past ``BUILD_GRACE``); returns
+    the real Encoding, to set back."""
+    import time
+
+    import solve.solver as solver
+
+    fast = solver.Encoding
+
+    class Slow(fast):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            time.sleep(1.3)
+
+    monkeypatch.setattr(solver, "Encoding", Slow)
+    return fast
+
+
 def test_a_model_that_holds_a_start_does_not_round_at_random():
     """SCIP's randomized rounding does not watch the clock (one call took 59 s at the root of 19 boxes'
     full model, and that solve ended past its time limit); a model that holds a start has a plan, which
@@ -489,14 +507,7 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     import solve.solver as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    fast = solver.Encoding
-
-    class Slow(fast):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            time.sleep(1.3)
-
-    monkeypatch.setattr(solver, "Encoding", Slow)
+    fast = _slow_builds(monkeypatch)
     late = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 1.5, start, comp,
                        len(start[1]))
     assert late.status == "time_limit" and late.objective is None and late.seconds == 0.0
@@ -508,3 +519,38 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     timely = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
                          len(start[1]))
     assert timely.seconds > 0.0 and timely.objective is not None
+
+
+def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
+    """SCIP completes a partial start itself before it searches (completesol), the twin's own search:
+    30 boxes' full model, whose twin ran out of time, spent all its 101 s there, found nothing and
+    ended the solve 2.1 s late.  With the twin given no time, a model slower to build than
+    ``BUILD_GRACE`` is not solved and the answer is its start; one built fast still is."""
+    import time
+
+    import solve.solver as solver
+
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    solved = []
+    real = solver.optimize
+
+    def twin_out_of_time(m, stop):
+        solved.append(m)
+        if len(solved) == 1:  # a model holding a start solves its twin first (_complete_start)
+            m.setParam("limits/time", 0.0)
+        real(m, stop)
+
+    monkeypatch.setattr(solver, "optimize", twin_out_of_time)
+    fast = _slow_builds(monkeypatch)
+    slow = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
+                       len(start[1]))
+    assert len(solved) == 1 and solved[0].getStatus() == "timelimit" and solved[0].getNSols() == 0
+    assert slow.status == "time_limit" and slow.objective is None and slow.completed is None
+    assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > solver.BUILD_GRACE
+    plan = solver._answer(task, problem.ir, solver.Options(), start, slow, T, "test", {}, time.perf_counter())
+    assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
+    monkeypatch.setattr(solver, "Encoding", fast)
+    solved.clear()
+    quick = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
+                        len(start[1]))
+    assert len(solved) == 2 and quick.seconds > 0.0 and quick.objective is not None
