@@ -269,7 +269,9 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`), unless there
     is a hook (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past
     its deadline (the stages left past the goal-by-goal plan's share must still be solved) and solved
-    without cuts and with one round of nonlinear propagation.
+    without cuts and with one round of nonlinear propagation.  A model holding a start, built in more
+    than ``BUILD_GRACE``, is not solved either where the twin that completes its start
+    (:func:`_complete_start`) ran out of time, or where less time is left than its build took.
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
