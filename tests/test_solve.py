@@ -201,12 +201,19 @@ def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(cap
     assert sorted(err.splitlines()) == ["after the main thread left", "from the main thread", "from the other thread"]
 
 
-def _main_thread_only() -> None:
-    """Ctrl-C (SIGINT) is delivered to the main thread, where SCIP and Python catch it."""
+@pytest.fixture
+def ctrl_c():
+    """Ctrl-C (SIGINT) as at a terminal: delivered to the main thread, where SCIP and Python catch it,
+    with Python's own handler.  A suite started in the background (``pytest &``) inherits SIGINT
+    ignored, and there a test waiting for its KeyboardInterrupt waited for ever."""
+    import signal
     import threading
 
     if threading.current_thread() is not threading.main_thread():
         pytest.skip("a SIGINT is handled in the main thread only, and this test runner is not in it")
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def _press_ctrl_c_in_the_schema_model(monkeypatch):
@@ -223,7 +230,6 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
 
     from solve import solver
 
-    _main_thread_only()
     started, pressed = [], []
 
     class Pressing(solver._Progress):
@@ -251,7 +257,7 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
     return started, pressed
 
 
-def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(monkeypatch):
+def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(monkeypatch, ctrl_c):
     """Four boxes from paper mode's plan take about a minute: the schema model (main thread) beside the
     10-action cutoff model, then the start's own sequence.  A Ctrl-C in the schema model stops it and
     the cutoff model beside, starts no other model, and returns the best plan found by then, valid,
@@ -291,7 +297,7 @@ def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
 
 
-def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypatch):
+def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypatch, ctrl_c):
     """The order search builds a model in Python between SCIP's solves (three boxes from paper mode's
     plan: dozens of them).  A Ctrl-C there was a KeyboardInterrupt that lost the plans found; now it
     ends the solve as one inside SCIP does: no model is solved after it, and the best plan comes back."""
@@ -303,7 +309,6 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
     from examples.warehouse.tasks import paper_task
     from solve import solver
 
-    _main_thread_only()
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
     runs, pressed = [], []
 
@@ -326,7 +331,7 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
     assert all(seconds == 0.0 for entered, seconds in runs if entered > pressed[0]), runs
 
 
-def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt():
+def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt(ctrl_c):
     """The first Ctrl-C of a solve only sets its stop (it ends with its best plan); a user who will not
     wait presses again, and outside SCIP that is the usual KeyboardInterrupt."""
     import os
@@ -335,7 +340,6 @@ def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt():
 
     from solve.interrupt import stop_on_ctrl_c
 
-    _main_thread_only()
     stop = threading.Event()
     with stop_on_ctrl_c(stop):
         os.kill(os.getpid(), signal.SIGINT)
@@ -347,7 +351,7 @@ def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes():
+def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes(ctrl_c):
     """The main thread may wait for the cutoff model beside it (four boxes: its own models end at about
     30 s, the helper's at 51 s).  A KeyboardInterrupt there (a second Ctrl-C: the first only sets the
     solve's stop) still stops the helper at its next check and uses its result, instead of leaving the
@@ -359,7 +363,6 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
 
     from solve.solver import _Beside
 
-    _main_thread_only()
     stop = threading.Event()
 
     def helper():  # a cutoff model: runs until the stop is set
