@@ -338,26 +338,24 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     if start is not None:
         completed, out_of_time = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start,
                                                  skeleton, around)
-    if out_of_time and t1 - t0 > BUILD_GRACE:
-        # SCIP would complete the start itself first (completesol), the same search with the same discrete
-        # part fixed: 30 boxes' full model (328k rows) spent all its 101 s there, found nothing, and ended
-        # the solve 2.1 s past its limit, with the start's plan; so the answer is the start, now
-        log.info("horizon %d: its twin ran out of time completing the start: not solved", T)
-        return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
+        left = math.inf if deadline is None else deadline - time.perf_counter()
+        if t1 - t0 > BUILD_GRACE and (out_of_time or left < t1 - t0):
+            # A large model would end the solve late with nothing better than the start it holds.  Where
+            # its twin ran out of time, SCIP would complete the start itself first (completesol), the same
+            # search with the same discrete part fixed: 30 boxes' full model (328k rows) spent all its 101 s
+            # there, found nothing, and ended 2.1 s past its limit.  And SCIP's presolve checks the clock
+            # rarely and takes about as long as the build: that model (built in 37 s) given its last 2 s
+            # ended the solve 4.5 s late
+            log.info("horizon %d: %s: not solved", T, "its twin ran out of time completing the start" if out_of_time
+                     else f"{left:.1f} s left, less than its model's build ({t1 - t0:.1f} s)")
+            return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed,
+                        cutoff=cutoff)
     if start is not None and completed is None:
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
         enc.set_start(*start)
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
-        left = deadline - time.perf_counter()
-        if start is not None and t1 - t0 > BUILD_GRACE and left < t1 - t0:
-            # SCIP's presolve checks the clock rarely, and it takes about as long as the build: 30 boxes'
-            # full model (328k rows, built in 37 s) given its last 2 s ended the solve 4.5 s late, with
-            # nothing better than the start it holds
-            log.info("horizon %d: %.1f s left, less than its model's build (%.1f s): not solved", T, left, t1 - t0)
-            return _Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed,
-                        cutoff=cutoff)
-        m.setParam("limits/time", max(1.0, left))
+        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with _soplex_filtered(not opts.verbose):
         optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
     seconds = m.getSolvingTime()
