@@ -810,11 +810,25 @@ class Encoding:
             m.setSolVal(sol, v, val)
         return bool(m.addSol(sol))
 
-    def fix_discrete(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
-        """Fix every action, run-length and atom variable to a known solution (for completing it)."""
+    def fix_discrete(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]],
+                     lengths: bool = True) -> None:
+        """Fix every action, run-length and atom variable to a known solution (for completing it);
+        ``lengths`` False leaves the run lengths free (for re-timing it, :func:`solve.rounding.retimed`)."""
+        free = set() if lengths else {id(k) for ks in self.k for k in ks.values()}
         for v, val, discrete in self._assignment(states, runs):
-            if discrete:
+            if discrete and id(v) not in free:
                 self.model.fixVar(v, val)
+
+    def relax_lengths(self) -> None:
+        """Make the run lengths continuous: with every binary fixed, what is left is convex."""
+        for ks in self.k:
+            for k in ks.values():
+                self.model.chgVarType(k, "CONTINUOUS")
+
+    def run_lengths(self) -> dict[tuple[int, int], float]:
+        """The solved model's run lengths as they are (continuous once relaxed), by (level, action) of each run taken."""
+        m = self.model
+        return {(t, a): m.getVal(k) for t, ks in enumerate(self.k) for a, k in ks.items() if m.getVal(self.q[t][a]) > 0.5}
 
     def fix_choices(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
         """Fix every disjunction (which region a placement uses, which side separates two objects) to

@@ -1,4 +1,9 @@
-"""A first plan for a forced sequence without branching: its run lengths relaxed, then rounded up.
+"""Plans without branching on run lengths: the lengths relaxed to reals, then rounded.
+
+With every action binary fixed, what is left of a compressed model is convex once its run lengths
+are continuous, and SCIP solves it at the root.  Two uses:
+
+*A first plan for a forced sequence* (:func:`rounded_plan`), its lengths rounded up.
 
 Why: paper mode's first valid plan used to be the optimum of its count model
 (:func:`solve.solver._solve_skeleton`), and SCIP's branch and bound on the
@@ -18,19 +23,38 @@ longer run can do what a shorter one did:
 The plan is validated before it is used, so a task where rounding breaks a
 constraint (a control box that excludes zero) only loses this plan: the
 count model is then the first, as before.
+
+*A start re-timed* (:func:`retimed`): a start's own actions and choices, at
+its horizon, with the timing that suits them.  The cheapest-next plan of 30
+boxes of task 2 (738.99) moves at full speed stage by stage, 326 unit steps
+in a horizon of 381; its own sequence's model, its choices kept, spent 75 s
+branching on 61 run lengths and reached 600.34 in some runs, 738.50 in
+another.  Relaxed, the same model is one convex program (597.70 in 6.3 s);
+rounded within the relaxation's own total, with its lengths fixed, it is a
+plan of 600.34, 8.3 s in all.  Rounding up would not do here: the relaxed
+lengths fill the horizon, and 61 runs each up to one step longer do not fit.
+So each length is rounded down, but not below what its relaxed controls need
+(the control box ``k lo <= U <= k hi``), and the steps left of the relaxed
+total go one by one where they save most: ``Q(d) (1/k - 1/(k+1))`` for the
+run's stage cost ``Q(d) / k`` (:mod:`solve.compress`).  The caller solves
+the model with those lengths fixed, every continuous choice free again.
 """
 
 from __future__ import annotations
 
+import heapq
 import logging
+import math
 import threading
 import time
+
+import numpy as np
 
 from pyscipopt import SCIP_PARAMSETTING, Model
 
 from hfg.ground import GroundTask
 
-from .compress import expand, length
+from .compress import Compression, expand, length
 from .encode import Encoding
 from .interrupt import optimize
 from .plan import Plan, build_plan
@@ -88,3 +112,61 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     log.info("feasible first: %d unit steps with the run lengths rounded up (relaxed %.6g) in %.2f s, cost %.6g",
              length(runs), relaxed, time.perf_counter() - t0, objective)
     return (states, runs), plan
+
+
+def retimed(task: GroundTask, comp: Compression, twin: Encoding, start: tuple, deadline: float | None,
+            stop: threading.Event) -> tuple[tuple, float] | None:
+    """``start`` (level states, runs of ``twin``'s shape) with its actions and atoms, its run lengths
+    relaxed and rounded (see the module docstring), and the relaxation's optimum: a bound on every
+    timing of these actions in ``twin``.  ``twin`` is a model not yet solved, its choices fixed as
+    the caller wants them; it is solved here.  None where the relaxation finds no plan in time or
+    the lengths it needs do not fit its total."""
+    twin.fix_discrete(*start, lengths=False)
+    twin.relax_lengths()
+    m = twin.model
+    if deadline is not None:
+        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+    optimize(m, stop)
+    if m.getNSols() == 0:
+        log.info("re-timing the start: the relaxed model has no plan (%s)", m.getStatus())
+        return None
+    states, runs = twin.read_runs(up=INTEGRAL)
+    lengths = _lengths_within(task, comp, states, runs, twin.run_lengths())
+    if lengths is None:
+        log.info("re-timing the start: the rounded lengths do not fit the relaxed total")
+        return None
+    return (states, [(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
+
+
+def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, runs: list,
+                    real: dict[tuple[int, int], float]) -> dict[tuple[int, int], int] | None:
+    """Whole run lengths within the relaxed lengths' total: each rounded down, but not below what its
+    relaxed controls need, the steps left where the stage cost falls most (:func:`_allocate`)."""
+    least, cost = {}, {}
+    for t, a, U, _ in runs:
+        if (t, a) not in real:
+            continue
+        act = task.actions[a]
+        ratios = [u / hi if u > 0 else u / lo for u, lo, hi in zip(U, act.control_lower, act.control_upper)
+                  if (u > 0 < hi) or (u < 0 > lo)]
+        least[t, a] = max(1, math.floor(real[t, a] + INTEGRAL), *(math.ceil(r - INTEGRAL) for r in ratios))
+        delta = states[t + 1] - states[t]
+        cost[t, a] = float(np.sum((comp.stage_rows @ delta) ** 2)) if len(comp.stage_rows) else 0.0
+    return _allocate(least, cost, math.floor(sum(real[r] for r in least) + INTEGRAL))
+
+
+def _allocate(least: dict, cost: dict, total: int) -> dict | None:
+    """The whole lengths ``k >= least`` summing to at most ``total`` with the least ``sum cost / k``;
+    None where ``least`` alone exceeds the total.  Each cost falls less with each step more (convex),
+    so giving the steps one by one where the next saves most is optimal."""
+    k = dict(least)
+    left = total - sum(k.values())
+    if left < 0:
+        return None
+    heap = [(-cost[r] / (n * (n + 1)), r) for r, n in k.items() if cost[r] > 0]
+    heapq.heapify(heap)
+    for _ in range(left if heap else 0):
+        _, r = heapq.heappop(heap)
+        k[r] += 1
+        heapq.heappush(heap, (-cost[r] / (k[r] * (k[r] + 1)), r))
+    return k

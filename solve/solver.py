@@ -59,7 +59,7 @@ from .order_bound import OrderBound, order_bound
 from .order_search import search_orders, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import STOPPED, Plan, build_plan, gap_of
-from .rounding import rounded_plan
+from .rounding import retimed, rounded_plan
 from .skeleton import Skeleton, forced_skeleton, schema_skeletons, skeleton_along
 from .strips import is_strips
 from .strips import search as strips_search
@@ -387,6 +387,7 @@ DEPTH_FIRST = 1_000_000  # above every other node selector's standard priority (
 # control bound from its twin at 1e-6, and SCIP dropped it (no plan in 25 s); always at 1e-7, paper
 # mode's 30-box twin completed a start that SCIP then did not improve to optimal within 60 s
 TWIN_FEASTOL = 1e-7
+TWIN_SHARE = 0.2  # of the time left, for each twin solve: a start's completion, or its re-timing
 
 
 def _set_tolerances(m, objective: str, comp, skeleton, twin: bool = False) -> None:
@@ -424,25 +425,64 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
     plan from its first second.  Returns the completed plan (level states, runs) or None, and
     whether the twin ran out of its time with none.
 
+    A model that keeps a solution's choices (``around``: one sequence's, :func:`_sequence_model`)
+    first has its start re-timed (:func:`solve.rounding.retimed`), and that is completed where it
+    is cheaper than the start: 30 boxes of task 2 from the cheapest-next plan, 600.34 in 8 s,
+    where SCIP's branching on the run lengths reached it in some runs and 738.50 in another.
+    """
+    def twin() -> Encoding | None:
+        return _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, around)
+
+    if around is not None and comp is not None and objective != "count":
+        relaxed = twin()
+        if relaxed is None:
+            return None, True
+        share = None if deadline is None else time.perf_counter() + TWIN_SHARE * (deadline - time.perf_counter())
+        with _soplex_filtered():
+            got = retimed(task, comp, relaxed, start, share, opts.stop)
+        if got is not None:
+            completed, out_of_time = _completed(enc, twin, objective, comp, skeleton, deadline, opts, got[0])
+            if completed is not None and _cost(task, completed) < _cost(task, start):
+                log.info("the start re-timed: %.6g -> %.6g (relaxed %.6g)", _cost(task, start), _cost(task, completed),
+                         got[1])
+                return completed, False
+    return _completed(enc, twin, objective, comp, skeleton, deadline, opts, start)
+
+
+def _twin(enc: Encoding, task, graph, T, objective, opts: Options, comp, slots, skeleton, around) -> Encoding | None:
+    """A second encoding of ``enc``'s model, its choices fixed as ``around``'s; None where the time
+    limit came while it was built."""
+    twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
+                    first_orders=enc.first_orders, deadline=enc.deadline)
+    if twin.unfinished:
+        log.info("the start could not be completed: the time limit came while its twin was built")
+        return None
+    if around is not None:
+        twin.fix_choices(*around)
+    # the model's own tolerances: a start it accepts completes
+    _set_tolerances(twin.model, objective, comp, skeleton, twin=True)
+    return twin
+
+
+def _completed(enc: Encoding, twin, objective, comp, skeleton, deadline, opts: Options,
+               start: tuple) -> tuple[tuple | None, bool]:
+    """:func:`_complete_start`'s completion of one start in a twin (``twin()`` builds one), given to
+    ``enc`` where it meets that model's tolerance.
+
     A skeleton's twin keeps SCIP's default bound relaxation: with the absolute one of
     ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
     found nothing in 20 s, against its optimum in 0.22 s without.
     """
     for tight in (False, True) if _loose(objective, comp, skeleton) else (False,):
-        twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
-                        first_orders=enc.first_orders, deadline=enc.deadline)
-        if twin.unfinished:
-            log.info("the start could not be completed: the time limit came while its twin was built")
+        tw = twin()
+        if tw is None:
             return None, True
-        if around is not None:
-            twin.fix_choices(*around)
-        twin.fix_discrete(*start)
-        tm = twin.model
-        _set_tolerances(tm, objective, comp, skeleton, twin=True)  # the model's own: a start it accepts completes
+        tw.fix_discrete(*start)
+        tm = tw.model
         if tight:
             tm.setParam("numerics/feastol", TWIN_FEASTOL)
         if deadline is not None:
-            tm.setParam("limits/time", max(1.0, 0.2 * (deadline - time.perf_counter())))
+            tm.setParam("limits/time", max(1.0, TWIN_SHARE * (deadline - time.perf_counter())))
         with _soplex_filtered():
             optimize(tm, opts.stop)
         if tm.getNSols() == 0:
@@ -450,7 +490,7 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
             return None, tm.getStatus() == "timelimit"
         best = tm.getBestSol()
         if enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
-            return twin.read_runs(best), False
+            return tw.read_runs(best), False
         log.info("the completed start misses the model's tolerance%s", "" if tight else ": again, tighter")
     return None, False
 
