@@ -86,11 +86,7 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     # SCIP's default tolerances, the validator's 1e-6 having the last word: at the 1e-8 of the solver's
     # models its LP failed on 30 boxes while the graph's bounds were not yet capped (big-M near 5e9)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)
-    if deadline is not None:
-        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
-    optimize(m, stop)
-    if m.getNSols() == 0:
-        log.info("rounded run lengths: the relaxed model has no plan (%s)", m.getStatus())
+    if not _solved(m, deadline, stop, "rounded run lengths"):
         return None
     best = m.getBestSol()
     sol = src.createSol()
@@ -124,11 +120,7 @@ def retimed(task: GroundTask, comp: Compression, twin: Encoding, start: tuple, d
     twin.fix_discrete(*start, lengths=False)
     twin.relax_lengths()
     m = twin.model
-    if deadline is not None:
-        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
-    optimize(m, stop)
-    if m.getNSols() == 0:
-        log.info("re-timing the start: the relaxed model has no plan (%s)", m.getStatus())
+    if not _solved(m, deadline, stop, "re-timing the start"):
         return None
     states, runs = twin.read_runs(up=INTEGRAL)
     lengths = _lengths_within(task, comp, states, runs, twin.run_lengths())
@@ -136,6 +128,17 @@ def retimed(task: GroundTask, comp: Compression, twin: Encoding, start: tuple, d
         log.info("re-timing the start: the rounded lengths do not fit the relaxed total")
         return None
     return (states, [(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
+
+
+def _solved(m: Model, deadline: float | None, stop: threading.Event, what: str) -> bool:
+    """Solve a relaxed model by ``deadline``: whether it found a plan (else it says so in the log, for ``what``)."""
+    if deadline is not None:
+        m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
+    optimize(m, stop)
+    if m.getNSols() == 0:
+        log.info("%s: the relaxed model has no plan (%s)", what, m.getStatus())
+        return False
+    return True
 
 
 def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, runs: list,

@@ -441,10 +441,10 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         with _soplex_filtered():
             got = retimed(task, comp, relaxed, start, share, opts.stop)
         if got is not None:
-            completed, out_of_time = _completed(enc, twin, objective, comp, skeleton, deadline, opts, got[0])
-            if completed is not None and _cost(task, completed) < _cost(task, start):
-                log.info("the start re-timed: %.6g -> %.6g (relaxed %.6g)", _cost(task, start), _cost(task, completed),
-                         got[1])
+            completed, _ = _completed(enc, twin, objective, comp, skeleton, deadline, opts, got[0])
+            before, after = _cost(task, start), math.inf if completed is None else _cost(task, completed)
+            if after < before:
+                log.info("the start re-timed: %.6g -> %.6g (relaxed %.6g)", before, after, got[1])
                 return completed, False
     return _completed(enc, twin, objective, comp, skeleton, deadline, opts, start)
 
