@@ -37,6 +37,12 @@ STAGE_TRIES = 3  # run counts tried per stage: S, S + 2, S + 4
 # goal atoms priced per round of the cheapest-next plan after its first: those whose stages cost least
 # when last priced (30 boxes of task 2: 166 stages, not 466; 738.99 in 34 s, not 743.88 in 100 s)
 CHEAPEST_TRIED = 5
+# the stages whose mean time projects those left: they grow with the objects settled (30 boxes of
+# task 2: 0.13 s at first, 0.25 s for the last ten), so the mean of them all fell short
+RECENT = 10
+# past its deadline, of the time it had, that a plan still held by a caller with a start may go on:
+# the projection at one a round can fall short, and the share is lost if the plan is given up
+GRACE = 0.2
 
 
 def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: float | None, cheapest: bool = False,
@@ -48,14 +54,17 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     small).  Goal atoms are taken in the listed order, or with ``cheapest`` the one whose stage costs
     least next (a free order: the first round prices every goal atom; each later one prices the
     ``CHEAPEST_TRIED`` whose stages cost least when last priced, and more only while none of those has
-    a plan, so the stages grow linearly in the goal's size, not quadratically);
-    past ``deadline`` the remaining stages follow the listed order (each stage's SCIP limit is then
-    its minimum, one second), or with ``finish`` False the plan is given up (None): a caller that
-    holds a plan already should not wait for these stages (30 boxes of task 2: the cheapest-next
-    plan ran 95 s past its 37 s share, and the free solve ended 83 s past its time limit).  With
-    ``finish`` False it is also given up as soon as the stages left, at the mean time of those
-    solved so far, would end past ``deadline``: the share is then not spent on a plan that cannot
-    come.
+    a plan, so the stages grow linearly in the goal's size, not quadratically).
+
+    With a ``deadline`` each later round prices fewer, down to one (the cheapest at its last price),
+    where the stages left, at the mean time of the last ``RECENT``, would otherwise end past it: 30
+    boxes of task 2 need 166 stages in 34-43 s with five a round, 60 in 15 s with one (745.40 against
+    738.99), and a 60 s solve gave its share of 24-30 s to a plan it then dropped.  Where even one a
+    round would end past ``deadline``, or once it has passed, the plan goes on one a round (each
+    stage's SCIP limit is then its minimum, one second).  With ``finish`` False it is given up (None)
+    instead once that would end more than ``GRACE`` of its time past ``deadline``: a caller that holds
+    a plan already should not wait long for these stages (30 boxes: the cheapest-next plan once ran
+    95 s past its 37 s share, and the free solve ended 83 s past its time limit).
     """
     goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
     x, atoms = task.init_state.copy(), task.init_atoms.copy()
@@ -63,31 +72,41 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     settled: set[str] = set()
     achieved: list[int] = []
     priced = {g: 0.0 for g in goals}  # each goal atom's stage cost when last priced
-    t_begin, solved = time.perf_counter(), 0
+    t_begin, durations = time.perf_counter(), []
+    late = None if deadline is None else deadline + GRACE * (deadline - t_begin)
+    per_round = CHEAPEST_TRIED
     while True:
         to_go = len(goals) - len(achieved)
         last = not to_go
         candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
-        if cheapest and not finish and _out_of_time(t_begin, solved, to_go, deadline):
-            log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages left "
-                     "would end past its deadline", len(achieved), _stages_left(to_go))
-            return None
+        if cheapest and (per_round > 1 or not finish):
+            mean = float(np.mean(durations[-RECENT:])) if durations else 0.0
+            fits = _tried_within(mean, to_go, deadline)
+            if not fits and not finish and not _tried_within(mean, to_go, late):
+                log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages "
+                         "left would end past its deadline", len(achieved), _stages_left(to_go, 1))
+                return None
+            if max(fits, 1) < per_round:
+                per_round = max(fits, 1)
+                log.info("feasible first: %d goal atoms priced a round from %d to go, to end by its deadline",
+                         per_round, to_go)
         if not last:
             candidates.sort(key=priced.__getitem__)  # stable: the listed order among equals
         best = None
         for tried, g in enumerate(candidates):
-            if achieved and tried >= CHEAPEST_TRIED and best is not None:
+            if achieved and tried >= per_round and best is not None:
                 break
-            if cheapest and deadline is not None and time.perf_counter() > deadline:
-                if not finish:
+            now = time.perf_counter()
+            if cheapest and deadline is not None and now > deadline:
+                if not finish and now > late:
                     log.info("feasible first: the cheapest-next plan given up at its deadline, after %d goal atoms",
                              len(achieved))
                     return None
-                cheapest = False  # out of time for comparing: finish in the listed order
+                per_round = 1  # out of time for comparing: the cheapest at its last price, one a round
                 if best is not None:
                     break
             found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
-            solved += 1
+            durations.append(time.perf_counter() - now)
             if g is not None:
                 priced[g] = np.inf if found is None else found[0][2]
             if found is not None and (best is None or found[0][2] < best[0][2]):
@@ -110,19 +129,19 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
         settled |= set(task.atoms[g].args)
 
 
-def _stages_left(m: int) -> int:
-    """Stages the cheapest-next plan has left with ``m`` goal atoms to go, past its first round: at
-    most ``CHEAPEST_TRIED`` of them, then of one fewer, ..., and the last stage."""
-    return sum(min(j, CHEAPEST_TRIED) for j in range(1, m + 1)) + 1
+def _stages_left(m: int, per_round: int = CHEAPEST_TRIED) -> int:
+    """Stages the cheapest-next plan has left with ``m`` goal atoms to go, past its first round, pricing
+    ``per_round`` a round: at most that many, then ..., one, and the last stage."""
+    return sum(min(j, per_round) for j in range(1, m + 1)) + 1
 
 
-def _out_of_time(t_begin: float, solved: int, m: int, deadline: float | None) -> bool:
-    """Whether the stages left with ``m`` goal atoms to go, at the mean time of the ``solved`` ones
-    since ``t_begin``, would end past ``deadline`` (30 boxes of task 2: 466 stages of about 0.15 s)."""
-    if deadline is None or not solved:
-        return False
+def _tried_within(mean: float, m: int, deadline: float | None) -> int:
+    """The most goal atoms a round, at most ``CHEAPEST_TRIED``, whose stages left with ``m`` to go,
+    ``mean`` seconds each (0: nothing to project from), end by ``deadline`` (0: not even one)."""
+    if deadline is None or not mean:
+        return CHEAPEST_TRIED
     now = time.perf_counter()
-    return now + _stages_left(m) * (now - t_begin) / solved > deadline
+    return next((c for c in range(CHEAPEST_TRIED, 0, -1) if now + _stages_left(m, c) * mean <= deadline), 0)
 
 
 def _stage(task, comp, solve_stage, x, atoms, achieved: list[int], g: int | None, settled: set, deadline):

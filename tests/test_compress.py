@@ -197,20 +197,64 @@ def test_the_cheapest_next_plan_prices_every_goal_atom_first_then_the_cheapest_f
     assert len(priced) == 7 + 5 + 5 + 4 + 3 + 2 + 1 + 1
 
 
-def test_the_cheapest_next_plan_projects_its_stages_left_from_the_mean_so_far():
-    """With m goal atoms to go past its first round it has min(m, 5) + min(m - 1, 5) + ... + 1 stages
-    and the last one left; a caller holding a start gives it up as soon as those, at the mean time so
-    far, would end past the deadline, rather than spend its whole share on it."""
+def test_the_cheapest_next_plan_projects_its_stages_left_from_the_recent_mean():
+    """With m goal atoms to go past its first round, pricing c a round, it has min(m, c) +
+    min(m - 1, c) + ... + 1 stages and the last one left; it prices as many a round, up to five, as
+    end by the deadline at the given mean time (0: not even one a round)."""
     import time
 
-    from solve.greedy import _out_of_time, _stages_left
+    from solve.greedy import _stages_left, _tried_within
 
     assert [_stages_left(m) for m in (0, 1, 2, 5, 7)] == [1, 2, 4, 16, 26]
+    assert [_stages_left(5, c) for c in (1, 2, 3, 4)] == [6, 10, 13, 15]
     now = time.perf_counter()
-    assert _out_of_time(now - 1.0, 10, 5, now + 1.0)  # 16 stages of 0.1 s left: 1.6 s
-    assert not _out_of_time(now - 1.0, 10, 5, now + 3.0)
-    assert not _out_of_time(now - 1.0, 0, 5, now + 0.1)  # nothing solved yet: nothing to project from
-    assert not _out_of_time(now - 1.0, 10, 5, None)
+    # stages of 0.1 s, five goal atoms to go
+    assert [_tried_within(0.1, 5, now + s) for s in (3.0, 1.55, 1.35, 1.05, 0.7, 0.5)] == [5, 4, 3, 2, 1, 0]
+    assert _tried_within(0.0, 5, now + 0.1) == 5  # nothing solved yet: nothing to project from
+    assert _tried_within(0.1, 5, None) == 5
+
+
+@pytest.mark.parametrize("finish", [True, False])
+def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monkeypatch, finish):
+    """Each stage takes one second of a fake clock.  Round one prices all seven boxes (7 s); with a
+    deadline at 19 s the six left fit at two a round (12 stages), not three (16): each later round
+    prices the two cheapest, and the plan ends on time.  With the deadline at 12 s not even one a
+    round fits (7 stages, to 14 s): it goes on one a round, within the grace of 20 % (to 14.4 s).
+    With the deadline at 11 s (13.2 s) a caller with a start gives it up there; one without goes on."""
+    import types
+
+    import solve.greedy as greedy
+
+    task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
+    goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
+    box = {g: int(task.atoms[g].args[0][1:]) for g in goals}
+    clock = [0.0]
+    priced: list[tuple[int, int | None]] = []
+
+    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
+        clock[0] += 1.0
+        priced.append((len(achieved), None if g is None else box[g]))
+        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
+
+    def plan(deadline):
+        priced.clear()
+        clock[0] = 0.0
+        found = greedy.greedy_plan(task, None, None, deadline, cheapest=True, finish=finish)
+        return found, [[b for r, b in priced if r == k] for k in range(8)]
+
+    monkeypatch.setattr(greedy, "_stage", fake_stage)
+    monkeypatch.setattr(greedy, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    found, rounds = plan(19.0)
+    assert found is not None and clock[0] <= 19.0
+    assert rounds == [[1, 2, 3, 4, 5, 6, 7], [2, 3], [3, 4], [4, 5], [5, 6], [6, 7], [7], [None]]
+    one_a_round = [[2], [3], [4], [5], [6], [7], [None]]
+    found, rounds = plan(12.0)
+    assert found is not None and rounds[1:] == one_a_round and clock[0] == 14.0
+    found, rounds = plan(11.0)
+    if finish:
+        assert found is not None and rounds[1:] == one_a_round
+    else:
+        assert found is None and len(priced) == 7
 
 
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
