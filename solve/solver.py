@@ -89,6 +89,10 @@ START_SETTINGS = {
 # constraints SCIP's incumbents sit about 1e-6 above the optimum (feasibility tolerance), and closing
 # the rest took 8 of 11 s on two boxes of the letter M.
 OPTIMALITY_GAP = 1e-5
+# A goal-by-goal stage only ranks the goal atoms and hands on where it ends; the plan is validated and
+# optimised whole later.  Two stages of task 4's first round held plans within 0.08 % at 1.2 s and took
+# 21 and 24 s to close the rest, 45 of the cheapest-next plan's 52 s
+STAGE_GAP = 1e-3
 POLISH_TOL = 1e-5  # relative agreement of the MICP and the cvxpy re-optimisation
 
 
@@ -297,10 +301,7 @@ def _run(task, graph, T: int, objective: str, opts: Options, deadline: float | N
     m = enc.model
     if opts.verbose:
         m.hideOutput(False)
-    if opts.gap is not None:
-        m.setParam("limits/gap", opts.gap)
-    else:
-        m.setParam("limits/gap", OPTIMALITY_GAP)
+    m.setParam("limits/gap", STAGE_GAP if small else OPTIMALITY_GAP if opts.gap is None else opts.gap)
     _set_tolerances(m, objective, comp, skeleton)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)  # sub-NLP heuristics dominated the time on small models
     m.setParam("heuristics/completesol/freq", 0)  # FAST turns off completing a MIP start: keep it

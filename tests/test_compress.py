@@ -257,6 +257,30 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
         assert found is None and len(priced) == 7
 
 
+def test_goal_by_goal_stages_stop_at_the_stage_gap(monkeypatch):
+    """A stage only ranks goal atoms: its models stop within STAGE_GAP (0.1 %), not the optimality
+    gap, which took two stages of task 4 from about 1 s to 21 and 24 s.  The plan still validates."""
+    from solve import solver
+    from solve.plan import build_plan
+    from solve.validate import validate
+
+    gaps = []
+    optimize = solver.optimize
+
+    def spy(m, stop):
+        gaps.append(m.getParam("limits/gap"))
+        return optimize(m, stop)
+
+    monkeypatch.setattr(solver, "optimize", spy)
+    problem = letter_task("i3", paper_boxes(3), LETTER_I)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    found = solver._greedy(task, comp, "problem", solver.Options(gap=0.0), None, {}, cheapest=True)
+    assert gaps and set(gaps) == {solver.STAGE_GAP}, gaps
+    x, steps = expand(task, found[0][0], found[1])
+    assert validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=solver._cost(task, found))).valid
+
+
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
     """Past its time share the cheapest-next plan of a caller that holds a start ends at once (None);
     without a start it is finished (past the deadline in the listed order), since it may be the
