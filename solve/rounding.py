@@ -64,6 +64,9 @@ log = logging.getLogger("gtpmip")
 
 # SCIP's own integrality tolerance: a length within it of an integer is that integer, not the next one
 INTEGRAL = 1e-6
+# relaxed solves of a re-timing at most: after each whose rounding does not fit, the runs whose
+# controls need more steps than their relaxed length are held to that many, and it is solved again
+RETIME_ROUNDS = 4
 
 
 def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
@@ -110,24 +113,36 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     return (states, runs), plan
 
 
-def retimed(task: GroundTask, comp: Compression, twin: Encoding, start: tuple, deadline: float | None,
+def retimed(task: GroundTask, comp: Compression, twin, start: tuple, deadline: float | None,
             stop: threading.Event) -> tuple[tuple, float] | None:
-    """``start`` (level states, runs of ``twin``'s shape) with its actions and atoms, its run lengths
+    """``start`` (level states, runs of the twin's shape) with its actions and atoms, its run lengths
     relaxed and rounded (see the module docstring), and the relaxation's optimum: a bound on every
-    timing of these actions in ``twin``.  ``twin`` is a model not yet solved, its choices fixed as
-    the caller wants them; it is solved here.  None where the relaxation finds no plan in time or
-    the lengths it needs do not fit its total."""
-    twin.fix_discrete(*start, lengths=False)
-    twin.relax_lengths()
-    m = twin.model
-    if not _solved(m, deadline, stop, "re-timing the start"):
-        return None
-    states, runs = twin.read_runs(up=INTEGRAL)
-    lengths = _lengths_within(task, comp, states, runs, twin.run_lengths())
-    if lengths is None:
-        log.info("re-timing the start: the rounded lengths do not fit the relaxed total")
-        return None
-    return (states, [(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
+    timing of these actions in the twin.  ``twin()`` builds a model not yet solved, its choices
+    fixed as the caller wants them (None: out of time), one for each relaxed solve.  Where the
+    rounding does not fit the relaxed total, the runs whose controls need more steps than their
+    relaxed length are held to that many and it is solved again, up to ``RETIME_ROUNDS`` times
+    (task 1's cheapest-next plan: the first rounding did not fit, the second did).  None where
+    no relaxation finds a plan in time or none of the roundings fits."""
+    held: dict[tuple[int, int], int] = {}
+    for _ in range(RETIME_ROUNDS):
+        relaxed = twin()
+        if relaxed is None:
+            return None
+        relaxed.fix_discrete(*start, lengths=False)
+        relaxed.relax_lengths()
+        m = relaxed.model
+        for (t, a), n in held.items():
+            m.chgVarLb(relaxed.k[t][a], n)
+        if not _solved(m, deadline, stop, "re-timing the start"):
+            return None
+        states, runs = relaxed.read_runs(up=INTEGRAL)
+        real = relaxed.run_lengths()
+        lengths, least = _lengths_within(task, comp, states, runs, real)
+        if lengths is not None:
+            return (states, [(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
+        held.update({r: n for r, n in least.items() if n > real[r] + INTEGRAL})
+    log.info("re-timing the start: the rounded lengths do not fit the relaxed total")
+    return None
 
 
 def _solved(m: Model, deadline: float | None, stop: threading.Event, what: str) -> bool:
@@ -155,7 +170,7 @@ def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, run
         least[t, a] = max(1, math.floor(real[t, a] + INTEGRAL), *(math.ceil(r - INTEGRAL) for r in ratios))
         delta = states[t + 1] - states[t]
         cost[t, a] = float(np.sum((comp.stage_rows @ delta) ** 2)) if len(comp.stage_rows) else 0.0
-    return _allocate(least, cost, math.floor(sum(real[r] for r in least) + INTEGRAL))
+    return _allocate(least, cost, math.floor(sum(real[r] for r in least) + INTEGRAL)), least
 
 
 def _allocate(least: dict, cost: dict, total: int) -> dict | None:

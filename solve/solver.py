@@ -435,12 +435,9 @@ def _complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dea
         return _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, around)
 
     if around is not None and comp is not None and objective != "count":
-        relaxed = twin()
-        if relaxed is None:
-            return None, True
         share = None if deadline is None else time.perf_counter() + TWIN_SHARE * (deadline - time.perf_counter())
         with _soplex_filtered():
-            got = retimed(task, comp, relaxed, start, share, opts.stop)
+            got = retimed(task, comp, twin, start, share, opts.stop)
         if got is not None:
             completed, _ = _completed(enc, twin, objective, comp, skeleton, deadline, opts, got[0])
             before, after = _cost(task, start), math.inf if completed is None else _cost(task, completed)
@@ -819,7 +816,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
               reason: str, spent: list) -> Plan:
     """The problem's objective at horizon T with at most S runs, from a start (level states, runs)."""
     if opts.start is not None:
-        start = _better_start(task, comp, objective, opts, deadline, timing, start, T)
+        start = _better_start(task, comp, objective, opts, deadline, timing, start, T, retime=True)
         S = max(S, len(start[1]) + opts.extra_slots)
     record, proof, searched = None, None, None
     floor = _path_floor(task, comp, objective, opts, T)
@@ -1333,18 +1330,50 @@ def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, ti
     return runs_of(task, comp, result[0][0], result[1])
 
 
-def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int) -> tuple | None:
-    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs less;
-    with a start, it is given up when its time share ends (the start is then kept)."""
+def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
+                  retime: bool = False) -> tuple | None:
+    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs
+    less, or else (with ``retime``: T is the horizon, not a cap) when re-timed in its own sequence's
+    model at horizon T (:func:`_retimed`) it costs less; with a start, it is given up when its time
+    share ends (the start is then kept)."""
     if opts.order != "free" or not opts.greedy_free:
         return start
     alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
-    if alt is None or length(alt[1]) > T:
+    if alt is None:
         return start
-    if start is None or _cost(task, alt) < _cost(task, start) - 1e-9:
+    if length(alt[1]) <= T and (start is None or _cost(task, alt) < _cost(task, start) - 1e-9):
         log.info("feasible first: the cheapest-next plan is the start")
         return alt
+    if not retime or start is None or objective != "problem":
+        return start
+    timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
+    if timed is not None and _cost(task, timed) < _cost(task, start) - 1e-9:
+        log.info("feasible first: the cheapest-next plan re-timed (%.6g in %d steps -> %.6g in %d) is the start",
+                 _cost(task, alt), length(alt[1]), _cost(task, timed), length(timed[1]))
+        return timed
     return start
+
+
+def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
+             plan: tuple) -> tuple | None:
+    """``plan`` re-timed at horizon T in its own sequence's model, its choices kept
+    (:func:`_complete_start`), or None.  The cheapest-next plan runs each stage in its fewest
+    steps, so its cost and length say little of what its order is worth at another horizon: task
+    1's (401.49 in 185 steps) lost to paper mode's plan (399.11 in 201), and re-timed it is 346.83;
+    four boxes of task 3 take 55 steps goal by goal, and 54 re-timed (103.33, paper mode 112.81)."""
+    sk = skeleton_along(task, comp, sequence_of(comp, plan))
+    placed = None if sk is None else sk.place(*plan)
+    if placed is None:
+        return None
+    graph = _compressed_graph(task, comp, T, opts, timing)
+    enc = Encoding(task, graph, T, objective, comp, len(sk.levels), opts.order, opts.disc_sides, sk.levels)
+    enc.fix_choices(*placed)
+    got, _ = _complete_start(enc, task, graph, T, objective, opts, deadline, comp, len(sk.levels), placed,
+                             sk.levels, placed)
+    if got is None:
+        return None
+    x, steps = expand(task, got[0][0], got[1])
+    return runs_of(task, comp, x[0], steps)
 
 
 def _cost(task, start: tuple) -> float:

@@ -305,6 +305,31 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     assert validate(problem.ir, plan).valid
 
 
+def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
+    """Four boxes of task 3 (the I) goal by goal: 55 unit steps, one past paper mode's horizon of 54.
+    Re-timed in its own sequence's model it fits, keeps its non-motion actions and beats paper mode
+    (103.33 against 112.81), so it is the free solve's start; the plan validates."""
+    from examples.warehouse.tasks import paper_task
+    from solve.order_search import sequence_of
+    from solve.plan import build_plan
+    from solve.solver import Options, _better_start, _cost, _greedy, _read_start
+    from solve.validate import validate
+
+    paper = solve(paper_task(3, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
+    problem = paper_task(3, boxes=4)
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    start, T = _read_start(task, comp, paper)
+    alt = _greedy(task, comp, "problem", Options(), None, {}, cheapest=True)
+    assert length(alt[1]) > T
+    got = _better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
+    assert got is not start and length(got[1]) <= T
+    assert sequence_of(comp, got) == sequence_of(comp, alt)
+    assert _cost(task, got) < paper.objective - 1e-6
+    x, steps = expand(task, got[0][0], got[1])
+    assert validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=_cost(task, got))).valid
+
+
 def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
     """The DSL and HPD versions of task 3 are one model: the same deterministic first plan and cost."""
     import dsl

@@ -83,7 +83,7 @@ def test_a_start_re_timed_keeps_its_actions_fits_the_horizon_and_nears_their_bes
     start = _greedy(task, comp, "problem", Options(), None, {})
     T = length(start[1]) + 8
     twin, first = _sequence_twin(task, comp, start, T)
-    got, relaxed = retimed(task, comp, twin(), first, None, threading.Event())
+    got, relaxed = retimed(task, comp, twin, first, None, threading.Event())
     (states, runs) = got
     assert [a for _, a, _, _ in runs] == [a for _, a, _, _ in first[1]]  # the same actions, level by level
     assert length(runs) <= T and length(runs) > length(first[1])  # the room is used
