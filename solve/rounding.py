@@ -38,6 +38,10 @@ So each length is rounded down, but not below what its relaxed controls need
 total go one by one where they save most: ``Q(d) (1/k - 1/(k+1))`` for the
 run's stage cost ``Q(d) / k`` (:mod:`solve.compress`).  The caller solves
 the model with those lengths fixed, every continuous choice free again.
+Where the runs at the velocity bound need more than the total holds, those
+are held to the steps they need and the relaxation is solved again (task 1's
+cheapest-next plan at paper mode's horizon: 401.49 -> 346.83, the second
+rounding fitting).
 """
 
 from __future__ import annotations
