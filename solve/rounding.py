@@ -40,8 +40,8 @@ run's stage cost ``Q(d) / k`` (:mod:`solve.compress`).  The caller solves
 the model with those lengths fixed, every continuous choice free again.
 Where the runs at the velocity bound need more than the total holds, those
 are held to the steps they need and the relaxation is solved again (task 1's
-cheapest-next plan at paper mode's horizon: 401.49 -> 346.83, the second
-rounding fitting).
+cheapest-next plan at paper mode's horizon, whose first rounding did not
+fit: 401.49 -> 346.83).
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def retimed(task: GroundTask, comp: Compression, twin, start: tuple, deadline: f
     fixed as the caller wants them (None: out of time), one for each relaxed solve.  Where the
     rounding does not fit the relaxed total, the runs whose controls need more steps than their
     relaxed length are held to that many and it is solved again, up to ``RETIME_ROUNDS`` times
-    (task 1's cheapest-next plan: the first rounding did not fit, the second did).  None where
+    (task 1's cheapest-next plan: the first rounding did not fit, a later one did).  None where
     no relaxation finds a plan in time or none of the roundings fits."""
     held: dict[tuple[int, int], int] = {}
     for _ in range(RETIME_ROUNDS):
