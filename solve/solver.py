@@ -1333,9 +1333,13 @@ def _greedy(task, comp: Compression, objective: str, opts: Options, deadline, ti
 def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
                   retime: bool = False) -> tuple | None:
     """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs
-    less, or else (with ``retime``: T is the horizon, not a cap) when re-timed in its own sequence's
-    model at horizon T (:func:`_retimed`) it costs less; with a start, it is given up when its time
-    share ends (the start is then kept)."""
+    less, or (with ``retime``: T is the horizon, not a cap) when it is too long for T but, re-timed
+    in its own sequence's model at horizon T (:func:`_retimed`), costs less; with a start, it is
+    given up when its time share ends (the start is then kept).
+
+    Not where it fits and costs more: re-timed, six boxes of task 2's (133.27) became a better start
+    (114.85) than paper mode's plan (128.14), but the order search went from it to 114.04, where
+    from paper mode's it reaches 111.66 (three runs of ``benchmarks/scaling.py``)."""
     if opts.order != "free" or not opts.greedy_free:
         return start
     alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
@@ -1344,7 +1348,7 @@ def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | 
     if length(alt[1]) <= T and (start is None or _cost(task, alt) < _cost(task, start) - 1e-9):
         log.info("feasible first: the cheapest-next plan is the start")
         return alt
-    if not retime or start is None or objective != "problem":
+    if not retime or start is None or objective != "problem" or length(alt[1]) <= T:
         return start
     timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
     if timed is not None and _cost(task, timed) < _cost(task, start) - 1e-9:
@@ -1358,9 +1362,8 @@ def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, t
              plan: tuple) -> tuple | None:
     """``plan`` re-timed at horizon T in its own sequence's model, its choices kept
     (:func:`_complete_start`), or None.  The cheapest-next plan runs each stage in its fewest
-    steps, so its cost and length say little of what its order is worth at another horizon: task
-    1's (401.49 in 185 steps) lost to paper mode's plan (399.11 in 201), and re-timed it is 346.83;
-    four boxes of task 3 take 55 steps goal by goal, and 54 re-timed (103.33, paper mode 112.81)."""
+    steps, so its length says little of the horizon its order needs: four boxes of task 3 take 55
+    steps goal by goal, and 54 re-timed (103.33, paper mode 112.81 at 54)."""
     sk = skeleton_along(task, comp, sequence_of(comp, plan))
     placed = None if sk is None else sk.place(*plan)
     if placed is None:
