@@ -1335,7 +1335,8 @@ def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | 
     """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs
     less, or (with ``retime``: T is the horizon, not a cap) when it is too long for T but, re-timed
     in its own sequence's model at horizon T (:func:`_retimed`), costs less; with a start, it is
-    given up when its time share ends (the start is then kept).
+    given up once it would end well past its time share (:func:`solve.greedy.greedy_plan`; the
+    start is then kept).
 
     Not where it fits and costs more: re-timed, six boxes of task 2's (133.27) became a better start
     (114.85) than paper mode's plan (128.14), but the order search went from it to 114.04, where
