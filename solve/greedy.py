@@ -99,8 +99,8 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
             now = time.perf_counter()
             if cheapest and deadline is not None and now > deadline:
                 if not finish and now > late:
-                    log.info("feasible first: the cheapest-next plan given up at its deadline, after %d goal atoms",
-                             len(achieved))
+                    log.info("feasible first: the cheapest-next plan given up past its deadline and grace, after %d "
+                             "goal atoms", len(achieved))
                     return None
                 per_round = 1  # out of time for comparing: the cheapest at its last price, one a round
                 if best is not None:

@@ -1346,10 +1346,11 @@ def _better_start(task, comp, objective, opts, deadline, timing, start: tuple | 
     alt = _greedy(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
     if alt is None:
         return start
-    if length(alt[1]) <= T and (start is None or _cost(task, alt) < _cost(task, start) - 1e-9):
+    fits = length(alt[1]) <= T
+    if fits and (start is None or _cost(task, alt) < _cost(task, start) - 1e-9):
         log.info("feasible first: the cheapest-next plan is the start")
         return alt
-    if not retime or start is None or objective != "problem" or length(alt[1]) <= T:
+    if fits or not retime or start is None or objective != "problem":
         return start
     timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
     if timed is not None and _cost(task, timed) < _cost(task, start) - 1e-9:

@@ -170,26 +170,42 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
     assert stages[:4] == [(own, 0), (own, 2), (own, 3), (own, 4)], stages  # one try each, own actions
 
 
+def _seven_faked_boxes(monkeypatch, fails=lambda achieved, b: False, clock: list | None = None):
+    """Seven boxes of the I, the cheapest-next plan's stages faked: box i costs i + 1, and has no plan
+    where ``fails(goal atoms achieved, i)``; each stage moves ``clock[0]`` on by a second.  Returns
+    the task and the list of (goal atoms achieved, box priced or None for the last stage) it fills."""
+    import solve.greedy as greedy
+
+    task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
+    box = {int(f): int(task.atoms[f].args[0][1:]) for f in task.goal_pos if not task.init_atoms[f]}
+    priced: list[tuple[int, int | None]] = []
+
+    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
+        if clock is not None:
+            clock[0] += 1.0
+        priced.append((len(achieved), None if g is None else box[g]))
+        if g is not None and fails(len(achieved), box[g]):
+            return None
+        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
+
+    monkeypatch.setattr(greedy, "_stage", fake_stage)
+    return task, priced
+
+
+def _rounds(priced: list) -> list[list]:
+    """The boxes priced in each round of a faked seven-box plan (the last round's None: the whole goal)."""
+    return [[b for r, b in priced if r == k] for k in range(8)]
+
+
 def test_the_cheapest_next_plan_prices_every_goal_atom_first_then_the_cheapest_few(monkeypatch):
     """Round one prices all seven boxes; each later round only the CHEAPEST_TRIED (5) cheapest when
     last priced, and more when none of those has a plan.  Stages are faked: box i costs i + 1 each
     time, except that in round two the four cheapest left have no plan."""
     import solve.greedy as greedy
 
-    task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
-    goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
-    box = {g: int(task.atoms[g].args[0][1:]) for g in goals}
-    priced: list[tuple[int, int | None]] = []
-
-    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
-        priced.append((len(achieved), None if g is None else box[g]))
-        if g is not None and len(achieved) == 1 and box[g] <= 5:
-            return None
-        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
-
-    monkeypatch.setattr(greedy, "_stage", fake_stage)
+    task, priced = _seven_faked_boxes(monkeypatch, lambda achieved, b: achieved == 1 and b <= 5)
     greedy.greedy_plan(task, None, None, None, cheapest=True)
-    rounds = [[b for r, b in priced if r == k] for k in range(8)]
+    rounds = _rounds(priced)
     assert rounds[0] == [1, 2, 3, 4, 5, 6, 7]
     assert rounds[1] == [2, 3, 4, 5, 6]  # 2-5 fail, 6 is the first with a plan: 7 is not priced
     assert rounds[2] == [7, 2, 3, 4, 5]  # 7 at its round-one cost, then 2-5, which had no plan last
@@ -225,24 +241,15 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
 
     import solve.greedy as greedy
 
-    task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
-    goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
-    box = {g: int(task.atoms[g].args[0][1:]) for g in goals}
     clock = [0.0]
-    priced: list[tuple[int, int | None]] = []
-
-    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
-        clock[0] += 1.0
-        priced.append((len(achieved), None if g is None else box[g]))
-        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
+    task, priced = _seven_faked_boxes(monkeypatch, clock=clock)
 
     def plan(deadline):
         priced.clear()
         clock[0] = 0.0
         found = greedy.greedy_plan(task, None, None, deadline, cheapest=True, finish=finish)
-        return found, [[b for r, b in priced if r == k] for k in range(8)]
+        return found, _rounds(priced)
 
-    monkeypatch.setattr(greedy, "_stage", fake_stage)
     monkeypatch.setattr(greedy, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
     found, rounds = plan(19.0)
     assert found is not None and clock[0] <= 19.0
