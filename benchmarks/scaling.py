@@ -25,7 +25,7 @@ own plan, ``solve/skeleton.py``, or else the goal-by-goal plan,
 and its median seconds; "-" past ``MAX_OBJECTS`` boxes), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
 and order bounds and the bound by lengths) and the gap, the bound
-by lengths (``solver._by_lengths``: for each number of non-motion actions, its skeleton's model or
+by lengths (:func:`solve.free_order.by_lengths`: for each number of non-motion actions, its skeleton's model or
 the path and order bounds; "over k orders": its model took only the k orders of first times the
 order bound leaves below the incumbent), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root

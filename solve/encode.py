@@ -833,7 +833,7 @@ class Encoding:
     def fix_choices(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]]) -> None:
         """Fix every disjunction (which region a placement uses, which side separates two objects) to
         the one a known solution meets: a restriction around it (used to re-optimise a start's own
-        sequence, :func:`solve.solver._sequence_optimised`), never a relaxation."""
+        sequence, :func:`solve.free_order.sequence_optimised`), never a relaxation."""
         known = {id(v): val for v, val, _ in self._assignment(states, runs)}
 
         def value(z) -> float:

@@ -3,7 +3,7 @@
 The full model's relaxation proves almost nothing on a free order (bound 0 at six boxes): a
 fractional pick of every box can be taken from wherever the robot stands.  This bound comes from
 the task's structure instead; the solver lifts a plan's bound to it (as a constraint of the MICP
-it slowed SCIP down where it is close to the optimum, see ``solver._with_floor``).
+it slowed SCIP down where it is close to the optimum, see :func:`solve.free_order.with_floor`).
 
 When the stage cost is ``||S delta||^2`` (the rows of :class:`~solve.compress.Compression`) and
 nothing else costs, a plan of horizon T whose path ``y_t = S x_t`` has length ``D`` and changes in

@@ -9,7 +9,7 @@ from dsl import Domain, delta, sum_squares
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, two_boxes
 from hfg.ground import ground
 from hfg.landmarks import action_landmarks
-from solve import solve
+from solve import answer, options, scip_run, solve, starts
 from solve.compress import _budget_bounds, analyse, expand, length, runs_of
 
 from .conftest import shared_path
@@ -145,7 +145,6 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
     within the validator's tolerance (a stage's plan leaves two boxes 0.5 - 1e-7 apart; a tighter
     test called them too close, and from the third box on every stage was solved again with every
     action, 41 s for the first 19 boxes of task 2 against 10 s)."""
-    import solve.solver as solver
     from solve.plan import build_plan
     from solve.validate import objective_value, validate
 
@@ -155,12 +154,12 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
         stages.append((len(sub.actions), len(sub.separations[0][0]) if sub.separations else 0))
         return solve_stage(sub, *args)
 
-    solve_stage = solver._solve_stage
-    monkeypatch.setattr(solver, "_solve_stage", spy)
+    solve_stage = starts.solve_stage
+    monkeypatch.setattr(starts, "solve_stage", spy)
     problem = letter_task("i4", paper_boxes(4), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    states, runs = solver._greedy(task, comp, "problem", solver.Options(), None, {})
+    states, runs = starts.goal_by_goal(task, comp, "problem", options.Options(), None, {})
     x, steps = expand(task, states[0], runs)
     plan = build_plan(task, x, steps, status="feasible",
                       objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
@@ -267,25 +266,25 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
 def test_goal_by_goal_stages_stop_at_the_stage_gap(monkeypatch):
     """A stage only ranks goal atoms: its models stop within STAGE_GAP (0.1 %), not the optimality
     gap, which took two stages of task 4 from about 1 s to 21 and 24 s.  The plan still validates."""
-    from solve import solver
     from solve.plan import build_plan
     from solve.validate import validate
 
     gaps = []
-    optimize = solver.optimize
+    optimize = scip_run.optimize
 
     def spy(m, stop):
         gaps.append(m.getParam("limits/gap"))
         return optimize(m, stop)
 
-    monkeypatch.setattr(solver, "optimize", spy)
+    monkeypatch.setattr(scip_run, "optimize", spy)
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    found = solver._greedy(task, comp, "problem", solver.Options(gap=0.0), None, {}, cheapest=True)
-    assert gaps and set(gaps) == {solver.STAGE_GAP}, gaps
+    found = starts.goal_by_goal(task, comp, "problem", options.Options(gap=0.0), None, {}, cheapest=True)
+    assert gaps and set(gaps) == {scip_run.STAGE_GAP}, gaps
     x, steps = expand(task, found[0][0], found[1])
-    assert validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=solver._cost(task, found))).valid
+    plan = build_plan(task, x, steps, status="feasible", objective=answer.start_cost(task, found))
+    assert validate(problem.ir, plan).valid
 
 
 def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_exists():
@@ -294,21 +293,23 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     only plan there is."""
     import time
 
+    from solve.answer import start_cost
+    from solve.options import Options
     from solve.plan import build_plan
-    from solve.solver import Options, _better_start, _cost, _greedy
+    from solve.starts import better_start, goal_by_goal
     from solve.validate import validate
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = _greedy(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(task, comp, "problem", Options(), None, {})
     over = time.perf_counter() - 1.0  # the deadline (and so the share) has passed
-    assert _greedy(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
-    assert _better_start(task, comp, "problem", Options(), over, {}, start, 10_000) is start
-    finished = _better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
+    assert goal_by_goal(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
+    assert better_start(task, comp, "problem", Options(), over, {}, start, 10_000) is start
+    finished = better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
     assert finished is not None
     x, steps = expand(task, finished[0][0], finished[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=_cost(task, finished))
+    plan = build_plan(task, x, steps, status="feasible", objective=start_cost(task, finished))
     assert validate(problem.ir, plan).valid
 
 
@@ -317,39 +318,43 @@ def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
     Re-timed in its own sequence's model it fits, keeps its non-motion actions and beats paper mode
     (103.33 against 112.81), so it is the free solve's start; the plan validates."""
     from examples.warehouse.tasks import paper_task
+    from solve.answer import start_cost
+    from solve.options import Options
     from solve.order_search import sequence_of
     from solve.plan import build_plan
-    from solve.solver import Options, _better_start, _cost, _greedy, _read_start
+    from solve.starts import better_start, goal_by_goal, read_start
     from solve.validate import validate
 
     paper = solve(paper_task(3, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
     problem = paper_task(3, boxes=4)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start, T = _read_start(task, comp, paper)
-    alt = _greedy(task, comp, "problem", Options(), None, {}, cheapest=True)
+    start, T = read_start(task, comp, paper)
+    alt = goal_by_goal(task, comp, "problem", Options(), None, {}, cheapest=True)
     assert length(alt[1]) > T
-    got = _better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
+    got = better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
     assert got is not start and length(got[1]) <= T
     assert sequence_of(comp, got) == sequence_of(comp, alt)
-    assert _cost(task, got) < paper.objective - 1e-6
+    assert start_cost(task, got) < paper.objective - 1e-6
     x, steps = expand(task, got[0][0], got[1])
-    assert validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=_cost(task, got))).valid
+    assert validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=start_cost(task, got))).valid
 
 
 def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
     """The DSL and HPD versions of task 3 are one model: the same deterministic first plan and cost."""
     import dsl
     from examples.warehouse.tasks import paper_task
-    from solve.solver import Options, _cost, _greedy
+    from solve.answer import start_cost
+    from solve.options import Options
+    from solve.starts import goal_by_goal
 
     folder = shared_path("hpd", "paper", "task3")
     costs = []
     for ir in (paper_task(3).ir, dsl.load(str(folder / "domain.hpd"), str(folder / "problem.hpd"))):
         task = ground(ir)
         comp, _ = analyse(task)
-        start = _greedy(task, comp, "problem", Options(), None, {})
-        costs.append((length(start[1]), _cost(task, start)))
+        start = goal_by_goal(task, comp, "problem", Options(), None, {})
+        costs.append((length(start[1]), start_cost(task, start)))
     assert costs[0][0] == costs[1][0]
     assert _rel(costs[0][1], costs[1][1]) <= 1e-6, costs
 

@@ -14,13 +14,17 @@ from dsl import any_of, delta, sum_squares
 from examples.warehouse.domain import REACH, warehouse
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, segment
 from hfg.ground import ground
-from solve import solve
-from solve.compress import analyse
 from solve import order_bound as ob
+from solve import scip_run, solve
+from solve.answer import start_cost
+from solve.compress import analyse
+from solve.free_order import _sequence_model
+from solve.graphs import compressed_graph
+from solve.options import Options
 from solve.order_bound import OrderBound, Transitions, _least_length, _node_bound, order_bound, transitions
 from solve.path_bound import SLACK, path_bound
 from solve.skeleton import schema_skeletons
-from solve.solver import Options, _compressed_graph, _cost, _read_start, _run, _sequence_model
+from solve.starts import read_start
 
 from .brute import brute_force
 from .generators import random_hybrid
@@ -89,11 +93,11 @@ def test_a_model_over_one_order_takes_its_landmarks_first_in_that_order(seed):
     comp, _ = analyse(task)
     group = transitions(task, comp).group
     sk = min(schema_skeletons(task, comp, "free", T).items())[1]
-    graph = _compressed_graph(task, comp, T, Options(), {})
+    graph = compressed_graph(task, comp, T, Options(), {})
 
     def model(orders):
-        run = _run(task, graph, T, "problem", Options(), None, None, comp, len(sk.levels), sk.levels,
-                   first_orders=orders)
+        run = scip_run.run(task, graph, T, "problem", Options(), None, None, comp, len(sk.levels), sk.levels,
+                           first_orders=orders)
         assert run.status == "optimal"
         _, steps = run.enc.read()
         return run.objective, tuple(sorted(group, key=lambda a: min(t for t, b, _ in steps if b == a)))
@@ -138,7 +142,7 @@ def three_i():
     paper = solve(letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True), order="fixed")
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start, T = _read_start(task, comp, paper)
+    start, T = read_start(task, comp, paper)
     return task, comp, start, T
 
 
@@ -155,7 +159,7 @@ def test_each_order_of_three_boxes_costs_at_least_its_bound(three_i):
     for order in itertools.permutations(range(3)):
         seq = [ids[f"{s}(b{i + 1})"] for i in order for s in ("pick", "place")]
         plan = _sequence_model(task, comp, "problem", Options(), {}, T, [], seq, None, None, None)
-        costs.append(_cost(task, plan))
+        costs.append(start_cost(task, plan))
         assert (1 - SLACK) * found.least_over(list(order)) ** 2 / (T - 6) <= costs[-1] * (1 + 1e-6)
     assert order_bound(task, comp).floor_at(6, T) <= min(costs) * (1 + 1e-6)
 
@@ -220,7 +224,7 @@ def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_le
     """Three boxes on the letter I, plans with one box handled twice: just above the cheapest order's
     own bound only that order is left, so a model over every order starts again, one over that order
     does not, and none does with the restriction off."""
-    from solve.solver import _narrower
+    from solve.free_order import _narrower
 
     task, comp, _, T = three_i
     floor = path_bound(task, comp, T)

@@ -10,11 +10,14 @@ import pytest
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
 from hfg.ground import ground
 from solve import solve
+from solve.answer import start_cost, steps_cost
 from solve.compress import analyse, expand, length
+from solve.free_order import _sequence_model
+from solve.options import Options
 from solve.order_search import _moves, _objects, _Renamer, search_orders, sequence_of
 from solve.plan import build_plan
 from solve.skeleton import symbolically_valid
-from solve.solver import Options, _cost, _objective, _read_start, _sequence_model
+from solve.starts import read_start
 from solve.validate import validate
 
 
@@ -22,7 +25,7 @@ def _setup(problem, paper):
     """The grounded task, its compression, the paper plan as a start and its horizon."""
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start, T = _read_start(task, comp, paper)
+    start, T = read_start(task, comp, paper)
     return task, comp, start, T
 
 
@@ -83,14 +86,15 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
     is the brute force; the search (from paper mode's plan) reaches the cheapest of them."""
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
-    brute = min(_cost(task, model(_order_ids(task, comp, o), None, None, None))
+    brute = min(start_cost(task, model(_order_ids(task, comp, o), None, None, None))
                 for o in itertools.permutations(["b1", "b2", "b3"]))
-    found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s), None, lambda: False, 60.0)
-    assert _cost(task, found) <= brute * (1 + 1e-5)
-    assert record.cost == pytest.approx(_cost(task, found)) and record.start_cost == pytest.approx(_cost(task, start))
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    assert start_cost(task, found) <= brute * (1 + 1e-5)
+    assert record.cost == pytest.approx(start_cost(task, found))
+    assert record.start_cost == pytest.approx(start_cost(task, start))
     assert record.moves_tried >= 5 and record.free_choice_solves >= 1 and record.own_sequence
     x, steps = expand(task, found[0][0], found[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
+    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
     assert length(found[1]) <= T and validate(problem.ir, plan).valid
 
 
@@ -102,20 +106,20 @@ def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reach
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
     orders = list(itertools.permutations(["b1", "b2", "b3"]))
-    costs = {o: _cost(task, model(_order_ids(task, comp, o), None, None, None)) for o in orders}
+    costs = {o: start_cost(task, model(_order_ids(task, comp, o), None, None, None)) for o in orders}
     brute = min(costs.values())
     bound = order_bound(task, comp)
     for o in orders:  # each order's floor is below its own optimum
         assert 0 < bound.floor_of(_order_ids(task, comp, o), T) <= costs[o] * (1 + 1e-6)
-    found, record = search_orders(task, comp, start, model, lambda s: _cost(task, s), None, lambda: False, 60.0,
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0,
                                   lambda actions: bound.floor_of(actions, T))
-    assert _cost(task, found) <= brute * (1 + 1e-5) and record.moves_bounded >= 1
+    assert start_cost(task, found) <= brute * (1 + 1e-5) and record.moves_bounded >= 1
     assert bound.floor_of(_order_ids(task, comp, ["b1", "b2"]), T) == 0.0  # a box never handled: no bound
 
 
 def test_a_stopped_search_returns_its_start_untouched(three_i):
     _, task, comp, start, T = three_i
-    found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: _cost(task, s), None,
+    found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: start_cost(task, s), None,
                                   lambda: True, 60.0)
     assert found is start and record.moves_tried == 0 and record.cost == record.start_cost
     assert not record.own_sequence  # so the solver re-optimises the start's own sequence itself
@@ -136,14 +140,15 @@ def test_free_order_solve_records_the_search_and_can_turn_it_off():
 def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_start():
     """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
     the start is the answer, validated, with SCIP's bound and a message saying so."""
-    from solve.solver import _answer, _Run
+    from solve.scip_run import Run
+    from solve.solver import _answer
 
     problem = letter_task("i2", paper_boxes(2), LETTER_I)
     paper = solve(letter_task("i2", paper_boxes(2), LETTER_I, fixed_slots=True), order="fixed")
     task, comp, start, T = _setup(problem, paper)
-    cost = _cost(task, start)
+    cost = start_cost(task, start)
     for status, objective in (("time_limit", cost * 1.1), ("time_limit", None), ("feasible", cost * 1.1)):
-        run = _Run(None, status, objective, cost * 0.5, 1.0, 0.0, {})
+        run = Run(None, status, objective, cost * 0.5, 1.0, 0.0, {})
         plan = _answer(task, problem.ir, Options(), start, run, T, "test", {}, 0.0)
         assert plan.valid and plan.objective == pytest.approx(cost) and plan.bound == pytest.approx(cost * 0.5)
         assert plan.status == status and "the start plan is returned" in plan.message

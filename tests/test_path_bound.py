@@ -11,7 +11,7 @@ import pytest
 from examples.warehouse.tasks import paper_task, two_boxes
 from hfg.ground import ground
 from hfg.landmarks import untouched_before
-from solve import solve
+from solve import free_order, options, solve
 from solve.compress import analyse
 from solve.path_bound import SLACK, path_bound
 
@@ -34,11 +34,11 @@ def _proof_inputs(problem, plan, T: int, halved: bool = False):
     import dataclasses
 
     from solve.skeleton import schema_skeletons
-    from solve.solver import _read_start
+    from solve.starts import read_start
 
     task, floor = _bound(problem, T)
     comp, _ = analyse(task)
-    start, _ = _read_start(task, comp, plan)
+    start, _ = read_start(task, comp, plan)
     if halved:
         floor = dataclasses.replace(floor, length=0.5 * floor.length)
     return task, comp, start, schema_skeletons(task, comp, "free", T), floor
@@ -128,14 +128,14 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     import dataclasses
     import time
 
-    from solve.solver import _last_modelled, _share
+    from solve.free_order import _last_modelled, deadline_share
 
     task, floor = _bound(paper_task(2, boxes=3), 35)
     assert _last_modelled(floor, [8, 10], 67.96) and _last_modelled(floor, [], 67.96)
     assert not _last_modelled(dataclasses.replace(floor, length=0.5 * floor.length), [8, 10], 67.96)
     deadline = time.perf_counter() + 100.0
-    assert _share(deadline, 0.5, True) == deadline and _share(None, 0.5, False) is None
-    assert _share(deadline, 0.5, False) < deadline - 40.0
+    assert deadline_share(deadline, 0.5, True) == deadline and deadline_share(None, 0.5, False) is None
+    assert deadline_share(deadline, 0.5, False) < deadline - 40.0
 
 
 def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model():
@@ -156,16 +156,18 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     """With the path bound halved, the lengths after the shortest are not covered by it: each gets its
     skeleton's model with the incumbent as cutoff, SCIP finds nothing cheaper in any of them, and
     the bound still proves the incumbent, whose cost the full model (skeleton=False) confirms."""
-    from solve.solver import Options, _by_lengths, _cost
+    from solve.answer import start_cost
+    from solve.free_order import by_lengths
+    from solve.options import Options
 
     problem = two_boxes()
     first = solve(problem)
     T = first.horizon + 4  # room for a box to be laid down and fetched again
     plan = solve(problem, start=first, horizon=T, time_limit=60)
     task, comp, start, sks, weak = _proof_inputs(problem, plan, T, halved=True)
-    _, proof = _by_lengths(task, comp, "problem", Options(), None, {}, T, start, sks,
-                           plan.checks["schema_skeleton"], weak, [])
-    cost = _cost(task, start)
+    _, proof = by_lengths(task, comp, "problem", Options(), None, {}, T, start, sks,
+                          plan.checks["schema_skeleton"], weak, [])
+    cost = start_cost(task, start)
     assert [L for L, _, _ in proof["lengths"]] == sorted(sks)
     # every length got its model, but L = T: no step is left to move in, so the path bound is infinite
     assert all(how == "infeasible" for L, how, _ in proof["lengths"][1:] if L < T), proof
@@ -179,7 +181,9 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     """With two jobs the longer skeletons' cutoff models start at once, from the first plan's cost, in
     a second thread beside the schema model, and follow its incumbents: their bounds hold for the
     final plan, and the proof is the one made in turn (one job: they run after it)."""
-    from solve.solver import Options, _by_lengths, _cost, _skeletons_solved
+    from solve.answer import start_cost
+    from solve.free_order import by_lengths, skeletons_solved
+    from solve.options import Options
 
     problem = two_boxes()
     first = solve(problem)
@@ -188,16 +192,16 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     costs = []
     for jobs in (1, 2):
         opts = Options(jobs=jobs)
-        got, _, record, models = _skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
+        got, _, record, models = skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
         assert (models is None) == (jobs == 1)
-        got, proof = _by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
-        cost = _cost(task, got)
+        got, proof = by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
+        cost = start_cost(task, got)
         assert [L for L, _, _ in proof["lengths"]] == sorted(sks) and proof["exhaustive"], proof
         # beside, a model may end before a cheaper incumbent reaches it: 'optimal' at its own best plan,
         # dearer than the final one; either way its bound holds for the final cost
         assert all(how in ("infeasible", "optimal") and b >= cost * (1 - 1e-5)
                    for L, how, b in proof["lengths"][1:] if L < T), proof
-        assert proof["bound"] >= cost * (1 - 1e-5) and cost <= _cost(task, start) + 1e-9
+        assert proof["bound"] >= cost * (1 - 1e-5) and cost <= start_cost(task, start) + 1e-9
         costs.append(cost)
     assert abs(costs[0] - costs[1]) <= 1e-4 * costs[0]
 
@@ -210,7 +214,6 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
     is no test: on a slow machine the stop came 23 s in, mostly building the models.)"""
     import time
 
-    from solve import solver
 
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
     T = paper.horizon
@@ -220,10 +223,11 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
         time.sleep(2.0)
         raise RuntimeError("the schema model failed")
 
-    monkeypatch.setattr(solver, "_by_schemas", failing)
+    monkeypatch.setattr(free_order, "_by_schemas", failing)
     spent: list = []
     with pytest.raises(RuntimeError, match="the schema model failed"):
-        solver._skeletons_solved(task, comp, "problem", solver.Options(jobs=2), None, {}, T, start, spent, sks, floor)
+        free_order.skeletons_solved(task, comp, "problem", options.Options(jobs=2), None, {}, T, start, spent, sks,
+                                    floor)
     helper = [run for run in spent if run.cutoff is not None]  # the cutoff models' runs
     assert helper and helper[-1].status == "time_limit", [(run.status, run.cutoff) for run in helper]
 

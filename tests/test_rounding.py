@@ -10,14 +10,19 @@ import pytest
 
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
 from hfg.ground import ground
+from solve.answer import start_cost, steps_cost
 from solve.compress import analyse, expand, length
 from solve.encode import Encoding
+from solve.free_order import _sequence_model
+from solve.graphs import compressed_graph
 from solve.interrupt import optimize
+from solve.options import Options
 from solve.order_search import sequence_of
 from solve.plan import build_plan
 from solve.rounding import _allocate, retimed
+from solve.scip_run import set_tolerances
 from solve.skeleton import skeleton_along
-from solve.solver import Options, _compressed_graph, _cost, _greedy, _objective, _sequence_model, _set_tolerances
+from solve.starts import goal_by_goal
 from solve.validate import validate
 
 
@@ -49,12 +54,12 @@ def _sequence_twin(task, comp, start, T):
     start laid out on its levels."""
     sk = skeleton_along(task, comp, sequence_of(comp, start))
     first = sk.place(*start)
-    graph = _compressed_graph(task, comp, T, Options(), {})
+    graph = compressed_graph(task, comp, T, Options(), {})
 
     def twin():
         enc = Encoding(task, graph, T, "problem", comp, len(sk.levels), "free", None, sk.levels)
         enc.fix_choices(*first)
-        _set_tolerances(enc.model, "problem", comp, sk.levels, twin=True)
+        set_tolerances(enc.model, "problem", comp, sk.levels, twin=True)
         return enc
     return twin, first
 
@@ -80,7 +85,7 @@ def test_a_start_re_timed_keeps_its_actions_fits_the_horizon_and_nears_their_bes
     problem = CASES[name]()
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = _greedy(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(task, comp, "problem", Options(), None, {})
     T = length(start[1]) + 8
     twin, first = _sequence_twin(task, comp, start, T)
     got, relaxed = retimed(task, comp, twin, first, None, threading.Event())
@@ -95,10 +100,10 @@ def test_a_start_re_timed_keeps_its_actions_fits_the_horizon_and_nears_their_bes
     exact = _solved(best)
     assert relaxed <= exact * (1 + 1e-6)
     assert abs(cost - exact) <= 1e-5 * exact, (cost, exact)
-    assert cost < _cost(task, start) - 1e-6
+    assert cost < start_cost(task, start) - 1e-6
     states, runs = fixed.read_runs()
     x, steps = expand(task, states[0], runs)
-    plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
+    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
     assert validate(problem.ir, plan).valid and abs(plan.objective - cost) <= 1e-6 * cost
 
 
@@ -108,12 +113,12 @@ def test_the_start_s_own_sequence_model_starts_from_its_re_timing(caplog):
     problem = paper_task(2, boxes=4)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = _greedy(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(task, comp, "problem", Options(), None, {})
     T = length(start[1]) + 8
     spent = []
     caplog.set_level("INFO", logger="gtpmip")
     got = _sequence_model(task, comp, "problem", Options(), {}, T, spent, sequence_of(comp, start), start, start, None)
     assert "the start re-timed" in caplog.text
     completed = spent[-1].completed
-    assert completed is not None and _cost(task, completed) < _cost(task, start) - 1e-6
-    assert _cost(task, got) <= _cost(task, completed) * (1 + 1e-6)
+    assert completed is not None and start_cost(task, completed) < start_cost(task, start) - 1e-6
+    assert start_cost(task, got) <= start_cost(task, completed) * (1 + 1e-6)

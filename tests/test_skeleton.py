@@ -6,7 +6,7 @@ import pytest
 
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
 from hfg.ground import ground
-from solve import solve
+from solve import answer, scip_run, solve
 from solve.compress import analyse
 from solve.skeleton import forced_skeleton, schema_skeletons
 
@@ -80,25 +80,28 @@ def test_skeleton_and_full_paper_model_agree_on_three_boxes():
 def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
     """Free order: the start's own sequence, re-optimised with its disjunctions fixed, is valid, keeps
     the start's non-motion actions in order and costs no more (here strictly less: placements move)."""
+    from solve.answer import start_cost, steps_cost
     from solve.compress import expand
+    from solve.free_order import sequence_optimised
+    from solve.options import Options
     from solve.plan import build_plan
-    from solve.solver import Options, _cost, _greedy, _objective, _sequence_optimised
+    from solve.starts import goal_by_goal
     from solve.validate import validate
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = _greedy(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(task, comp, "problem", Options(), None, {})
     T = sum(k for *_, k in start[1])
-    better = _sequence_optimised(task, comp, "problem", Options(), None, {}, T, start, [])
-    assert _cost(task, better) < _cost(task, start) - 1e-6
+    better = sequence_optimised(task, comp, "problem", Options(), None, {}, T, start, [])
+    assert start_cost(task, better) < start_cost(task, start) - 1e-6
 
     def sequence(runs):
         return [a for _, a, _, _ in sorted(runs, key=lambda r: r[0]) if not comp.compressible[a]]
 
     assert sequence(better[1]) == sequence(start[1])
     x, steps = expand(task, better[0][0], better[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=_objective(task, x, steps))
+    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
     assert len(plan.steps) <= T and validate(problem.ir, plan).valid
 
 
@@ -141,7 +144,9 @@ def test_counted_groups_and_hull_cuts_keep_the_schema_optimum(seed):
     (1e-4: at SCIP's tolerance the two models' incumbents sit differently near tangent points), and
     never below the full problem's optimum (the skeleton is a restriction)."""
     from solve.encode import Encoding
-    from solve.solver import SCIP_SETTINGS, Options, _compressed_graph
+    from solve.graphs import compressed_graph
+    from solve.options import Options
+    from solve.scip_run import SCIP_SETTINGS
 
     problem = random_hybrid(seed)
     full = solve(problem, max_levels=12, backend="numpy")
@@ -150,7 +155,7 @@ def test_counted_groups_and_hull_cuts_keep_the_schema_optimum(seed):
     comp, _ = analyse(task)
     sks = schema_skeletons(task, comp, "free", full.horizon)
     sk = sks[min(sks)]
-    graph = _compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
+    graph = compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
     values = []
     for hull in (True, False):
         enc = Encoding(task, graph, full.horizon, "problem", comp, len(sk.levels), "free", None, sk.levels, hull=hull)
@@ -186,8 +191,8 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
         objectives.append(args[3])
         return run(*args, **kwargs)
 
-    run = solver._run
-    monkeypatch.setattr(solver, "_run", spy)
+    run = scip_run.run
+    monkeypatch.setattr(scip_run, "run", spy)
     monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
     plan = solve(problem, order="fixed", time_limit=0.01)  # SCIP still gets its one second: a plan
@@ -281,7 +286,6 @@ def test_a_cheaper_polish_of_the_same_actions_replaces_the_plan(monkeypatch, cap
     continuous part minimised the steps and not the cost, stands in for a MICP plan short of its optimum."""
     import logging
 
-    import solve.solver as solver
     from solve.validate import validate
 
     got = _rounded_plans(monkeypatch)
@@ -291,7 +295,7 @@ def test_a_cheaper_polish_of_the_same_actions_replaces_the_plan(monkeypatch, cap
     plan.status, plan.bound = "optimal", plan.objective  # as if SCIP had proven it
     task = ground(problem.ir)
     with caplog.at_level(logging.WARNING, logger="gtpmip"):
-        better = solver._cross_check(task, problem.ir, plan)
+        better = answer.cross_check(task, problem.ir, plan)
     assert better is not plan and better.objective < plan.objective * (1 - 1e-3)
     assert validate(problem.ir, better).valid and better.valid
     assert [s.action for s in better.steps] == [s.action for s in plan.steps] and better.horizon == plan.horizon

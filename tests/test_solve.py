@@ -10,10 +10,10 @@ import pytest
 import dsl
 from examples.warehouse.tasks import serve, two_boxes
 from hfg.ground import ground
-from solve import solve
+from solve import graphs, options, scip_run, solve, starts
 from solve.cli import main
+from solve.options import OPTIMALITY_GAP
 from solve.plan import Plan
-from solve.solver import OPTIMALITY_GAP
 from solve.validate import validate
 
 from .brute import brute_force, shortest_symbolic
@@ -157,13 +157,13 @@ def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs(
 def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
     import os
 
-    from solve.solver import _soplex_filtered
+    from solve.stderr_filter import soplex_filtered
 
-    with _soplex_filtered():
+    with soplex_filtered():
         os.write(2, b"Cannot set feasibility tolerance to small value 1e-11 without GMP - using 1e-10.\n")
         os.write(2, b"incumbent 1.5\n")
         os.write(2, b"Cannot set optimality tolerance to small value 1e-12 without GMP - using 1e-10.\n")
-    with _soplex_filtered(active=False):
+    with soplex_filtered(active=False):
         os.write(2, b"Cannot set feasibility tolerance (verbose keeps it)\n")
     err = capfd.readouterr().err
     assert err == "incumbent 1.5\nCannot set feasibility tolerance (verbose keeps it)\n"
@@ -175,20 +175,20 @@ def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(cap
     import os
     import threading
 
-    from solve.solver import _soplex_filtered
+    from solve.stderr_filter import soplex_filtered
 
     before = os.fstat(2)
     inside, leave = threading.Event(), threading.Event()
 
     def other() -> None:
-        with _soplex_filtered():
+        with soplex_filtered():
             os.write(2, b"from the other thread\nCannot set feasibility tolerance to small value 1e-11\n")
             inside.set()
             leave.wait(10)
             os.write(2, b"after the main thread left\n")
 
     helper = threading.Thread(target=other)
-    with _soplex_filtered():
+    with soplex_filtered():
         helper.start()
         assert inside.wait(10)
         os.write(2, b"from the main thread\n")
@@ -228,11 +228,10 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
 
     from pyscipopt import SCIP_EVENTTYPE
 
-    from solve import solver
 
     started, pressed = [], []
 
-    class Pressing(solver._Progress):
+    class Pressing(scip_run._Progress):
         def eventinit(self):
             super().eventinit()
             started.append(time.perf_counter())
@@ -253,7 +252,7 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
                 pressed.append(time.perf_counter())
                 os.kill(os.getpid(), signal.SIGINT)
 
-    monkeypatch.setattr(solver, "_Progress", Pressing)
+    monkeypatch.setattr(scip_run, "_Progress", Pressing)
     return started, pressed
 
 
@@ -284,16 +283,18 @@ def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     the proof's shared incumbent reads as halted, so the cutoff models stop at their next LP or node."""
     from hfg.ground import ground
     from solve.compress import analyse
-    from solve.solver import Options, _compressed_graph, _Incumbent, _run
+    from solve.graphs import compressed_graph
+    from solve.options import Options
+    from solve.scip_run import Incumbent
 
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
     opts = Options()
-    live = _Incumbent(10.0, opts.stop)
+    live = Incumbent(10.0, opts.stop)
     assert not live.halted
     opts.stop.set()
     assert live.halted
-    run = _run(task, _compressed_graph(task, comp, 20, opts, {}), 20, "count", opts, None, comp=comp, slots=9)
+    run = scip_run.run(task, compressed_graph(task, comp, 20, opts, {}), 20, "count", opts, None, comp=comp, slots=9)
     assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
 
 
@@ -307,7 +308,6 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
     import time
 
     from examples.warehouse.tasks import paper_task
-    from solve import solver
 
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
     runs, pressed = [], []
@@ -322,8 +322,8 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
         runs.append((entered, run.seconds))
         return run
 
-    real = solver._run
-    monkeypatch.setattr(solver, "_run", spy)
+    real = scip_run.run
+    monkeypatch.setattr(scip_run, "run", spy)
     plan = solve(paper_task(2, boxes=3), start=paper, time_limit=120)
     assert pressed and plan.stopped and plan.status == "time_limit", plan.message
     assert plan.message == "stopped by the user (Ctrl-C): the best plan found by then"
@@ -361,7 +361,7 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
     import threading
     import time
 
-    from solve.solver import _Beside
+    from solve.free_order import _Beside
 
     stop = threading.Event()
 
@@ -383,7 +383,6 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
     models for 44 s and ended at 132 s, with no plan either."""
     import time
 
-    import solve.solver as solver
 
     models = []
 
@@ -395,9 +394,9 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
         models.append(args[3])
         return run(*args, **kwargs)
 
-    run = solver._run
-    monkeypatch.setattr(solver, "_greedy", no_plan)
-    monkeypatch.setattr(solver, "_run", spy)
+    run = scip_run.run
+    monkeypatch.setattr(starts, "goal_by_goal", no_plan)
+    monkeypatch.setattr(scip_run, "run", spy)
     plan = solve(two_boxes(), time_limit=0.2)
     assert models == [] and plan.status == "time_limit" and plan.objective is None and not plan.steps
     assert plan.message.startswith("no plan: the time limit was reached") and "start=" in plan.message
@@ -440,31 +439,29 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     is built whole and solved (``small``), since it may be the only plan there is."""
     import time
 
-    import solve.solver as solver
     from solve.compress import analyse
 
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
-    graph = solver._compressed_graph(task, comp, 40, solver.Options(), {})
-    past = time.perf_counter() - solver.BUILD_GRACE - 5.0  # past the deadline and the grace after it
-    cut = solver._run(task, graph, 40, "problem", solver.Options(), past, comp=comp, slots=9)
+    graph = graphs.compressed_graph(task, comp, 40, options.Options(), {})
+    past = time.perf_counter() - scip_run.BUILD_GRACE - 5.0  # past the deadline and the grace after it
+    cut = scip_run.run(task, graph, 40, "problem", options.Options(), past, comp=comp, slots=9)
     assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
-    whole = solver._run(task, graph, 40, "count", solver.Options(), past, comp=comp, slots=9, small=True)
+    whole = scip_run.run(task, graph, 40, "count", options.Options(), past, comp=comp, slots=9, small=True)
     assert not whole.enc.unfinished and whole.objective is not None
 
 
 def _two_boxes_from_paper_mode():
     """Two boxes with paper mode's plan read as a start of the free compressed model: the problem, that
     plan, the ground task, its compression, the start, its horizon and the compressed graph."""
-    import solve.solver as solver
     from solve.compress import analyse
 
     problem = two_boxes()
     paper = solve(problem, order="fixed")
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start, T = solver._read_start(task, comp, paper)
-    graph = solver._compressed_graph(task, comp, T, solver.Options(), {})
+    start, T = starts.read_start(task, comp, paper)
+    graph = graphs.compressed_graph(task, comp, T, options.Options(), {})
     return problem, paper, task, comp, start, T, graph
 
 
@@ -473,16 +470,15 @@ def _slow_builds(monkeypatch):
     the real Encoding, to set back."""
     import time
 
-    import solve.solver as solver
 
-    fast = solver.Encoding
+    fast = scip_run.Encoding
 
     class Slow(fast):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             time.sleep(1.3)
 
-    monkeypatch.setattr(solver, "Encoding", Slow)
+    monkeypatch.setattr(scip_run, "Encoding", Slow)
     return fast
 
 
@@ -490,13 +486,12 @@ def test_a_model_that_holds_a_start_does_not_round_at_random():
     """SCIP's randomized rounding does not watch the clock (one call took 59 s at the root of 19 boxes'
     full model, and that solve ended past its time limit); a model that holds a start has a plan, which
     is all that heuristic looks for, so it is off there and on elsewhere."""
-    import solve.solver as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    held = solver._run(task, graph, T, "problem", solver.Options(), None, start, comp, len(start[1]))
+    held = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp, len(start[1]))
     assert held.objective is not None and held.objective <= paper.objective + 1e-6
     assert held.enc.model.getParam("heuristics/randrounding/freq") == -1
-    bare = solver._run(task, graph, T, "count", solver.Options(), None, comp=comp, slots=len(start[1]))
+    bare = scip_run.run(task, graph, T, "count", options.Options(), None, comp=comp, slots=len(start[1]))
     assert bare.enc.model.getParam("heuristics/randrounding/freq") > 0
 
 
@@ -511,16 +506,16 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     fast = _slow_builds(monkeypatch)
-    late = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 1.5, start, comp,
-                       len(start[1]))
+    late = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 1.5, start, comp,
+                        len(start[1]))
     assert late.status == "time_limit" and late.objective is None and late.seconds == 0.0
     assert late.enc.model.getStatus() == "unknown"  # never optimised
-    assert late.encode_seconds > solver.BUILD_GRACE
-    plan = solver._answer(task, problem.ir, solver.Options(), start, late, T, "test", {}, time.perf_counter())
+    assert late.encode_seconds > scip_run.BUILD_GRACE
+    plan = solver._answer(task, problem.ir, options.Options(), start, late, T, "test", {}, time.perf_counter())
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
-    monkeypatch.setattr(solver, "Encoding", fast)
-    timely = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
-                         len(start[1]))
+    monkeypatch.setattr(scip_run, "Encoding", fast)
+    timely = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
+                          len(start[1]))
     assert timely.seconds > 0.0 and timely.objective is not None
 
 
@@ -535,25 +530,25 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     solved = []
-    real = solver.optimize
+    real = scip_run.optimize
 
     def twin_out_of_time(m, stop):
         solved.append(m)
-        if len(solved) == 1:  # a model holding a start solves its twin first (_complete_start)
+        if len(solved) == 1:  # a model holding a start solves its twin first (complete_start)
             m.setParam("limits/time", 0.0)
         real(m, stop)
 
-    monkeypatch.setattr(solver, "optimize", twin_out_of_time)
+    monkeypatch.setattr(scip_run, "optimize", twin_out_of_time)
     fast = _slow_builds(monkeypatch)
-    slow = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
-                       len(start[1]))
+    slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
+                        len(start[1]))
     assert len(solved) == 1 and solved[0].getStatus() == "timelimit" and solved[0].getNSols() == 0
     assert slow.status == "time_limit" and slow.objective is None and slow.completed is None
-    assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > solver.BUILD_GRACE
-    plan = solver._answer(task, problem.ir, solver.Options(), start, slow, T, "test", {}, time.perf_counter())
+    assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > scip_run.BUILD_GRACE
+    plan = solver._answer(task, problem.ir, options.Options(), start, slow, T, "test", {}, time.perf_counter())
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
-    monkeypatch.setattr(solver, "Encoding", fast)
+    monkeypatch.setattr(scip_run, "Encoding", fast)
     solved.clear()
-    quick = solver._run(task, graph, T, "problem", solver.Options(), time.perf_counter() + 60, start, comp,
-                        len(start[1]))
+    quick = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
+                         len(start[1]))
     assert len(solved) == 2 and quick.seconds > 0.0 and quick.objective is not None

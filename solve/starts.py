@@ -1,0 +1,157 @@
+"""First plans: goal by goal (:mod:`solve.greedy`), re-timed, with the goal's order fixed, or read from a plan.
+
+Every solve of compressed motion starts from a valid plan, so it returns one quickly and SCIP
+spends its time improving it; with a free order the cheapest-next plan replaces paper mode's where
+it is cheaper (:func:`better_start`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+from dsl.errors import GtpmipError
+from hfg.graph import build_graph
+
+from . import scip_run
+from .answer import start_cost, steps_cost
+from .compress import Compression, compressed_task, expand, length, runs_of
+from .encode import Encoding
+from .graphs import compressed_graph
+from .greedy import greedy_plan
+from .options import Options
+from .order_search import sequence_of
+from .plan import Plan
+from .scip_run import complete_start
+from .skeleton import skeleton_along
+from .stderr_filter import quiet
+from .validate import read_steps
+
+log = logging.getLogger("gtpmip")
+
+
+# of the time left, for the goal-by-goal plan: the cheapest-next plan of 30 boxes of task 2 takes
+# 34-43 s; from it (738.99) a 300 s solve reaches 600.34, from paper mode's plan alone 803.35
+GREEDY_SHARE = 0.5
+
+
+def goal_by_goal(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False,
+                 finish=True):
+    """The goal-by-goal plan (:mod:`solve.greedy`) as level states and runs, or None (``finish`` False:
+    also when its time share ends first)."""
+    t0 = time.perf_counter()
+    g_deadline = None if deadline is None else t0 + GREEDY_SHARE * (deadline - t0)
+    with quiet():
+        result = greedy_plan(task, comp, lambda sub, sc, S, dl: solve_stage(sub, sc, S, dl, objective, opts),
+                             g_deadline, cheapest, finish)
+    key = "greedy_cheapest" if cheapest else "greedy"
+    timing[key] = time.perf_counter() - t0
+    if result is None:
+        return None
+    log.info("feasible first: a plan of %d unit steps built goal by goal (%s) in %.2f s, cost %.6g",
+             len(result[1]), "cheapest next" if cheapest else "listed order", timing[key],
+             steps_cost(task, *result))
+    return runs_of(task, comp, result[0][0], result[1])
+
+
+def better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
+                 retime: bool = False) -> tuple | None:
+    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs
+    less, or (with ``retime``: T is the horizon, not a cap) when it is too long for T but, re-timed
+    in its own sequence's model at horizon T (:func:`_retimed`), costs less; with a start, it is
+    given up once it would end well past its time share (:func:`solve.greedy.greedy_plan`; the
+    start is then kept).
+
+    Not where it fits and costs more: re-timed, six boxes of task 2's (133.27) became a better start
+    (114.85) than paper mode's plan (128.14), but the order search went from it to 114.04, where
+    from paper mode's it reaches 111.66 (three runs of ``benchmarks/scaling.py``)."""
+    if opts.order != "free" or not opts.greedy_free:
+        return start
+    alt = goal_by_goal(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
+    if alt is None:
+        return start
+    fits = length(alt[1]) <= T
+    if fits and (start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9):
+        log.info("feasible first: the cheapest-next plan is the start")
+        return alt
+    if fits or not retime or start is None or objective != "problem":
+        return start
+    timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
+    if timed is not None and start_cost(task, timed) < start_cost(task, start) - 1e-9:
+        log.info("feasible first: the cheapest-next plan re-timed (%.6g in %d steps -> %.6g in %d) is the start",
+                 start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]))
+        return timed
+    return start
+
+
+def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
+             plan: tuple) -> tuple | None:
+    """``plan`` re-timed at horizon T in its own sequence's model, its choices kept
+    (:func:`solve.scip_run.complete_start`), or None.  The cheapest-next plan runs each stage in its fewest
+    steps, so its length says little of the horizon its order needs: four boxes of task 3 take 55
+    steps goal by goal, and 54 re-timed (103.33, paper mode 112.81 at 54)."""
+    sk = skeleton_along(task, comp, sequence_of(comp, plan))
+    placed = None if sk is None else sk.place(*plan)
+    if placed is None:
+        return None
+    graph = compressed_graph(task, comp, T, opts, timing)
+    enc = Encoding(task, graph, T, objective, comp, len(sk.levels), opts.order, opts.disc_sides, sk.levels)
+    enc.fix_choices(*placed)
+    got, _ = complete_start(enc, task, graph, T, objective, opts, deadline, comp, len(sk.levels), placed,
+                            sk.levels, placed)
+    if got is None:
+        return None
+    x, steps = expand(task, got[0][0], got[1])
+    return runs_of(task, comp, x[0], steps)
+
+
+def solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options):
+    """One stage of the goal-by-goal plan: fewest unit steps, then the objective; unit (states, steps)."""
+    cg = build_graph(compressed_task(sub, sub_comp, opts.max_levels), max_levels=opts.max_levels, backend="numpy")
+    if cg.first_goal_level is None:
+        return None
+    S = max(S, cg.first_goal_level)
+    run = scip_run.run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S, small=True)
+    if run.objective is None:
+        return None
+    T = length(run.enc.read_runs()[1])
+    if T == 0 or objective == "count":
+        return (*run.enc.read(), run.objective)
+    # No start: completing the count model's plan took most of the objective model's time, in a twin
+    # (:func:`solve.scip_run.complete_start`) or in SCIP's completesol (0.45 of 0.61 s on a stage of 30 boxes of task
+    # 2), and SCIP finds the optimum of so small a model without one (30 boxes: the stages' SCIP time
+    # 4.9 s -> 3.1 s, the same plan)
+    cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
+    best = scip_run.run(sub, cg, T, objective, opts, deadline, None, sub_comp, min(S, T), small=True)
+    best = best if best.objective is not None else run
+    return (*best.enc.read(), best.objective)
+
+
+def feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, spent: list):
+    """A quick plan for the free-order count model: the same model with the goal's order fixed.
+
+    Fixing the order in which goal atoms become true (paper mode) removes most of the search (which
+    object next), so SCIP finds and proves it fast; its plan is feasible for the free model and is
+    given to it as a MIP start, so the free model always has an incumbent.
+    """
+    if opts.order != "free":
+        return None
+    fixed = dataclasses.replace(opts, order="fixed")
+    fixed.stop = opts.stop  # the solve's own (replace makes a new one)
+    half = None if deadline is None else time.perf_counter() + 0.5 * (deadline - time.perf_counter())
+    run = scip_run.run(task, cgraph, K, "count", fixed, half, comp=comp, slots=S)
+    spent.append(run)
+    if run.objective is None:
+        return None
+    log.info("feasible first: %d unit steps with the goal's order fixed", round(run.objective))
+    return run.enc.read_runs()
+
+
+def read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
+    """A start plan (Plan or dict) as level states and runs, and its horizon."""
+    d = plan.to_dict() if isinstance(plan, Plan) else plan
+    read, errors = read_steps(task, d)
+    if read is None:
+        raise GtpmipError("the start plan cannot be read:\n  " + "\n  ".join(errors))
+    return runs_of(task, comp, read.initial, [(s.t, s.action.index, s.u) for s in read.steps]), read.horizon
