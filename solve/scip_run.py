@@ -339,14 +339,15 @@ def _loose(objective: str, comp, skeleton) -> bool:
     return objective == "count" and comp is not None
 
 
-def complete_start(enc: Encoding, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
+def complete_start(enc: Encoding | None, task, graph, T, objective, opts: Options, deadline, comp, slots, start,
                    skeleton, around) -> tuple[tuple | None, bool]:
     """Complete a start in a twin model with its discrete part fixed (quick), and give that to SCIP.
 
     SCIP's own completion of a partial start runs after presolving, which on large models can use
     the whole time limit; a complete solution is checked at once, so the solve holds the start's
     plan from its first second.  Returns the completed plan (level states, runs) or None, and
-    whether the twin ran out of its time with none.
+    whether the twin ran out of its time with none.  ``enc`` None: no model is to hold it, the plan
+    is all that is wanted (:func:`solve.starts.better_start`'s re-timing).
 
     A model that keeps a solution's choices (``around``: one sequence's, :func:`solve.free_order._sequence_model`)
     first has its start re-timed (:func:`solve.rounding.retimed`), and that is completed where it
@@ -369,11 +370,13 @@ def complete_start(enc: Encoding, task, graph, T, objective, opts: Options, dead
     return _completed(enc, twin, objective, comp, skeleton, deadline, opts, start)
 
 
-def _twin(enc: Encoding, task, graph, T, objective, opts: Options, comp, slots, skeleton, around) -> Encoding | None:
-    """A second encoding of ``enc``'s model, its choices fixed as ``around``'s; None where the time
-    limit came while it was built."""
+def _twin(enc: Encoding | None, task, graph, T, objective, opts: Options, comp, slots, skeleton,
+          around) -> Encoding | None:
+    """A second encoding of ``enc``'s model (None: of the model these arguments give), its choices
+    fixed as ``around``'s; None where the time limit came while it was built."""
     twin = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
-                    first_orders=enc.first_orders, deadline=enc.deadline)
+                    first_orders=None if enc is None else enc.first_orders,
+                    deadline=None if enc is None else enc.deadline)
     if twin.unfinished:
         log.info("the start could not be completed: the time limit came while its twin was built")
         return None
@@ -384,10 +387,10 @@ def _twin(enc: Encoding, task, graph, T, objective, opts: Options, comp, slots, 
     return twin
 
 
-def _completed(enc: Encoding, twin, objective, comp, skeleton, deadline, opts: Options,
+def _completed(enc: Encoding | None, twin, objective, comp, skeleton, deadline, opts: Options,
                start: tuple) -> tuple[tuple | None, bool]:
     """:func:`complete_start`'s completion of one start in a twin (``twin()`` builds one), given to
-    ``enc`` where it meets that model's tolerance.
+    ``enc`` where it meets that model's tolerance (where there is one).
 
     A skeleton's twin keeps SCIP's default bound relaxation: with the absolute one of
     ``SCIP_SETTINGS`` the twin of task 1's start sequence (free order, paper mode's run lengths)
@@ -409,7 +412,7 @@ def _completed(enc: Encoding, twin, objective, comp, skeleton, deadline, opts: O
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
             return None, tm.getStatus() == "timelimit"
         best = tm.getBestSol()
-        if enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
+        if enc is None or enc.set_complete_start([tm.getSolVal(best, v) for v in tm.getVars()]):
             return tw.read_runs(best), False
         log.info("the completed start misses the model's tolerance%s", "" if tight else ": again, tighter")
     return None, False

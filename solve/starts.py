@@ -17,7 +17,6 @@ from hfg.graph import build_graph
 from . import scip_run
 from .answer import start_cost, steps_cost
 from .compress import Compression, compressed_task, expand, length, runs_of
-from .encode import Encoding
 from .graphs import compressed_graph
 from .greedy import greedy_plan
 from .options import Options
@@ -96,9 +95,7 @@ def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, t
     if placed is None:
         return None
     graph = compressed_graph(task, comp, T, opts, timing)
-    enc = Encoding(task, graph, T, objective, comp, len(sk.levels), opts.order, opts.disc_sides, sk.levels)
-    enc.fix_choices(*placed)
-    got, _ = complete_start(enc, task, graph, T, objective, opts, deadline, comp, len(sk.levels), placed,
+    got, _ = complete_start(None, task, graph, T, objective, opts, deadline, comp, len(sk.levels), placed,
                             sk.levels, placed)
     if got is None:
         return None
