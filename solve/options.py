@@ -16,6 +16,8 @@ OPTIMALITY_GAP = 1e-5
 
 @dataclass
 class Options:
+    """The keyword options of :func:`solve.solver.solve` (documented there), read by every part of a solve."""
+
     horizon: int | None = None
     extra_levels: int = 0
     time_limit: float | None = None
