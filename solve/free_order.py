@@ -14,7 +14,7 @@ import os
 import threading
 import time
 
-from . import scip_run
+from . import scip_run  # scip_run.run: called through its module, one name to wrap for every model
 from .answer import lift_bound, start_cost, steps_cost
 from .compress import Compression, expand, runs_of
 from .graphs import compressed_graph

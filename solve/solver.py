@@ -48,7 +48,7 @@ from hfg.graph import build_graph
 from hfg.ground import GroundTask, ground
 from hfg.landmarks import action_landmarks
 
-from . import scip_run, starts
+from . import scip_run, starts  # scip_run.run, starts.goal_by_goal: called through their module, one name to wrap
 from .answer import (add_runs, cross_check, exact_guards, finish, plan_of_runs, plan_of_start, record_check,
                      rounded_answer, start_cost, timing_with_total)
 from .compress import Compression, analyse, length

@@ -14,7 +14,7 @@ import time
 from dsl.errors import GtpmipError
 from hfg.graph import build_graph
 
-from . import scip_run
+from . import scip_run  # scip_run.run: called through its module, one name to wrap for every model
 from .answer import start_cost, steps_cost
 from .compress import Compression, compressed_task, expand, length, runs_of
 from .graphs import compressed_graph
