@@ -106,13 +106,19 @@ def test_free_order_plan_bound_is_at_least_the_floor():
     assert np.isfinite(record["length"]) and record["moving_steps"] == plan.horizon - 4
 
 
-def test_three_boxes_of_task_2_are_proven_optimal_by_lengths():
+@pytest.fixture(scope="module")
+def three_m():
+    """Three boxes of task 2 (onto the M): paper mode's plan, and the free solve from it."""
+    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
+    return paper, solve(paper_task(2, boxes=3), start=paper, time_limit=60)
+
+
+def test_three_boxes_of_task_2_are_proven_optimal_by_lengths(three_m):
     """Free order, three boxes onto the M: the 6-action skeleton's optimum, and the path bound over
     35 - 8 steps above it for every longer plan, prove the whole problem (the full model's gap was
     0.9 after 60 s before the path bound, 0.05 with it as a floor).  The skeleton's model takes the
     orders of first picks the order bound leaves below the start's cost."""
-    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
-    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=60)
+    paper, plan = three_m
     proof = plan.checks["by_lengths"]
     assert plan.status == "optimal" and plan.valid and plan.objective < paper.objective
     assert [(L, how) for L, how, _ in proof["lengths"]] == [(6, "optimal"), (8, "path and order bounds")]
@@ -138,15 +144,21 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     assert deadline_share(deadline, 0.5, False) < deadline - 40.0
 
 
-def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model():
+def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model(three_m):
     """Three boxes with a time limit too short for the proof: the 6-action skeleton's model has the
     whole limit (the path bound covers every longer plan), and when it stops there no full model
-    follows; the plan is the skeleton's best, with its bound.  (A fast machine may prove it.)"""
-    paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
-    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=2.5)
+    follows; the plan is the skeleton's best, with its bound.  (A fast machine may prove it.)
+
+    From the optimum, with the cheapest-next plan, the order search and the order bound off, so the
+    path bound alone covers the longer plans from the first second: from paper mode's plan, on a
+    loaded machine (the suite on two cores), those took so much of the 2.5 s that the skeleton's
+    model was built past the limit, with no bound, and the test failed."""
+    _, best = three_m
+    plan = solve(paper_task(2, boxes=3), start=best, time_limit=2.5, greedy_free=False, order_search=False,
+                 order_bound=False)
     proof = plan.checks["by_lengths"]
-    assert plan.valid and plan.objective <= paper.objective and proof["exhaustive"]
-    assert [how for _, how, _ in proof["lengths"]][1:] in (["path bound"], ["path and order bounds"])  # its share
+    assert plan.valid and plan.objective <= best.objective * (1 + 1e-9) and proof["exhaustive"]
+    assert [how for _, how, _ in proof["lengths"]][1:] == ["path bound"]  # the skeleton's model had the whole limit
     if plan.status != "optimal":
         assert plan.status == "time_limit" and "time limit reached in the skeletons" in plan.message, plan.message
         assert plan.bound >= plan.checks["path_bound"]["floor"] and plan.bound <= plan.objective
