@@ -374,7 +374,7 @@ def sequence_optimised(task, comp: Compression, objective: str, opts: Options, d
 
 def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,
                     actions: list[int], around: tuple | None, start: tuple | None, deadline,
-                    live: Incumbent | None = None) -> tuple | None:
+                    live: Incumbent | None = None, below: float | None = None) -> tuple | None:
     """The plan of the model of one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`)
     at horizon T, as level states and runs; None where there is none (or no such model).
 
@@ -384,7 +384,8 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     although the start lies in it, even after accepting the start completed by its twin (task 1:
     with the run lengths continuous it solves, with its propagation off it does not conclude); that
     completed start (the start's run lengths, every continuous choice re-optimised) is then the result.
-    Its incumbents go to ``live`` (they are plans of the problem).
+    Its incumbents go to ``live`` (they are plans of the problem); ``below``: only plans cheaper than
+    this are looked for (None where there is none).
     """
     sk = skeleton_along(task, comp, actions)
     if sk is None:
@@ -394,7 +395,7 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     if (around is not None and fixed is None) or (start is not None and first is None):
         return None
     run = scip_run.run(task, compressed_graph(task, comp, T, opts, timing), T, objective, opts, deadline, first, comp,
-                       len(sk.levels), sk.levels, around=fixed, live=live)
+                       len(sk.levels), sk.levels, around=fixed, live=live, below=below)
     spent.append(run)
     got = run.enc.read_runs() if run.objective is not None else run.completed
     if got is None:
@@ -418,8 +419,9 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
         return start, None
     t0 = time.perf_counter()
 
-    def model(actions, around, first, until):
-        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live)
+    def model(actions, around, first, until, below=None):
+        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live,
+                               below)
 
     orders = _restricting(floor, opts)
     bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))

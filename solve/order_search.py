@@ -15,7 +15,11 @@ choices kept, the start as MIP start):
   start's solution gives each object the other's role: its place in the sequence and its choices
   (the renamed solution is not a plan, the objects start elsewhere, but it decides every disjunction,
   :meth:`solve.encode.Encoding.fix_choices`).  The renamed sequence's model with those choices fixed
-  is solved; a cheaper plan is taken at once (first improvement) and the moves start over from it;
+  is solved with the current cost as its objective limit: SCIP prunes every node above it, so a
+  move that cannot improve ends sooner (six boxes of task 2: the search reached 111.66 in 52 s, 88 s
+  without the limit; at 30 boxes one such move was proven in 9.7 s, where without it the model ran
+  16.5 s to its deadline with nothing).  A cheaper plan is taken at once (first improvement) and the
+  moves start over from it;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
 
@@ -51,8 +55,8 @@ IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times 
 
 Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
 # the model of one sequence: (actions, choices fixed as this solution meets them or None, MIP start or
-# None, deadline) -> the plan it found or None
-SolveSequence = Callable[[list, "Start | None", "Start | None", "float | None"], "Start | None"]
+# None, deadline[, only plans cheaper than this]) -> the plan it found or None
+SolveSequence = Callable[..., "Start | None"]
 
 
 @dataclass
@@ -144,7 +148,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
                 record.moves_bounded += 1
                 continue
             record.moves_tried += 1
-            got = solve_sequence(actions, moved, None, deadline)
+            got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT))
             if cheaper(got):
                 found = got
                 break

@@ -182,10 +182,13 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
         start: tuple | None = None, comp: Compression | None = None, slots: int | None = None,
         skeleton: list | None = None, around: tuple | None = None, cutoff: float | None = None,
         live: Incumbent | None = None, extend=None, covered: float = math.inf,
-        first_orders: list | None = None, narrower=None, before=None, small: bool = False) -> Run:
+        first_orders: list | None = None, narrower=None, before=None, small: bool = False,
+        below: float | None = None) -> Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
     to the ones that solution meets (:meth:`Encoding.fix_choices`); with a ``cutoff`` only plans
-    cheaper than it count ('infeasible': there is none).  ``live``: the proof's shared incumbent,
+    cheaper than it count ('infeasible': there is none).  ``below`` is that objective limit alone,
+    the model's heuristics and node selection unchanged: it looks for a cheaper plan rather than
+    proving there is none (a move of :mod:`solve.order_search`).  ``live``: the proof's shared incumbent,
     offered this model's incumbents and, with a cutoff, followed by it (:class:`_Cutoff`, which
     takes ``extend``: the deadline a tighter cutoff earns, if any, ``covered``: the cost at which
     the path bound makes the model pointless, and ``narrower``: the orders of first times to start
@@ -250,6 +253,8 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
         m.setHeuristics(SCIP_PARAMSETTING.OFF)
         m.setParam("nodeselection/dfs/stdpriority", DEPTH_FIRST)
         m.setObjlimit(cutoff)
+    elif below is not None:
+        m.setObjlimit(below)
     if opts.threads > 1:
         m.setParam("lp/threads", opts.threads)
     progress = _Progress(live)

@@ -30,8 +30,8 @@ def _setup(problem, paper):
 
 
 def _model(task, comp, T):
-    return lambda actions, around, first, until: _sequence_model(task, comp, "problem", Options(), {}, T, [],
-                                                                 actions, around, first, until)
+    return lambda actions, around, first, until, below=None: _sequence_model(
+        task, comp, "problem", Options(), {}, T, [], actions, around, first, until, below=below)
 
 
 def _order_ids(task, comp, order):
@@ -115,6 +115,32 @@ def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reach
                                   lambda actions: bound.floor_of(actions, T))
     assert start_cost(task, found) <= brute * (1 + 1e-5) and record.moves_bounded >= 1
     assert bound.floor_of(_order_ids(task, comp, ["b1", "b2"]), T) == 0.0  # a box never handled: no bound
+
+
+def test_a_move_looks_only_for_plans_cheaper_than_the_current_one(three_i):
+    """Each move's model has the current cost as its objective limit: SCIP prunes every node above
+    it, and a move that cannot improve ends with no plan (30 boxes of task 2: a move proven so in
+    9.7 s, where without the limit it ran 16.5 s to its deadline with none).  The start's own
+    sequence and the free-choice models have no limit.  Below a sequence's optimum its model has no
+    plan; above it, the optimum."""
+    _, task, comp, start, T = three_i
+    inner = _model(task, comp, T)
+    seen = []
+
+    def model(actions, around, first, until, below=None):
+        got = inner(actions, around, first, until, below)
+        seen.append((first is None, below, got))
+        return got
+
+    found, _ = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    moves = [(below, got) for is_move, below, got in seen if is_move]
+    assert moves and all(below is not None and (got is None or start_cost(task, got) < below) for below, got in moves)
+    assert all(below is None for is_move, below, _ in seen if not is_move)
+    own = inner(sequence_of(comp, found), found, None, None)
+    cost = start_cost(task, own)
+    assert inner(sequence_of(comp, found), found, None, None, cost * (1 - 1e-4)) is None
+    assert start_cost(task, inner(sequence_of(comp, found), found, None, None, cost * (1 + 1e-4))) == pytest.approx(
+        cost, rel=1e-5)
 
 
 def test_a_stopped_search_returns_its_start_untouched(three_i):
