@@ -124,7 +124,7 @@ class _Scene:
                     for c, s in zip(BOX_COLORS, STATUS_NAMES)]
         handles.append(Patch(fill=False, ec=BOX_COLORS[0], ls="--", label="box start"))
         if self.tr.targets:
-            handles.append(Line2D([], [], marker="x", ls="none", color="#1b5e20", mew=1.5, label="planned g"))
+            handles.append(Line2D([], [], marker="x", ls="none", color="#1b5e20", mew=1.5, label="planned goal"))
         if with_letter:
             handles.append(Patch(fc=LETTER_COLOR, alpha=0.55, label="letter"))
         self.fig.legend(handles=handles, loc="outside lower center", ncol=5, fontsize=8, frameon=False)
