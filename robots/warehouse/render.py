@@ -71,7 +71,7 @@ class _Scene:
         self.tr = tr
         x0, x1, y0, y1 = ext = _extent(tr, letter)
         aspect = (y1 - y0) / (x1 - x0)
-        self.fig, ax = plt.subplots(figsize=(6.4, 5.2 * aspect + 1.6), dpi=90, layout="constrained")
+        self.fig, ax = plt.subplots(figsize=(6.4, 5.2 * aspect + 2.0), dpi=90, layout="constrained")
         self.ax = ax
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlim(x0, x1)
