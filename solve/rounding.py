@@ -161,9 +161,12 @@ def _solved(m: Model, deadline: float | None, stop: threading.Event, what: str) 
 
 
 def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, runs: list,
-                    real: dict[tuple[int, int], float]) -> dict[tuple[int, int], int] | None:
+                    real: dict[tuple[int, int], float]) -> tuple[dict[tuple[int, int], int] | None,
+                                                                 dict[tuple[int, int], int]]:
     """Whole run lengths within the relaxed lengths' total: each rounded down, but not below what its
-    relaxed controls need, the steps left where the stage cost falls most (:func:`_allocate`)."""
+    relaxed controls need, the steps left where the stage cost falls most (:func:`_allocate`); None
+    where those least lengths exceed the total.  Also the least lengths themselves, so that
+    :func:`retimed` can hold the runs that need more than their relaxed length."""
     least, cost = {}, {}
     for t, a, U, _ in runs:
         if (t, a) not in real:
