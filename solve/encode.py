@@ -27,6 +27,7 @@ rotated cone ``c * k >= Q(delta)``.  The graph is then the compressed task's
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time
@@ -851,6 +852,20 @@ class Encoding:
             chosen = held.index(True)
             for i, (pick, _) in enumerate(options):
                 self.model.fixVar(pick, 1.0 if i == chosen else 0.0)
+
+    def fix_outside(self, states: np.ndarray, runs: list[tuple[int, int, np.ndarray, int]], window: range,
+                    free: set[int]) -> None:
+        """Fix every level outside ``window`` (its action, run length and controls) and the states before
+        and after them to a known solution, but the state columns ``free`` past the window: only that
+        stretch of the plan is solved again (a move of :mod:`solve.order_search` on a large plan, where
+        the whole sequence's model takes seconds a move).  A restriction, never a relaxation."""
+        outside = {id(v) for t in range(len(self.q)) if t not in window
+                   for v in [*self.q[t].values(), *self.k[t].values(), *itertools.chain(*self.u[t].values())]}
+        outside |= {id(v) for t, xt in enumerate(self.x) if not window.start < t < window.stop
+                    for i, v in enumerate(xt) if _is_var(v) and not (t >= window.stop and i in free)}
+        for v, val, _ in self._assignment(states, runs):
+            if id(v) in outside:
+                self.model.fixVar(v, val)
 
     def set_complete_start(self, values: list[float]) -> bool:
         """A complete solution, given as the values of a twin encoding's variables in creation order;

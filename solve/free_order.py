@@ -374,7 +374,8 @@ def sequence_optimised(task, comp: Compression, objective: str, opts: Options, d
 
 def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,
                     actions: list[int], around: tuple | None, start: tuple | None, deadline,
-                    live: Incumbent | None = None, below: float | None = None) -> tuple | None:
+                    live: Incumbent | None = None, below: float | None = None,
+                    window: tuple[int, int, set[int]] | None = None) -> tuple | None:
     """The plan of the model of one sequence of non-motion actions (:func:`solve.skeleton.skeleton_along`)
     at horizon T, as level states and runs; None where there is none (or no such model).
 
@@ -385,7 +386,9 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     with the run lengths continuous it solves, with its propagation off it does not conclude); that
     completed start (the start's run lengths, every continuous choice re-optimised) is then the result.
     Its incumbents go to ``live`` (they are plans of the problem); ``below``: only plans cheaper than
-    this are looked for (None where there is none).
+    this are looked for (None where there is none); ``window``: ``(i, j, columns)``, only the levels
+    between ``around``'s runs i and j (by level; -1 and its number of runs for none) are solved, the
+    rest kept as ``around`` has them, but the state ``columns`` after them (:meth:`Encoding.fix_outside`).
     """
     sk = skeleton_along(task, comp, actions)
     if sk is None:
@@ -394,8 +397,13 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     first = None if start is None else sk.place(*start)
     if (around is not None and fixed is None) or (start is not None and first is None):
         return None
+    levels = None
+    if window is not None:
+        i, j, columns = window
+        placed = [t for t, *_ in fixed[1]]
+        levels = (range(placed[i] + 1 if i >= 0 else 0, placed[j] if j < len(placed) else len(sk.levels)), columns)
     run = scip_run.run(task, compressed_graph(task, comp, T, opts, timing), T, objective, opts, deadline, first, comp,
-                       len(sk.levels), sk.levels, around=fixed, live=live, below=below)
+                       len(sk.levels), sk.levels, around=fixed, live=live, below=below, window=levels)
     spent.append(run)
     got = run.enc.read_runs() if run.objective is not None else run.completed
     if got is None:
@@ -419,9 +427,9 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
         return start, None
     t0 = time.perf_counter()
 
-    def model(actions, around, first, until, below=None):
+    def model(actions, around, first, until, below=None, window=None):
         return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live,
-                               below)
+                               below, window)
 
     orders = _restricting(floor, opts)
     bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))

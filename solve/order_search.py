@@ -20,6 +20,13 @@ choices kept, the start as MIP start):
   without the limit; at 30 boxes one such move was proven in 9.7 s, where without it the model ran
   16.5 s to its deadline with nothing).  A cheaper plan is taken at once (first improvement) and the
   moves start over from it;
+- on a plan of ``WINDOW_FROM`` objects or more, a move solves only the *stretch* its objects touch
+  (from the motion before the first action that takes one of them to the motion after the last):
+  the plan before it stays as it is, the renamed plan after it too, but for the renamed objects'
+  own entries (:meth:`solve.encode.Encoding.fix_outside`), and the moves whose objects lie nearest
+  in the order come first.  The model is still the whole sequence's, so its plan is one of the
+  problem.  30 boxes of task 2: about 1 s a move, not 10-17 s; 19 boxes: 179 moves in the search's
+  86 s where there were 37, and 327.17 where it reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
 
@@ -51,11 +58,16 @@ from .skeleton import symbolically_valid
 
 log = logging.getLogger(__name__)
 
+# objects: from this many on, a move solves only the stretch of the plan that its objects touch, the
+# rest fixed.  Task 2's 30 boxes: a move over the whole sequence takes about 10 s, windowed 1 s; its 9
+# boxes: whole moves take under a second, and windowed the search ended at 143.65 against 143.23
+WINDOW_FROM = 10
 IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times the current cost
 
 Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
 # the model of one sequence: (actions, choices fixed as this solution meets them or None, MIP start or
-# None, deadline[, only plans cheaper than this]) -> the plan it found or None
+# None, deadline[, only plans cheaper than this][, window=the stretch solved, :func:`_kept_outside`]) -> the plan
+# it found or None
 SolveSequence = Callable[..., "Start | None"]
 
 
@@ -71,13 +83,15 @@ class SearchRecord:
     free_choice_solves: int = 0
     # the plan found has had its own sequence's model solved (with its choices kept, or free)
     own_sequence: bool = False
+    windowed: bool = False  # each move solved only the stretch of the plan its objects touch (WINDOW_FROM)
     seconds: float = 0.0
     order: list[str] = field(default_factory=list)  # the objects in the found plan's order
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
                     moves_bounded=self.moves_bounded, improvements=self.improvements,
-                    free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, seconds=self.seconds,
+                    free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, windowed=self.windowed,
+                    seconds=self.seconds,
                     order=self.order)
 
 
@@ -92,12 +106,8 @@ class _Renamer:
         """The solution with every object ``o`` replaced by ``pi[o]``, or None where an action or a
         state entry it would need does not exist."""
         task = self.task
-        acts, cols = [], []
-        for a in task.actions:
-            acts.append(self._action.get((a.schema.name, _renamed(a.args, pi)), -1))
-        for s in task.state_syms:
-            cols.append(task.state_index.get(Sym(s.kind, s.name, _renamed(s.args, pi), s.index), -1))
-        acts, cols = np.array(acts), np.array(cols)
+        acts = np.array([self._action.get((a.schema.name, _renamed(a.args, pi)), -1) for a in task.actions])
+        cols = self.columns(pi)
         states, runs = start
         used = [a for _, a, _, _ in runs]
         if (acts[used] < 0).any() or (cols < 0).any():
@@ -105,6 +115,12 @@ class _Renamer:
         moved = np.empty_like(states)
         moved[:, cols] = states
         return moved, [(level, int(acts[a]), U, k) for level, a, U, k in runs]
+
+    def columns(self, pi: dict[str, str]) -> np.ndarray:
+        """Each state column's column once renamed (-1 where there is none)."""
+        index = self.task.state_index
+        return np.array([index.get(Sym(s.kind, s.name, _renamed(s.args, pi), s.index), -1)
+                         for s in self.task.state_syms])
 
 
 def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
@@ -135,9 +151,15 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
         if cheaper(got):
             best, best_cost = got, cost(got)
             record.improvements += 1
+    windowed = len(_objects(task, comp, best)) >= WINDOW_FROM
+    record.windowed = windowed
     while not over():
         found = None
-        for pi in _moves(_objects(task, comp, best)):
+        objects = _objects(task, comp, best)
+        moves = _moves(objects)
+        if windowed:  # the moves whose stretch is shortest first: each solves only that stretch
+            moves = sorted(moves, key=lambda pi: _spread(objects, pi))
+        for pi in moves:
             if over():
                 break
             moved = rename(best, pi)
@@ -148,7 +170,10 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
                 record.moves_bounded += 1
                 continue
             record.moves_tried += 1
-            got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT))
+            window = None
+            if windowed:
+                moved, window = _kept_outside(task, comp, best, moved, set(pi), rename.columns(pi))
+            got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT), window=window)
             if cheaper(got):
                 found = got
                 break
@@ -167,6 +192,33 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
     record.cost, record.seconds = best_cost, time.perf_counter() - t0
     record.order = _objects(task, comp, best)
     return best, record
+
+
+def _spread(order: list[str], pi: dict[str, str]) -> int:
+    """How far apart in the order the objects a move renames lie."""
+    at = [order.index(o) for o in pi]
+    return max(at) - min(at)
+
+
+def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start, renamed: set[str],
+                  columns: np.ndarray) -> tuple[Start, tuple[int, int, set[int]]]:
+    """A windowed move: the renamed solution with ``best``'s states up to its stretch (from the motion
+    before the first action that takes a renamed object to the motion after the last), and the
+    window ``(i, j, columns)`` for :func:`solve.free_order._sequence_model`: runs i and j bound the
+    stretch, and the renamed objects' columns stay free after it.  Before the stretch the renamed
+    solution is not a plan (it swaps where the objects start), ``best`` is; after it, the renamed
+    solution is, with the renamed objects where the stretch leaves them."""
+    states, runs = moved
+    runs = sorted(runs, key=lambda r: r[0])
+    touch = [r for r, (_, a, _, _) in enumerate(runs) if renamed & set(task.actions[a].args)]
+    i, j = touch[0] - 1, touch[-1] + 1
+    while i >= 0 and comp.compressible[runs[i][1]]:
+        i -= 1
+    while j < len(runs) and comp.compressible[runs[j][1]]:
+        j += 1
+    kept = states.copy()
+    kept[:i + 2] = best[0][:i + 2]  # row r is the state before run r (:meth:`solve.skeleton.Skeleton.place`)
+    return (kept, runs), (i, j, {int(c) for c in np.flatnonzero(columns != np.arange(len(columns)))})
 
 
 def sequence_of(comp: Compression, start: Start) -> list[int]:

@@ -14,7 +14,7 @@ from solve.answer import start_cost, steps_cost
 from solve.compress import analyse, expand, length
 from solve.free_order import _sequence_model
 from solve.options import Options
-from solve.order_search import _moves, _objects, _Renamer, search_orders, sequence_of
+from solve.order_search import _kept_outside, _moves, _objects, _Renamer, search_orders, sequence_of
 from solve.plan import build_plan
 from solve.skeleton import symbolically_valid
 from solve.starts import read_start
@@ -30,8 +30,8 @@ def _setup(problem, paper):
 
 
 def _model(task, comp, T):
-    return lambda actions, around, first, until, below=None: _sequence_model(
-        task, comp, "problem", Options(), {}, T, [], actions, around, first, until, below=below)
+    return lambda actions, around, first, until, below=None, window=None: _sequence_model(
+        task, comp, "problem", Options(), {}, T, [], actions, around, first, until, below=below, window=window)
 
 
 def _order_ids(task, comp, order):
@@ -127,8 +127,8 @@ def test_a_move_looks_only_for_plans_cheaper_than_the_current_one(three_i):
     inner = _model(task, comp, T)
     seen = []
 
-    def model(actions, around, first, until, below=None):
-        got = inner(actions, around, first, until, below)
+    def model(actions, around, first, until, below=None, window=None):
+        got = inner(actions, around, first, until, below, window=window)
         seen.append((first is None, below, got))
         return got
 
@@ -141,6 +141,69 @@ def test_a_move_looks_only_for_plans_cheaper_than_the_current_one(three_i):
     assert inner(sequence_of(comp, found), found, None, None, cost * (1 - 1e-4)) is None
     assert start_cost(task, inner(sequence_of(comp, found), found, None, None, cost * (1 + 1e-4))) == pytest.approx(
         cost, rel=1e-5)
+
+
+def _valid(problem, task, found, T) -> bool:
+    x, steps = expand(task, found[0][0], found[1])
+    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
+    return length(found[1]) <= T and validate(problem.ir, plan).valid
+
+
+def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
+    """Swapping the last two boxes of the optimum of its own sequence: the windowed move keeps the
+    plan before the stretch (the motion before b2's pick, on) exactly, and after it the renamed
+    plan's states but the swapped boxes' own; its plan is valid and never cheaper than the same
+    move's model over the whole sequence (a restriction of it).  Windowed around one box with
+    nothing renamed, it finds the plan it keeps again."""
+    problem, task, comp, start, T = three_i
+    model = _model(task, comp, T)
+    best = model(sequence_of(comp, start), start, start, None)
+    rename = _Renamer(task)
+    order = _objects(task, comp, best)
+    pi = {order[1]: order[2], order[2]: order[1]}
+    moved = rename(best, pi)
+    kept, window = _kept_outside(task, comp, best, moved, set(pi), rename.columns(pi))
+    i, j, columns = window
+    runs = sorted(best[1], key=lambda r: r[0])
+    assert [task.actions[runs[r][1]].name for r in (i, i + 2)] == [f"place({order[0]})", f"pick({order[1]})"]
+    assert j == len(runs) and np.array_equal(kept[0][:i + 2], best[0][:i + 2])
+    names = task.state_names
+    assert sorted(names[c] for c in columns) == sorted(f"pose({b})[{k}]" for b in order[1:] for k in (0, 1))
+    got = model(sequence_of(comp, moved), kept, None, None, window=window)
+    whole = model(sequence_of(comp, moved), moved, None, None)
+    assert got is not None and _valid(problem, task, got, T)
+    assert start_cost(task, got) >= start_cost(task, whole) * (1 - 1e-6)
+    assert np.allclose(got[0][:i + 2], best[0][:i + 2], atol=1e-6)  # the plan before the stretch is kept
+    rest = [c for c in range(len(names)) if c not in columns]
+    assert np.allclose(got[0][j:, rest], moved[0][j:, rest], atol=1e-6)
+    for b in order:
+        kept, window = _kept_outside(task, comp, best, best, {b}, rename.columns({b: "nobody"}))
+        again = model(sequence_of(comp, best), kept, None, None, window=window)
+        assert start_cost(task, again) == pytest.approx(start_cost(task, best), rel=1e-4)
+
+
+def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come_first(three_i, monkeypatch):
+    """With ``WINDOW_FROM`` at three boxes, every move's model gets a window, swaps of neighbours in
+    the order come before the others, and the search still returns a valid plan no dearer than its
+    start (each windowed plan is a plan of the whole sequence)."""
+    from solve import order_search
+
+    problem, task, comp, start, T = three_i
+    monkeypatch.setattr(order_search, "WINDOW_FROM", 3)
+    inner = _model(task, comp, T)
+    seen = []
+
+    def model(actions, around, first, until, below=None, window=None):
+        seen.append((first is None, window, _objects(task, comp, around) if around is not None else None))
+        return inner(actions, around, first, until, below, window=window)
+
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    moves = [(window, objects) for is_move, window, objects in seen if is_move]
+    assert record.windowed and moves and all(window is not None for window, _ in moves)
+    assert all(window is None for is_move, window, _ in seen if not is_move)
+    assert start_cost(task, found) <= start_cost(task, start) * (1 + 1e-9) and _valid(problem, task, found, T)
+    changed = [k for k, (a, b) in enumerate(zip(_objects(task, comp, start), moves[0][1])) if a != b]
+    assert len(changed) == 2 and changed[1] - changed[0] == 1  # the first move swaps two neighbours
 
 
 def test_a_stopped_search_returns_its_start_untouched(three_i):
