@@ -857,8 +857,9 @@ class Encoding:
                     free: set[int]) -> None:
         """Fix every level outside ``window`` (its action, run length and controls) and the states before
         and after them to a known solution, but the state columns ``free`` past the window: only that
-        stretch of the plan is solved again (a move of :mod:`solve.order_search` on a large plan, where
-        the whole sequence's model takes seconds a move).  A restriction, never a relaxation."""
+        stretch of the plan is solved again, its disjunctions free (a move of :mod:`solve.order_search`
+        on a large plan, where the whole sequence's model takes seconds a move).  A restriction,
+        never a relaxation."""
         outside = {id(v) for t in range(len(self.q)) if t not in window
                    for v in [*self.q[t].values(), *self.k[t].values(), *itertools.chain(*self.u[t].values())]}
         outside |= {id(v) for t, xt in enumerate(self.x) if not window.start < t < window.stop

@@ -387,8 +387,9 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     completed start (the start's run lengths, every continuous choice re-optimised) is then the result.
     Its incumbents go to ``live`` (they are plans of the problem); ``below``: only plans cheaper than
     this are looked for (None where there is none); ``window``: ``(i, j, columns)``, only the levels
-    between ``around``'s runs i and j (by level; -1 and its number of runs for none) are solved, the
-    rest kept as ``around`` has them, but the state ``columns`` after them (:meth:`Encoding.fix_outside`).
+    between ``around``'s runs i and j (by level; -1 and its number of runs for none) are solved, with
+    their disjunctions free, the rest kept as ``around`` has them, but the state ``columns`` after
+    them (:meth:`Encoding.fix_outside`).
     """
     sk = skeleton_along(task, comp, actions)
     if sk is None:

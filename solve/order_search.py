@@ -23,10 +23,11 @@ choices kept, the start as MIP start):
 - on a plan of ``WINDOW_FROM`` objects or more, a move solves only the *stretch* its objects touch
   (from the motion before the first action that takes one of them to the motion after the last):
   the plan before it stays as it is, the renamed plan after it too, but for the renamed objects'
-  own entries (:meth:`solve.encode.Encoding.fix_outside`), and the moves whose objects lie nearest
-  in the order come first.  The model is still the whole sequence's, so its plan is one of the
-  problem.  30 boxes of task 2: about 1 s a move, not 10-17 s; 19 boxes: 179 moves in the search's
-  86 s where there were 37, and 327.17 where it reached 329.27;
+  own entries (:meth:`solve.encode.Encoding.fix_outside`), and the stretch's disjunctions are left
+  free (which segment, which side of each other: the rest is fixed, so they are few).  The moves
+  whose objects lie nearest in the order come first.  The model is still the whole sequence's, so
+  its plan is one of the problem.  30 boxes of task 2: about 1-3 s a move, not 10-17 s, and the
+  search ends at 591.74 where it reached 594.13; 19 boxes: 326.43 where it reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
 

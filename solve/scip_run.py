@@ -185,8 +185,9 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
         first_orders: list | None = None, narrower=None, before=None, small: bool = False,
         below: float | None = None, window: tuple[range, set[int]] | None = None) -> Run:
     """One solve.  ``around`` (level states, runs of this model's shape) fixes the model's disjunctions
-    to the ones that solution meets (:meth:`Encoding.fix_choices`), and with ``window`` (levels,
-    state columns) everything outside those levels (:meth:`Encoding.fix_outside`); with a ``cutoff`` only plans
+    to the ones that solution meets (:meth:`Encoding.fix_choices`); with ``window`` (levels, state
+    columns) it fixes everything outside those levels instead, the disjunctions inside them left free
+    (:meth:`Encoding.fix_outside`); with a ``cutoff`` only plans
     cheaper than it count ('infeasible': there is none).  ``below`` is that objective limit alone,
     the model's heuristics and node selection unchanged: it looks for a cheaper plan rather than
     proving there is none (a move of :mod:`solve.order_search`).  ``live``: the proof's shared incumbent,
@@ -213,9 +214,10 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
         log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, built)
         return Run(enc, "time_limit", None, None, 0.0, built, enc.size().as_dict(), cutoff=cutoff)
     if around is not None:
-        enc.fix_choices(*around)
         if window is not None:
             enc.fix_outside(*around, *window)
+        else:
+            enc.fix_choices(*around)
     t1 = time.perf_counter()
     size = enc.size()
     log.info("horizon %d%s (%s objective): %d binaries, %d continuous, %d constraints", T,

@@ -152,9 +152,9 @@ def _valid(problem, task, found, T) -> bool:
 def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     """Swapping the last two boxes of the optimum of its own sequence: the windowed move keeps the
     plan before the stretch (the motion before b2's pick, on) exactly, and after it the renamed
-    plan's states but the swapped boxes' own; its plan is valid and never cheaper than the same
-    move's model over the whole sequence (a restriction of it).  Windowed around one box with
-    nothing renamed, it finds the plan it keeps again."""
+    plan's states but the swapped boxes' own; its plan is valid and never cheaper than the whole
+    sequence's model with its disjunctions free (a restriction of it).  Windowed around one box
+    with nothing renamed, it finds the plan it keeps again."""
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
     best = model(sequence_of(comp, start), start, start, None)
@@ -170,7 +170,7 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     names = task.state_names
     assert sorted(names[c] for c in columns) == sorted(f"pose({b})[{k}]" for b in order[1:] for k in (0, 1))
     got = model(sequence_of(comp, moved), kept, None, None, window=window)
-    whole = model(sequence_of(comp, moved), moved, None, None)
+    whole = model(sequence_of(comp, moved), None, None, None)
     assert got is not None and _valid(problem, task, got, T)
     assert start_cost(task, got) >= start_cost(task, whole) * (1 - 1e-6)
     assert np.allclose(got[0][:i + 2], best[0][:i + 2], atol=1e-6)  # the plan before the stretch is kept
