@@ -60,9 +60,10 @@ from .skeleton import symbolically_valid
 log = logging.getLogger(__name__)
 
 # objects: from this many on, a move solves only the stretch of the plan that its objects touch, the
-# rest fixed.  Task 2's 30 boxes: a move over the whole sequence takes about 10 s, windowed 1 s; its 9
-# boxes: whole moves take under a second, and windowed the search ended at 143.65 against 143.23
-WINDOW_FROM = 10
+# rest fixed.  Task 2's 30 boxes: a move over the whole sequence takes about 10 s, windowed 1-3 s; its
+# 9 boxes: the search ended at 138.59 windowed, 143.23 whole; its 6 boxes, where a whole move takes
+# 0.2 s and re-times the whole plan: 112.67 windowed, 111.66 whole
+WINDOW_FROM = 9
 IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times the current cost
 
 Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
