@@ -93,8 +93,7 @@ class SearchRecord:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
                     moves_bounded=self.moves_bounded, improvements=self.improvements,
                     free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, windowed=self.windowed,
-                    seconds=self.seconds,
-                    order=self.order)
+                    seconds=self.seconds, order=self.order)
 
 
 class _Renamer:
