@@ -107,8 +107,12 @@ class _Renamer:
         """The solution with every object ``o`` replaced by ``pi[o]``, or None where an action or a
         state entry it would need does not exist."""
         task = self.task
-        acts = np.array([self._action.get((a.schema.name, _renamed(a.args, pi)), -1) for a in task.actions])
-        cols = self.columns(pi)
+        acts, cols = [], []
+        for a in task.actions:
+            acts.append(self._action.get((a.schema.name, _renamed(a.args, pi)), -1))
+        for s in task.state_syms:
+            cols.append(task.state_index.get(Sym(s.kind, s.name, _renamed(s.args, pi), s.index), -1))
+        acts, cols = np.array(acts), np.array(cols)
         states, runs = start
         used = [a for _, a, _, _ in runs]
         if (acts[used] < 0).any() or (cols < 0).any():
@@ -116,12 +120,6 @@ class _Renamer:
         moved = np.empty_like(states)
         moved[:, cols] = states
         return moved, [(level, int(acts[a]), U, k) for level, a, U, k in runs]
-
-    def columns(self, pi: dict[str, str]) -> np.ndarray:
-        """Each state column's column once renamed (-1 where there is none)."""
-        index = self.task.state_index
-        return np.array([index.get(Sym(s.kind, s.name, _renamed(s.args, pi), s.index), -1)
-                         for s in self.task.state_syms])
 
 
 def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
@@ -173,7 +171,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             record.moves_tried += 1
             window = None
             if windowed:
-                moved, window = _kept_outside(task, comp, best, moved, set(pi), rename.columns(pi))
+                moved, window = _kept_outside(task, comp, best, moved, set(pi))
             got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT), window=window)
             if cheaper(got):
                 found = got
@@ -201,12 +199,12 @@ def _spread(order: list[str], pi: dict[str, str]) -> int:
     return max(at) - min(at)
 
 
-def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start, renamed: set[str],
-                  columns: np.ndarray) -> tuple[Start, tuple[int, int, set[int]]]:
+def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start,
+                  renamed: set[str]) -> tuple[Start, tuple[int, int, set[int]]]:
     """A windowed move: the renamed solution with ``best``'s states up to its stretch (from the motion
     before the first action that takes a renamed object to the motion after the last), and the
     window ``(i, j, columns)`` for :func:`solve.free_order._sequence_model`: runs i and j bound the
-    stretch, and the renamed objects' columns stay free after it.  Before the stretch the renamed
+    stretch, and the renamed objects' state columns stay free after it.  Before the stretch the renamed
     solution is not a plan (it swaps where the objects start), ``best`` is; after it, the renamed
     solution is, with the renamed objects where the stretch leaves them."""
     states, runs = moved
@@ -219,7 +217,7 @@ def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start
         j += 1
     kept = states.copy()
     kept[:i + 2] = best[0][:i + 2]  # row r is the state before run r (:meth:`solve.skeleton.Skeleton.place`)
-    return (kept, runs), (i, j, {int(c) for c in np.flatnonzero(columns != np.arange(len(columns)))})
+    return (kept, runs), (i, j, {c for c, s in enumerate(task.state_syms) if renamed & set(s.args)})
 
 
 def sequence_of(comp: Compression, start: Start) -> list[int]:

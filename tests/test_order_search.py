@@ -162,7 +162,7 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     order = _objects(task, comp, best)
     pi = {order[1]: order[2], order[2]: order[1]}
     moved = rename(best, pi)
-    kept, window = _kept_outside(task, comp, best, moved, set(pi), rename.columns(pi))
+    kept, window = _kept_outside(task, comp, best, moved, set(pi))
     i, j, columns = window
     runs = sorted(best[1], key=lambda r: r[0])
     assert [task.actions[runs[r][1]].name for r in (i, i + 2)] == [f"place({order[0]})", f"pick({order[1]})"]
@@ -177,7 +177,7 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     rest = [c for c in range(len(names)) if c not in columns]
     assert np.allclose(got[0][j:, rest], moved[0][j:, rest], atol=1e-6)
     for b in order:
-        kept, window = _kept_outside(task, comp, best, best, {b}, rename.columns({b: "nobody"}))
+        kept, window = _kept_outside(task, comp, best, best, {b})
         again = model(sequence_of(comp, best), kept, None, None, window=window)
         assert start_cost(task, again) == pytest.approx(start_cost(task, best), rel=1e-4)
 
