@@ -34,6 +34,13 @@ def _model(task, comp, T):
         task, comp, "problem", Options(), {}, T, [], actions, around, first, until, below=below, window=window)
 
 
+def _valid(problem, task, found, T) -> bool:
+    """The found solution fits the horizon and its plan validates against the problem alone."""
+    x, steps = expand(task, found[0][0], found[1])
+    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
+    return length(found[1]) <= T and validate(problem.ir, plan).valid
+
+
 def _order_ids(task, comp, order):
     names = {a.name: a.index for a in task.actions}
     return [names[f"{s}({b})"] for b in order for s in ("pick", "place")]
@@ -93,9 +100,7 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
     assert record.cost == pytest.approx(start_cost(task, found))
     assert record.start_cost == pytest.approx(start_cost(task, start))
     assert record.moves_tried >= 5 and record.free_choice_solves >= 1 and record.own_sequence
-    x, steps = expand(task, found[0][0], found[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
-    assert length(found[1]) <= T and validate(problem.ir, plan).valid
+    assert _valid(problem, task, found, T)
 
 
 def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reaches_the_best(three_i):
@@ -143,15 +148,9 @@ def test_a_move_looks_only_for_plans_cheaper_than_the_current_one(three_i):
         cost, rel=1e-5)
 
 
-def _valid(problem, task, found, T) -> bool:
-    x, steps = expand(task, found[0][0], found[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=steps_cost(task, x, steps))
-    return length(found[1]) <= T and validate(problem.ir, plan).valid
-
-
 def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     """Swapping the last two boxes of the optimum of its own sequence: the windowed move keeps the
-    plan before the stretch (the motion before b2's pick, on) exactly, and after it the renamed
+    plan before the stretch (up to the motion before the second box's pick) exactly, and after it the renamed
     plan's states but the swapped boxes' own; its plan is valid and never cheaper than the whole
     sequence's model with its disjunctions free (a restriction of it).  Windowed around one box
     with nothing renamed, it finds the plan it keeps again."""
