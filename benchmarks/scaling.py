@@ -106,11 +106,13 @@ def _ordered(rows: list[dict]) -> str:
 
 
 def _searched(rows: list[dict]) -> str:
-    """The order search's plan and its median seconds: ``111.66 (45 s)``; "-" where it did not run."""
+    """The order search's plan and its median seconds, those from every start it searched from
+    (:func:`solve.order_search.search_from_each`): ``111.66 (45 s)``; "-" where it did not run."""
     found = [r["free"].checks.get("order_search") for r in rows if r.get("free") is not None]
     if not found or found[0] is None:
         return "-"
-    return f"{found[0]['cost']:.5g} ({statistics.median(f['seconds'] for f in found):.1f} s)"
+    seconds = statistics.median(f["seconds"] + sum(o["seconds"] for o in f["others"]) for f in found)
+    return f"{found[0]['cost']:.5g} ({seconds:.1f} s)"
 
 
 def main() -> int:

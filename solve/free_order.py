@@ -20,7 +20,7 @@ from .compress import Compression, expand, runs_of
 from .graphs import compressed_graph
 from .options import OPTIMALITY_GAP, Options
 from .order_bound import OrderBound
-from .order_search import search_orders, sequence_of
+from .order_search import search_from_each, sequence_of
 from .path_bound import PathBound, path_bound
 from .plan import Plan
 from .scip_run import Incumbent
@@ -75,8 +75,9 @@ LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with th
 
 
 def skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                     start: tuple, spent: list, sks: dict, floor: PathBound | None):
-    """The search over orders (:func:`_order_searched`), the shortest schema skeleton's model
+                     start: tuple, spent: list, sks: dict, floor: PathBound | None, runner_up: tuple | None = None):
+    """The search over orders (:func:`_order_searched`, from ``start``, then from ``runner_up`` if
+    time is left), the shortest schema skeleton's model
     (:func:`_by_schemas`), then the start's own sequence (:func:`sequence_optimised`), unless the
     start is still the search's plan, whose own sequence's model the search solved; with two
     jobs, the proof by lengths' cutoff models (:func:`_cutoff_models`) run meanwhile in a second
@@ -101,7 +102,7 @@ def skeletons_solved(task, comp: Compression, objective: str, opts: Options, dea
                                                  live, spent, True)) if beside else None
         try:
             start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live,
-                                              floor)
+                                              floor, runner_up)
             settled = start if searched is not None and searched["own_sequence"] else None
             live.offer(start_cost(task, start))
             start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
@@ -414,16 +415,18 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     return runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
 
 
-ORDER_SHARE = 0.3  # of the time left, for the search over orders (it ends sooner at a local optimum)
+ORDER_SHARE = 0.3  # of the time left, for the search over orders from each start (it ends sooner at a local optimum)
 FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunctions (six boxes: about 15 s)
 
 
 def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                    start: tuple, spent: list, live: Incumbent, floor: PathBound | None) -> tuple[tuple, dict | None]:
-    """The start improved by :func:`solve.order_search.search_orders` (a free order's own objective,
-    ``order_search`` on), and its record; ``(start, None)`` where it does not run.  Its models'
-    plans go to ``live`` as they come: the cutoff models beside follow them.  With the order bound
-    (and ``first_orders`` on), moves into a sequence it bounds at the current cost are skipped."""
+                    start: tuple, spent: list, live: Incumbent, floor: PathBound | None,
+                    runner_up: tuple | None = None) -> tuple[tuple, dict | None]:
+    """The start improved by :func:`solve.order_search.search_from_each` (a free order's own objective,
+    ``order_search`` on; from ``runner_up`` too, with its own share of the time then left, where the
+    first search ends at a local optimum before its share ends), and its record; ``(start, None)`` where it does not run.  Its models' plans go to ``live`` as they come:
+    the cutoff models beside follow them.  With the order bound (and ``first_orders`` on), moves into
+    a sequence it bounds at the current cost are skipped."""
     if not (opts.order_search and opts.order == "free" and objective == "problem"):
         return start, None
     t0 = time.perf_counter()
@@ -434,9 +437,10 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
 
     orders = _restricting(floor, opts)
     bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))
-    until = deadline_share(deadline, ORDER_SHARE, False)
-    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), until, opts.stop.is_set,
-                                  FREE_CHOICES_LIMIT, bound)
+    starts = [start] if runner_up is None else [start, runner_up]
+    found, record = search_from_each(task, comp, starts, model, lambda s: start_cost(task, s),
+                                     lambda: deadline_share(deadline, ORDER_SHARE, False), opts.stop.is_set,
+                                     FREE_CHOICES_LIMIT, bound)
     timing["order_search"] = time.perf_counter() - t0
     log.info("order search: %.6g -> %.6g in %.1f s (%d moves tried, %d improvements)", record.start_cost, record.cost,
              record.seconds, record.moves_tried, record.improvements)

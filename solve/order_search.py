@@ -88,12 +88,14 @@ class SearchRecord:
     windowed: bool = False  # each move solved only the stretch of the plan its objects touch (WINDOW_FROM)
     seconds: float = 0.0
     order: list[str] = field(default_factory=list)  # the objects in the found plan's order
+    # the searches from the other starts (:func:`search_from_each`), whose plans cost more, as dicts
+    others: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
                     moves_bounded=self.moves_bounded, improvements=self.improvements,
                     free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, windowed=self.windowed,
-                    seconds=self.seconds, order=self.order)
+                    seconds=self.seconds, order=self.order, others=self.others)
 
 
 class _Renamer:
@@ -191,6 +193,36 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
     record.cost, record.seconds = best_cost, time.perf_counter() - t0
     record.order = _objects(task, comp, best)
     return best, record
+
+
+def search_from_each(task: GroundTask, comp: Compression, starts: list[Start], solve_sequence: SolveSequence,
+                     cost: Callable[[Start], float], deadline_of: Callable[[], float | None],
+                     stopped: Callable[[], bool], free_limit: float,
+                     floor: Callable[[list[int]], float] | None = None) -> tuple[Start, SearchRecord]:
+    """:func:`search_orders` from each start in turn, and the cheapest plan found, with its search's
+    record (the others' in ``record.others``).  Each search has ``deadline_of()`` (called as it
+    begins) as its deadline, and the next start is searched from only where one ends before its
+    own, at a local optimum.
+
+    Which local optimum a search ends at turns on where it starts: six boxes of task 2 end at 111.66
+    from paper mode's plan (128.14) and at 114.04 from the re-timed cheapest-next plan (114.85); task
+    1 (19 boxes) at 60 s reached 395.37 from paper mode's plan (399.11) and 336.98 from the other
+    (338.42), its search cut short by its deadline."""
+    best = None
+    for start in starts:
+        deadline = deadline_of()
+        if best is not None:
+            log.info("order search: again, from the other start (%.6g)", cost(start))
+        found, record = search_orders(task, comp, start, solve_sequence, cost, deadline, stopped, free_limit, floor)
+        if best is None or record.cost < best[1].cost * (1 - IMPROVEMENT):
+            if best is not None:
+                record.others = best[1].others + [best[1].as_dict()]
+            best = found, record
+        else:
+            best[1].others.append(record.as_dict())
+        if stopped() or (deadline is not None and time.perf_counter() >= deadline):
+            break
+    return best
 
 
 def _spread(order: list[str], pi: dict[str, str]) -> int:

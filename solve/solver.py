@@ -216,7 +216,7 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     first = starts.goal_by_goal(task, comp, objective, opts, deadline, timing)
     if first is not None:
         timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
-    first = better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
+    first, _ = better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
     if first is not None and length(first[1]) > opts.max_levels:
         log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
         first = None
@@ -345,8 +345,9 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
 def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int, S: int, start: tuple,
               reason: str, spent: list) -> Plan:
     """The problem's objective at horizon T with at most S runs, from a start (level states, runs)."""
+    runner_up = None  # the order search's second start (:func:`solve.starts.better_start`)
     if opts.start is not None:
-        start = better_start(task, comp, objective, opts, deadline, timing, start, T, retime=True)
+        start, runner_up = better_start(task, comp, objective, opts, deadline, timing, start, T, retime=True)
         S = max(S, len(start[1]) + opts.extra_slots)
     record, proof, searched = None, None, None
     floor = path_floor(task, comp, objective, opts, T)
@@ -357,7 +358,7 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
             if floor.orders is not None:
                 timing["order_bound"] = floor.orders.seconds
         start, searched, record, models = skeletons_solved(task, comp, objective, opts, deadline, timing, T, start,
-                                                           spent, sks, floor)
+                                                           spent, sks, floor, runner_up)
         S = max(S, len(start[1]))
         start, proof = by_lengths(task, comp, objective, opts, deadline, timing, T, start, sks, record, floor,
                                   spent, models)

@@ -2,7 +2,7 @@
 
 Every solve of compressed motion starts from a valid plan, so it returns one quickly and SCIP
 spends its time improving it; with a free order the cheapest-next plan replaces paper mode's where
-it is cheaper (:func:`better_start`).
+it is cheaper, and the order search goes on from the other where time is left (:func:`better_start`).
 """
 
 from __future__ import annotations
@@ -55,33 +55,40 @@ def goal_by_goal(task, comp: Compression, objective: str, opts: Options, deadlin
 
 
 def better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
-                 retime: bool = False) -> tuple | None:
-    """With a free order, the cheapest-next goal-by-goal plan replaces ``start`` when it fits and costs
-    less, or (with ``retime``: T is the horizon, not a cap) when it is too long for T but, re-timed
-    in its own sequence's model at horizon T (:func:`_retimed`), costs less; with a start, it is
-    given up once it would end well past its time share (:func:`solve.greedy.greedy_plan`; the
-    start is then kept).
+                 retime: bool = False) -> tuple[tuple | None, tuple | None]:
+    """With a free order, the start and the runner-up: the cheapest-next goal-by-goal plan replaces
+    ``start`` when it fits T and costs less; with ``retime`` (T is the horizon, not a cap) it is
+    first re-timed in its own sequence's model at horizon T (:func:`_retimed`) where it is too long
+    for T or costs more, and whichever of the two costs less is the start, the other the runner-up
+    (the order search goes on from it where it reaches a local optimum with time left,
+    :func:`solve.order_search.search_from_each`).  With a start, the cheapest-next plan is given up
+    once it would end well past its time share (:func:`solve.greedy.greedy_plan`; the start is
+    then kept).
 
-    Not where it fits and costs more: re-timed, six boxes of task 2's (133.27) became a better start
-    (114.85) than paper mode's plan (128.14), but the order search went from it to 114.04, where
-    from paper mode's it reaches 111.66 (three runs of ``benchmarks/scaling.py``)."""
+    Both, since neither start is the better one everywhere: task 1's cheapest-next plan (407.20 in
+    178 steps, paper mode's 399.11 in 201) re-timed is 338.42, and at ``time_limit=60`` the search
+    from it reaches 336.98, from paper mode's plan 395.37; six boxes of task 2's (133.27 in 65)
+    re-timed is 114.85, paper mode's 128.14 in 70, and the search from the first ends at 114.04,
+    from the second at 111.66."""
     if opts.order != "free" or not opts.greedy_free:
-        return start
+        return start, None
     alt = goal_by_goal(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
     if alt is None:
-        return start
+        return start, None
     fits = length(alt[1]) <= T
-    if fits and (start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9):
+    if retime and start is not None and objective == "problem":
+        timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
+        if timed is not None:
+            log.info("feasible first: the cheapest-next plan re-timed: %.6g in %d steps -> %.6g in %d, the start's "
+                     "cost %.6g", start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]),
+                     start_cost(task, start))
+            alt, fits = timed, True
+    if not fits:
+        return start, None
+    if start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9:
         log.info("feasible first: the cheapest-next plan is the start")
-        return alt
-    if fits or not retime or start is None or objective != "problem":
-        return start
-    timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
-    if timed is not None and start_cost(task, timed) < start_cost(task, start) - 1e-9:
-        log.info("feasible first: the cheapest-next plan re-timed (%.6g in %d steps -> %.6g in %d) is the start",
-                 start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]))
-        return timed
-    return start
+        return alt, start
+    return start, alt
 
 
 def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,

@@ -305,9 +305,10 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     start = goal_by_goal(task, comp, "problem", Options(), None, {})
     over = time.perf_counter() - 1.0  # the deadline (and so the share) has passed
     assert goal_by_goal(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
-    assert better_start(task, comp, "problem", Options(), over, {}, start, 10_000) is start
-    finished = better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
-    assert finished is not None
+    kept, runner_up = better_start(task, comp, "problem", Options(), over, {}, start, 10_000)
+    assert kept is start and runner_up is None
+    finished, runner_up = better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
+    assert finished is not None and runner_up is None
     x, steps = expand(task, finished[0][0], finished[1])
     plan = build_plan(task, x, steps, status="feasible", objective=start_cost(task, finished))
     assert validate(problem.ir, plan).valid
@@ -332,8 +333,9 @@ def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
     start, T = read_start(task, comp, paper)
     alt = goal_by_goal(task, comp, "problem", Options(), None, {}, cheapest=True)
     assert length(alt[1]) > T
-    got = better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
+    got, runner_up = better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
     assert got is not start and length(got[1]) <= T
+    assert runner_up is start  # the order search goes on from paper mode's plan where time is left
     assert sequence_of(comp, got) == sequence_of(comp, alt)
     assert start_cost(task, got) < paper.objective - 1e-6
     x, steps = expand(task, got[0][0], got[1])

@@ -205,6 +205,45 @@ def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come
     assert len(changed) == 2 and changed[1] - changed[0] == 1  # the first move swaps two neighbours
 
 
+def test_the_search_goes_on_from_each_start_while_time_is_left_and_keeps_the_cheapest(monkeypatch):
+    """Two starts: the second search runs where the first ends before its deadline, the cheaper
+    plan of the two comes back with its own record and the other's in ``others``; where the first
+    search ends at its deadline the second is not run."""
+    from solve import order_search
+
+    ends = {"a": 120.0, "b": 110.0, "c": 130.0}
+    ran = []
+
+    def search(task, comp, start, *args):
+        ran.append(start)
+        return start + "'", order_search.SearchRecord(ends[start] + 10, ends[start])
+
+    monkeypatch.setattr(order_search, "search_orders", search)
+    for starts, kept, other in ((["a", "b"], "b'", 120.0), (["a", "c"], "a'", 130.0)):
+        ran.clear()
+        found, record = order_search.search_from_each(None, None, starts, None, len, lambda: None, lambda: False,
+                                                      60.0)
+        assert ran == starts and found == kept and [r["cost"] for r in record.others] == [other]
+    ran.clear()
+    found, record = order_search.search_from_each(None, None, ["a", "b"], None, len, lambda: 0.0, lambda: False,
+                                                  60.0)
+    assert ran == ["a"] and found == "a'" and record.others == []
+
+
+def test_a_free_solve_from_a_plan_searches_from_it_and_from_the_re_timed_cheapest_next_plan():
+    """Three boxes of the I from paper mode's plan: the re-timed cheapest-next plan is the cheaper
+    start, its search ends at a local optimum well before its share of 60 s, so the search goes on
+    from paper mode's plan; both are recorded and the answer is no dearer than either."""
+    paper = solve(letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True), order="fixed")
+    plan = solve(letter_task("i3", paper_boxes(3), LETTER_I), start=paper, time_limit=60)
+    record = plan.checks["order_search"]
+    searches = [record, *record["others"]]
+    assert plan.valid and len(searches) == 2
+    retimed, given = sorted(r["start_cost"] for r in searches)
+    assert retimed < paper.objective and given == pytest.approx(paper.objective, rel=1e-6)
+    assert plan.objective <= min(r["cost"] for r in searches) * (1 + 1e-6)
+
+
 def test_a_stopped_search_returns_its_start_untouched(three_i):
     _, task, comp, start, T = three_i
     found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: start_cost(task, s), None,
