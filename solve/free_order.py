@@ -77,11 +77,10 @@ LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with th
 def skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
                      start: tuple, spent: list, sks: dict, floor: PathBound | None, runner_up: tuple | None = None):
     """The search over orders (:func:`_order_searched`, from ``start``, then from ``runner_up`` if
-    time is left), the shortest schema skeleton's model
-    (:func:`_by_schemas`), then the start's own sequence (:func:`sequence_optimised`), unless the
-    start is still the search's plan, whose own sequence's model the search solved; with two
-    jobs, the proof by lengths' cutoff models (:func:`_cutoff_models`) run meanwhile in a second
-    thread.
+    time is left), the shortest schema skeleton's model (:func:`_by_schemas`), then the start's own
+    sequence (:func:`sequence_optimised`), unless the start is still the search's plan, whose own
+    sequence's model the search solved; with two jobs, the proof by lengths' cutoff models
+    (:func:`_cutoff_models`) run meanwhile in a second thread.
 
     They need only the incumbent, which the first two keep improving: each cutoff model follows
     it (:class:`solve.scip_run.Incumbent`, :class:`solve.scip_run._Cutoff`), so their proofs hold
@@ -422,11 +421,12 @@ FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunc
 def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
                     start: tuple, spent: list, live: Incumbent, floor: PathBound | None,
                     runner_up: tuple | None = None) -> tuple[tuple, dict | None]:
-    """The start improved by :func:`solve.order_search.search_from_each` (a free order's own objective,
-    ``order_search`` on; from ``runner_up`` too, with its own share of the time then left, where the
-    first search ends at a local optimum before its share ends), and its record; ``(start, None)`` where it does not run.  Its models' plans go to ``live`` as they come:
-    the cutoff models beside follow them.  With the order bound (and ``first_orders`` on), moves into
-    a sequence it bounds at the current cost are skipped."""
+    """The start improved by :func:`solve.order_search.search_from_each` (a free order's own
+    objective, ``order_search`` on; from ``runner_up`` too, with its own share of the time then
+    left, where the first search ends at a local optimum before its share ends), and its record;
+    ``(start, None)`` where it does not run.  Its models' plans go to ``live`` as they come: the
+    cutoff models beside follow them.  With the order bound (and ``first_orders`` on), moves into a
+    sequence it bounds at the current cost are skipped."""
     if not (opts.order_search and opts.order == "free" and objective == "problem"):
         return start, None
     t0 = time.perf_counter()

@@ -57,13 +57,13 @@ def goal_by_goal(task, comp: Compression, objective: str, opts: Options, deadlin
 def better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
                  retime: bool = False) -> tuple[tuple | None, tuple | None]:
     """With a free order, the start and the runner-up: the cheapest-next goal-by-goal plan replaces
-    ``start`` when it fits T and costs less; with ``retime`` (T is the horizon, not a cap) it is
-    first re-timed in its own sequence's model at horizon T (:func:`_retimed`) where it is too long
-    for T or costs more, and whichever of the two costs less is the start, the other the runner-up
-    (the order search goes on from it where it reaches a local optimum with time left,
-    :func:`solve.order_search.search_from_each`).  With a start, the cheapest-next plan is given up
-    once it would end well past its time share (:func:`solve.greedy.greedy_plan`; the start is
-    then kept).
+    ``start`` when it fits T and costs less.  With ``retime`` (T is the horizon, not a cap) it is
+    first re-timed in its own sequence's model at horizon T (:func:`_retimed`), whether it fits or
+    not (it runs each stage in its fewest steps, so its cost says little of its order's at T).  The
+    runner-up is the other of the two, where both fit: the order search goes on from it where it
+    reaches a local optimum with time left (:func:`solve.order_search.search_from_each`).  With a
+    start, the cheapest-next plan is given up once it would end well past its time share
+    (:func:`solve.greedy.greedy_plan`; the start is then kept).
 
     Both, since neither start is the better one everywhere: task 1's cheapest-next plan (407.20 in
     178 steps, paper mode's 399.11 in 201) re-timed is 338.42, and at ``time_limit=60`` the search
