@@ -253,12 +253,14 @@ def test_a_stopped_search_returns_its_start_untouched(three_i):
 
 
 def test_free_order_solve_records_the_search_and_can_turn_it_off():
-    """Four boxes of task 2 from paper mode's plan: the searched start is cheaper than paper mode's
-    plan, the plan is valid, and ``order_search=False`` leaves the record out."""
+    """Four boxes of task 2 from paper mode's plan: one search starts from it (the other, if it ran,
+    from the re-timed cheapest-next plan), the searched start is cheaper than paper mode's plan,
+    the plan is valid, and ``order_search=False`` leaves the record out."""
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed")
     on = solve(paper_task(2, boxes=4), start=paper, time_limit=20)
     record = on.checks["order_search"]
-    assert on.valid and record["cost"] < record["start_cost"] == pytest.approx(paper.objective, rel=1e-6)
+    from_paper = [r for r in (record, *record["others"]) if r["start_cost"] == pytest.approx(paper.objective, rel=1e-6)]
+    assert on.valid and len(from_paper) == 1 and record["cost"] < paper.objective
     assert on.objective <= record["cost"] * (1 + 1e-6) and sorted(record["order"]) == ["b1", "b2", "b3", "b4"]
     off = solve(paper_task(2, boxes=4), start=paper, time_limit=5, order_search=False)
     assert off.valid and "order_search" not in off.checks
