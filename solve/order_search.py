@@ -208,20 +208,19 @@ def search_from_each(task: GroundTask, comp: Compression, starts: list[Start], s
     from paper mode's plan (128.14) and at 114.04 from the re-timed cheapest-next plan (114.85); task
     1 (19 boxes) at 60 s reached 395.37 from paper mode's plan (399.11) and 336.98 from the other
     (338.42), its search cut short by its deadline."""
-    best = None
+    searched = []
     for start in starts:
-        deadline = deadline_of()
-        if best is not None:
+        if searched:
             log.info("order search: again, from the other start (%.6g)", cost(start))
-        found, record = search_orders(task, comp, start, solve_sequence, cost, deadline, stopped, free_limit, floor)
-        if best is None or record.cost < best[1].cost * (1 - IMPROVEMENT):
-            if best is not None:
-                record.others = best[1].others + [best[1].as_dict()]
-            best = found, record
-        else:
-            best[1].others.append(record.as_dict())
+        deadline = deadline_of()
+        searched.append(search_orders(task, comp, start, solve_sequence, cost, deadline, stopped, free_limit, floor))
         if stopped() or (deadline is not None and time.perf_counter() >= deadline):
             break
+    best = searched[0]
+    for got in searched[1:]:
+        if got[1].cost < best[1].cost * (1 - IMPROVEMENT):
+            best = got
+    best[1].others = [record.as_dict() for _, record in searched if record is not best[1]]
     return best
 
 

@@ -58,8 +58,9 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
                  retime: bool = False) -> tuple[tuple | None, tuple | None]:
     """With a free order, the start and the runner-up: the cheapest-next goal-by-goal plan replaces
     ``start`` when it fits T and costs less.  With ``retime`` (T is the horizon, not a cap) it is
-    first re-timed in its own sequence's model at horizon T (:func:`_retimed`), whether it fits or
-    not (it runs each stage in its fewest steps, so its cost says little of its order's at T).  The
+    otherwise first re-timed in its own sequence's model at horizon T (:func:`_retimed`), whether it
+    fits or not (it runs each stage in its fewest steps, so its cost says little of its order's at
+    T).  The
     runner-up is the other of the two, where both fit: the order search goes on from it where it
     reaches a local optimum with time left (:func:`solve.order_search.search_from_each`).  With a
     start, the cheapest-next plan is given up once it would end well past its time share
@@ -76,19 +77,20 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     if alt is None:
         return start, None
     fits = length(alt[1]) <= T
-    if retime and start is not None and objective == "problem":
+    cheaper = fits and (start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9)
+    # where it fits and is cheaper already it is the start either way, and the order search's first
+    # model re-times it (30 boxes of task 2: re-timed here too, 8.7 s more for the same plan)
+    if retime and start is not None and objective == "problem" and not cheaper:
         timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
         if timed is not None:
             log.info("feasible first: the cheapest-next plan re-timed: %.6g in %d steps -> %.6g in %d, the start's "
                      "cost %.6g", start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]),
                      start_cost(task, start))
-            alt, fits = timed, True
-    if not fits:
-        return start, None
-    if start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9:
+            alt, fits, cheaper = timed, True, start_cost(task, timed) < start_cost(task, start) - 1e-9
+    if cheaper:
         log.info("feasible first: the cheapest-next plan is the start")
         return alt, start
-    return start, alt
+    return start, alt if fits else None
 
 
 def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
