@@ -21,7 +21,7 @@ plan has together at ``t`` are not in ``atom_mutex``.
 
 from __future__ import annotations
 
-import dataclasses
+import copy
 import logging
 import threading
 import time
@@ -138,6 +138,7 @@ class HybridFunnelGraph:
         self._plateau = 0
         self._probed = False
         self._growing = threading.Lock()  # models of one solve may be built in two threads at once
+        self._past: dict[int, Level] = {}  # levels past the fixed point, each made once (:meth:`level`)
 
     # ------------------------------------------------------------------ building
     def _initial(self) -> tuple[dict, np.ndarray, np.ndarray]:
@@ -331,7 +332,15 @@ class HybridFunnelGraph:
                 self.seconds += time.perf_counter() - t0
         if t < len(self.levels):
             return self.levels[t]
-        return dataclasses.replace(self.levels[self.leveled_off_at], t=t)
+        past = self._past.get(t)
+        if past is None:
+            # a shallow copy: the fixed point's arrays and whatever it has cached (its controls' bounds
+            # by action, its mutex pairs).  A fresh Level each call made every model compute those
+            # again for every level past the fixed point: 30 boxes of task 2, 47,000 times in 150 s
+            past = copy.copy(self.levels[self.leveled_off_at])
+            past.t = t
+            self._past[t] = past
+        return past
 
     def summary(self) -> str:
         """A table of the levels: atoms, funnels (actions of the step), mutex pairs, bounded entries."""

@@ -333,9 +333,17 @@ class Encoding:
                     if f not in act.add:
                         dels.setdefault(int(f), []).append(qa)
             p_next = list(pt)
+            forced = required and len(qt) == 1  # its one action's binary is fixed to 1
             for f in sorted(set(adds) | set(dels)):
                 if f not in adds and not _is_var(pt[f]) and pt[f] == 0.0:
                     continue  # deleting an atom that is false: it stays false
+                # Where the next value is known, it is a constant, as the rows below would force it: a
+                # forced action's effects, or an atom true that only an add touches (a motion that keeps
+                # its precondition).  A skeleton's atoms are then all constants, and its mutex cuts
+                # (pairs with a variable) are none: 30 boxes of task 2 had 41,500 of its 49,000 rows
+                if forced or (f not in dels and not _is_var(pt[f]) and pt[f] == 1.0):
+                    p_next[f] = 1.0 if f in adds else 0.0
+                    continue
                 v = m.addVar(vtype="B", name=f"p_{t + 1}_{f}")
                 p_next[f] = v
                 m.addCons(v <= pt[f] + quicksum(adds.get(f, [])))

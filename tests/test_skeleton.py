@@ -113,7 +113,12 @@ def test_fixed_horizon_in_paper_mode_matches_the_full_model():
     plan = solve(problem, order="fixed", horizon=T)
     assert plan.status == full.status == "optimal" and plan.valid
     assert "fixed by the caller" in plan.horizon_reason
-    assert abs(plan.objective - full.objective) <= 1e-5 * full.objective
+    # the same optimum: compared after cvxpy's re-solve of each plan's own actions (the cross-check),
+    # since SCIP meets the tangent place guards to its feasibility tolerance, and its two objectives
+    # differed by 1.4e-5 (relative) where the polished ones were equal
+    polished = plan.checks["polish_objective"], full.checks["polish_objective"]
+    assert abs(polished[0] - polished[1]) <= 1e-5 * polished[1]
+    assert abs(plan.objective - full.objective) <= 5e-5 * full.objective
 
 
 def _names(task, group):
