@@ -20,7 +20,7 @@ from .compress import Compression, expand, runs_of
 from .graphs import compressed_graph
 from .options import OPTIMALITY_GAP, Options
 from .order_bound import OrderBound
-from .order_search import search_from_each, sequence_of
+from .order_search import search_from_each, sequence_of, windowed
 from .path_bound import PathBound, path_bound
 from .plan import Plan
 from .scip_run import Incumbent
@@ -415,6 +415,9 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
 
 
 ORDER_SHARE = 0.3  # of the time left, for the search over orders from each start (it ends sooner at a local optimum)
+# and where its moves are windowed (WINDOW_FROM objects or more): the models after it gave 19 and 30 boxes
+# of task 2 no plan and no bound (the full model, 123k rows at 19 boxes, ran its 190 s with neither)
+WINDOWED_ORDER_SHARE = 0.8
 FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunctions (six boxes: about 15 s)
 
 
@@ -438,8 +441,9 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
     orders = _restricting(floor, opts)
     bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))
     starts = [start] if runner_up is None else [start, runner_up]
+    share = WINDOWED_ORDER_SHARE if windowed(task, comp, start) else ORDER_SHARE
     found, record = search_from_each(task, comp, starts, model, lambda s: start_cost(task, s),
-                                     lambda: deadline_share(deadline, ORDER_SHARE, False), opts.stop.is_set,
+                                     lambda: deadline_share(deadline, share, False), opts.stop.is_set,
                                      FREE_CHOICES_LIMIT, bound)
     timing["order_search"] = time.perf_counter() - t0
     log.info("order search: %.6g -> %.6g in %.1f s (%d moves tried, %d improvements)", record.start_cost, record.cost,

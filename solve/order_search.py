@@ -152,13 +152,12 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
         if cheaper(got):
             best, best_cost = got, cost(got)
             record.improvements += 1
-    windowed = len(_objects(task, comp, best)) >= WINDOW_FROM
-    record.windowed = windowed
+    record.windowed = windowed(task, comp, best)
     while not over():
         found = None
         objects = _objects(task, comp, best)
         moves = _moves(objects)
-        if windowed:  # the moves whose stretch is shortest first: each solves only that stretch
+        if record.windowed:  # the moves whose stretch is shortest first: each solves only that stretch
             moves = sorted(moves, key=lambda pi: _spread(objects, pi))
         for pi in moves:
             if over():
@@ -172,7 +171,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
                 continue
             record.moves_tried += 1
             window = None
-            if windowed:
+            if record.windowed:
                 moved, window = _kept_outside(task, comp, best, moved, set(pi))
             got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT), window=window)
             if cheaper(got):
@@ -249,6 +248,11 @@ def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start
     kept = states.copy()
     kept[:i + 2] = best[0][:i + 2]  # row r is the state before run r (:meth:`solve.skeleton.Skeleton.place`)
     return (kept, runs), (i, j, {c for c, s in enumerate(task.state_syms) if renamed & set(s.args)})
+
+
+def windowed(task: GroundTask, comp: Compression, start: Start) -> bool:
+    """Whether the moves on this plan solve only their stretch (``WINDOW_FROM`` objects or more)."""
+    return len(_objects(task, comp, start)) >= WINDOW_FROM
 
 
 def sequence_of(comp: Compression, start: Start) -> list[int]:

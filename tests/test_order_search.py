@@ -205,6 +205,32 @@ def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come
     assert len(changed) == 2 and changed[1] - changed[0] == 1  # the first move swaps two neighbours
 
 
+def test_a_windowed_search_gets_the_larger_share_of_the_time_left(three_i, monkeypatch):
+    """The search's deadline is ``ORDER_SHARE`` of the time left, and ``WINDOWED_ORDER_SHARE`` where
+    its moves are windowed (the models after it gave 19 and 30 boxes no plan and no bound)."""
+    import time
+
+    from solve import free_order, order_search
+    from solve.scip_run import Incumbent
+
+    _, task, comp, start, T = three_i
+    got = {}
+
+    def search(task, comp, starts, model, cost, deadline_of, *args):
+        got["share"] = (deadline_of() - time.perf_counter()) / (deadline - time.perf_counter())
+        return starts[0], order_search.SearchRecord(1.0, 1.0)
+
+    monkeypatch.setattr(free_order, "search_from_each", search)
+    opts = Options()
+    for window_from, share in ((4, free_order.ORDER_SHARE), (3, free_order.WINDOWED_ORDER_SHARE)):
+        monkeypatch.setattr(order_search, "WINDOW_FROM", window_from)
+        deadline = time.perf_counter() + 1000.0
+        free_order._order_searched(task, comp, "problem", opts, deadline, {}, T, start, [],
+                                   Incumbent(start_cost(task, start), opts.stop), None)
+        assert got.pop("share") == pytest.approx(share, abs=1e-3)
+    assert free_order.WINDOWED_ORDER_SHARE > free_order.ORDER_SHARE
+
+
 def test_the_search_goes_on_from_each_start_while_time_is_left_and_keeps_the_cheapest(monkeypatch):
     """Two starts: the second search runs where the first ends before its deadline, the cheaper
     plan of the two comes back with its own record and the other's in ``others``; where the first
