@@ -26,8 +26,9 @@ choices kept, the start as MIP start):
   own entries (:meth:`solve.encode.Encoding.fix_outside`), and the stretch's disjunctions are left
   free (which segment, which side of each other: the rest is fixed, so they are few).  The moves
   whose objects lie nearest in the order come first.  The model is still the whole sequence's, so
-  its plan is one of the problem.  30 boxes of task 2: about 1-3 s a move, not 10-17 s, and the
-  search ends at 591.74 where it reached 594.13; 19 boxes: 326.43 where it reached 329.27;
+  its plan is one of the problem.  30 boxes of task 2: about 1-2 s a move, not 10-17 s.  Such a
+  search has most of the time (:data:`solve.free_order.WINDOWED_ORDER_SHARE`): 19 boxes at 300 s
+  end at 301.01, where whole moves in 0.3 of the time reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
 
