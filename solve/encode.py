@@ -300,8 +300,8 @@ class Encoding:
             if self.skeleton is not None:
                 acts = [a for a in self._skeleton_level(t, acts) if a not in never]
             required = self.skeleton is not None and self.skeleton[t][1]
-            qt = {a: m.addVar(vtype="B", lb=1.0 if required and len(acts) == 1 else 0.0,
-                              name=f"q_{t}_{a}") for a in acts}
+            forced = required and len(acts) == 1  # its one action's binary is fixed to 1
+            qt = {a: m.addVar(vtype="B", lb=1.0 if forced else 0.0, name=f"q_{t}_{a}") for a in acts}
             self.q.append(qt)
             if qt:  # a required group takes one of its actions; a single required one has its bound
                 m.addCons(quicksum(qt.values()) == 1 if required and len(qt) > 1 else quicksum(qt.values()) <= 1)
@@ -333,7 +333,6 @@ class Encoding:
                     if f not in act.add:
                         dels.setdefault(int(f), []).append(qa)
             p_next = list(pt)
-            forced = required and len(qt) == 1  # its one action's binary is fixed to 1
             for f in sorted(set(adds) | set(dels)):
                 if f not in adds and not _is_var(pt[f]) and pt[f] == 0.0:
                     continue  # deleting an atom that is false: it stays false

@@ -60,10 +60,9 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     ``start`` when it fits T and costs less.  With ``retime`` (T is the horizon, not a cap) it is
     otherwise first re-timed in its own sequence's model at horizon T (:func:`_retimed`), whether it
     fits or not (it runs each stage in its fewest steps, so its cost says little of its order's at
-    T).  The
-    runner-up is the other of the two, where both fit: the order search goes on from it where it
-    reaches a local optimum with time left (:func:`solve.order_search.search_from_each`).  With a
-    start, the cheapest-next plan is given up once it would end well past its time share
+    T).  The runner-up is the other of the two, where both fit: the order search goes on from it
+    where it reaches a local optimum with time left (:func:`solve.order_search.search_from_each`).
+    With a start, the cheapest-next plan is given up once it would end well past its time share
     (:func:`solve.greedy.greedy_plan`; the start is then kept).
 
     Both, since neither start is the better one everywhere: task 1's cheapest-next plan (407.20 in
@@ -76,8 +75,12 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     alt = goal_by_goal(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
     if alt is None:
         return start, None
+
+    def below_start(plan: tuple) -> bool:
+        return start is None or start_cost(task, plan) < start_cost(task, start) - 1e-9
+
     fits = length(alt[1]) <= T
-    cheaper = fits and (start is None or start_cost(task, alt) < start_cost(task, start) - 1e-9)
+    cheaper = fits and below_start(alt)
     # where it fits and is cheaper already it is the start either way, and the order search's first
     # model re-times it (30 boxes of task 2: re-timed here too, 8.7 s more for the same plan)
     if retime and start is not None and objective == "problem" and not cheaper:
@@ -86,7 +89,7 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
             log.info("feasible first: the cheapest-next plan re-timed: %.6g in %d steps -> %.6g in %d, the start's "
                      "cost %.6g", start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]),
                      start_cost(task, start))
-            alt, fits, cheaper = timed, True, start_cost(task, timed) < start_cost(task, start) - 1e-9
+            alt, fits, cheaper = timed, True, below_start(timed)
     if cheaper:
         log.info("feasible first: the cheapest-next plan is the start")
         return alt, start
