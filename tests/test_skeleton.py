@@ -307,3 +307,32 @@ def test_a_cheaper_polish_of_the_same_actions_replaces_the_plan(monkeypatch, cap
     assert better.status == "optimal" and better.bound == better.objective and better.gap == 0
     assert better.checks["polished_from"] == plan.objective
     assert "SCIP's bound" in caplog.text and "numerically off" in caplog.text
+
+
+@pytest.mark.parametrize("seed", MULTI_BOX_SEEDS[:3])
+def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_sequence(seed):
+    """A sequence's model fixes every atom (each level's action is forced, or a motion that keeps its
+    atoms), so it has no atom binaries; its optimum is brute force's where the sequence is the one
+    brute force's optimum takes (the model is then a restriction that holds the optimum)."""
+    from solve.encode import Encoding
+    from solve.graphs import compressed_graph
+    from solve.options import Options
+    from solve.scip_run import SCIP_SETTINGS
+    from solve.skeleton import skeleton_along
+
+    from .brute import brute_force
+
+    problem = random_hybrid(seed)
+    full = solve(problem, max_levels=12, backend="numpy")
+    assert full.status == "optimal", full.message
+    task = ground(problem.ir)
+    comp, _ = analyse(task)
+    best, seq, _ = brute_force(task, full.horizon)
+    sk = skeleton_along(task, comp, [a for _, a in seq if not comp.compressible[a]])
+    graph = compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
+    enc = Encoding(task, graph, full.horizon, "problem", comp, len(sk.levels), "free", None, sk.levels)
+    assert not [v.name for v in enc.model.getVars() if v.name.startswith("p_")]
+    enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
+    enc.model.optimize()
+    assert enc.model.getStatus() == "optimal"
+    assert abs(enc.model.getObjVal() - best) <= 1e-5 * max(1.0, best), (enc.model.getObjVal(), best, seq)
