@@ -26,7 +26,9 @@ choices kept, the start as MIP start):
   own entries (:meth:`solve.encode.Encoding.fix_outside`), and the stretch's disjunctions are left
   free (which segment, which side of each other: the rest is fixed, so they are few).  The moves
   whose objects lie nearest in the order come first.  The model is still the whole sequence's, so
-  its plan is one of the problem.  30 boxes of task 2: about 1-2 s a move, not 10-17 s.  Such a
+  its plan is one of the problem.  30 boxes of task 2: about 1-2 s a move, not 10-17 s.  A move
+  that did not improve is not solved again while the plan over its stretch is unchanged
+  (:func:`_stretch_key`: an improvement elsewhere seldom opens room for it).  Such a
   search has most of the time (:data:`solve.free_order.WINDOWED_ORDER_SHARE`): 19 boxes at 300 s
   end at 301.01, where whole moves in 0.3 of the time reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
@@ -82,6 +84,7 @@ class SearchRecord:
     cost: float
     moves_tried: int = 0
     moves_bounded: int = 0  # not solved: their sequence's lower bound was at the current cost or above
+    moves_known: int = 0  # not solved: windowed, the same move on the same stretch failed before (:func:`_stretch_key`)
     improvements: int = 0
     free_choice_solves: int = 0
     # the plan found has had its own sequence's model solved (with its choices kept, or free)
@@ -94,7 +97,7 @@ class SearchRecord:
 
     def as_dict(self) -> dict:
         return dict(start_cost=self.start_cost, cost=self.cost, moves_tried=self.moves_tried,
-                    moves_bounded=self.moves_bounded, improvements=self.improvements,
+                    moves_bounded=self.moves_bounded, moves_known=self.moves_known, improvements=self.improvements,
                     free_choice_solves=self.free_choice_solves, own_sequence=self.own_sequence, windowed=self.windowed,
                     seconds=self.seconds, order=self.order, others=self.others)
 
@@ -154,6 +157,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             best, best_cost = got, cost(got)
             record.improvements += 1
     record.windowed = windowed(task, comp, best)
+    failed: set = set()  # windowed moves that did not improve, each with the stretch it solved
     while not over():
         found = None
         objects = _objects(task, comp, best)
@@ -170,14 +174,20 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
             if floor is not None and floor(actions) >= best_cost:
                 record.moves_bounded += 1
                 continue
-            record.moves_tried += 1
-            window = None
+            window = key = None
             if record.windowed:
                 moved, window = _kept_outside(task, comp, best, moved, set(pi))
+                key = _stretch_key(best, pi, window)
+                if key in failed:
+                    record.moves_known += 1
+                    continue
+            record.moves_tried += 1
             got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT), window=window)
             if cheaper(got):
                 found = got
                 break
+            if key is not None and not over():  # (one cut short by the deadline proved nothing)
+                failed.add(key)
         if found is None and not over():
             record.free_choice_solves += 1
             limit = time.perf_counter() + free_limit
@@ -222,6 +232,28 @@ def search_from_each(task: GroundTask, comp: Compression, starts: list[Start], s
             best = got
     best[1].others = [record.as_dict() for _, record in searched if record is not best[1]]
     return best
+
+
+def _stretch_key(best: Start, pi: dict[str, str], window: tuple[int, int, set[int]]) -> tuple:
+    """A windowed move's key: the renaming, ``best`` over the stretch (its runs, bounding motions
+    included, and the states before, within and after it, to 1e-7) and the steps ``best``'s runs
+    take in all (the stretch may take those the horizon leaves).
+
+    Outside the stretch the plan is fixed, so on a plan that agrees with ``best`` there the model
+    is the same but for the final places of the objects handled outside it, which the stretch's
+    objects must keep apart from (a separation): an improvement elsewhere may make room or take
+    it.  The search takes that risk and does not solve a move that failed on the same key again:
+    30 boxes of task 2 from paper mode's plan (816.56), 200 s of search, reached 734.08 where it
+    had reached 755.33; 90 moves were known, 75 solved (session script ``memo9.py``).  Most
+    improvements there lie in the front third of the order, and the moves start over from the
+    front after each one."""
+    states, runs = best
+    runs = sorted(runs, key=lambda r: r[0])
+    i, j, _ = window
+    lo, hi = max(i, 0), min(j, len(runs) - 1)
+    return (frozenset(pi.items()), sum(k for *_, k in runs),
+            tuple((a, k, np.round(U, 7).tobytes()) for _, a, U, k in runs[lo:hi + 1]),
+            np.round(states[lo:hi + 2], 7).tobytes())
 
 
 def _spread(order: list[str], pi: dict[str, str]) -> int:

@@ -205,6 +205,43 @@ def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come
     assert len(changed) == 2 and changed[1] - changed[0] == 1  # the first move swaps two neighbours
 
 
+def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_stretch(three_i, monkeypatch):
+    """Windowed moves (``WINDOW_FROM`` at three boxes) on a stand-in model whose second and fifth move
+    "improve" the plan by changing its first run alone: after the second, the swap of the last two
+    boxes (whose stretch starts at the first box's place) fails; after the fifth it is not solved
+    again, as its stretch is unchanged, while every move whose stretch holds the first run is."""
+    import dataclasses
+
+    from solve import order_search
+
+    _, task, comp, start, T = three_i
+    monkeypatch.setattr(order_search, "WINDOW_FROM", 3)
+    costs = {id(start): 100.0}
+    solved = []
+
+    def model(actions, around, first, until, below=None, window=None):
+        if window is None:
+            return None  # the own sequence's and the free choices' models find nothing cheaper
+        solved.append(tuple(actions))
+        if len(solved) not in (2, 5):
+            return None
+        states, runs = current[0]
+        runs = sorted(runs, key=lambda r: r[0])
+        level, a, U, k = runs[0]
+        better = (states, [(level, a, U + 0.01, k), *runs[1:]])
+        costs[id(better)] = costs[id(current[0])] - 1.0
+        current[0] = better
+        return better
+
+    current = [start]
+    found, record = search_orders(task, comp, start, model, lambda s: costs[id(s)], None, lambda: False, 60.0)
+    order = _objects(task, comp, start)
+    last_two = tuple(_order_ids(task, comp, [order[0], order[2], order[1]]))
+    assert record.windowed and record.improvements == 2 and costs[id(found)] == 98.0
+    assert record.moves_known == 1 and solved.index(last_two) == 1 and solved.count(last_two) == 2
+    assert len(solved) == 2 + 3 + 4  # three passes over the five moves: two cut short by their improvement, the last less one
+
+
 def test_a_windowed_search_gets_the_larger_share_of_the_time_left(three_i, monkeypatch):
     """The search's deadline is ``ORDER_SHARE`` of the time left, and ``WINDOWED_ORDER_SHARE`` where
     its moves are windowed (the models after it gave 19 and 30 boxes no plan and no bound)."""
