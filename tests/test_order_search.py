@@ -210,8 +210,6 @@ def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_st
     "improve" the plan by changing its first run alone: after the second, the swap of the last two
     boxes (whose stretch starts at the first box's place) fails; after the fifth it is not solved
     again, as its stretch is unchanged, while every move whose stretch holds the first run is."""
-    import dataclasses
-
     from solve import order_search
 
     _, task, comp, start, T = three_i
