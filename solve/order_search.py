@@ -28,8 +28,8 @@ choices kept, the start as MIP start):
   whose objects lie nearest in the order come first.  The model is still the whole sequence's, so
   its plan is one of the problem.  30 boxes of task 2: about 1-2 s a move, not 10-17 s.  A move
   that did not improve is not solved again while the plan over its stretch is unchanged
-  (:func:`_stretch_key`: an improvement elsewhere seldom opens room for it).  Such a
-  search has most of the time (:data:`solve.free_order.WINDOWED_ORDER_SHARE`): 19 boxes at 300 s
+  (:func:`_stretch_key`; an improvement elsewhere could make room for it, a risk the search
+  takes).  Such a search has most of the time (:data:`solve.free_order.WINDOWED_ORDER_SHARE`): 19 boxes at 300 s
   end at 301.01, where whole moves in 0.3 of the time reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.

@@ -140,6 +140,26 @@ def test_schema_skeletons_of_a_free_order_group_the_boxes():
     assert schema_skeletons(task, comp, "free", 3) == {}  # no plan has 3 or fewer
 
 
+def _skeleton_model(task, comp, T, levels, **kw):
+    """The encoding of a skeleton's levels at horizon T, on the small numpy graph the random problems use."""
+    from solve.encode import Encoding
+    from solve.graphs import compressed_graph
+    from solve.options import Options
+
+    graph = compressed_graph(task, comp, T, Options(max_levels=12, backend="numpy"), {})
+    return Encoding(task, graph, T, "problem", comp, len(levels), "free", None, levels, **kw)
+
+
+def _skeleton_optimum(enc) -> float:
+    """Its optimum, at the solver's feasibility tolerance (asserted optimal)."""
+    from solve.scip_run import SCIP_SETTINGS
+
+    enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
+    enc.model.optimize()
+    assert enc.model.getStatus() == "optimal"
+    return enc.model.getObjVal()
+
+
 MULTI_BOX_SEEDS = [s for s in HYBRID_SEEDS if len(random_hybrid(s).ir.objects) > 1][:5]
 
 
@@ -148,11 +168,6 @@ def test_counted_groups_and_hull_cuts_keep_the_schema_optimum(seed):
     """The cuts are valid: the shortest schema skeleton's optimum is the same with and without them
     (1e-4: at SCIP's tolerance the two models' incumbents sit differently near tangent points), and
     never below the full problem's optimum (the skeleton is a restriction)."""
-    from solve.encode import Encoding
-    from solve.graphs import compressed_graph
-    from solve.options import Options
-    from solve.scip_run import SCIP_SETTINGS
-
     problem = random_hybrid(seed)
     full = solve(problem, max_levels=12, backend="numpy")
     assert full.status == "optimal", full.message
@@ -160,14 +175,8 @@ def test_counted_groups_and_hull_cuts_keep_the_schema_optimum(seed):
     comp, _ = analyse(task)
     sks = schema_skeletons(task, comp, "free", full.horizon)
     sk = sks[min(sks)]
-    graph = compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
-    values = []
-    for hull in (True, False):
-        enc = Encoding(task, graph, full.horizon, "problem", comp, len(sk.levels), "free", None, sk.levels, hull=hull)
-        enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
-        enc.model.optimize()
-        assert enc.model.getStatus() == "optimal"
-        values.append(enc.model.getObjVal())
+    values = [_skeleton_optimum(_skeleton_model(task, comp, full.horizon, sk.levels, hull=hull))
+              for hull in (True, False)]
     assert abs(values[0] - values[1]) <= 1e-4 * max(1.0, values[1]), values
     assert min(values) >= full.objective - 1e-5 * max(1.0, full.objective)
 
@@ -314,10 +323,6 @@ def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_
     """A sequence's model fixes every atom (each level's action is forced, or a motion that keeps its
     atoms), so it has no atom binaries; its optimum is brute force's where the sequence is the one
     brute force's optimum takes (the model is then a restriction that holds the optimum)."""
-    from solve.encode import Encoding
-    from solve.graphs import compressed_graph
-    from solve.options import Options
-    from solve.scip_run import SCIP_SETTINGS
     from solve.skeleton import skeleton_along
 
     from .brute import brute_force
@@ -329,10 +334,7 @@ def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_
     comp, _ = analyse(task)
     best, seq, _ = brute_force(task, full.horizon)
     sk = skeleton_along(task, comp, [a for _, a in seq if not comp.compressible[a]])
-    graph = compressed_graph(task, comp, full.horizon, Options(max_levels=12, backend="numpy"), {})
-    enc = Encoding(task, graph, full.horizon, "problem", comp, len(sk.levels), "free", None, sk.levels)
+    enc = _skeleton_model(task, comp, full.horizon, sk.levels)
     assert not [v.name for v in enc.model.getVars() if v.name.startswith("p_")]
-    enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
-    enc.model.optimize()
-    assert enc.model.getStatus() == "optimal"
-    assert abs(enc.model.getObjVal() - best) <= 1e-5 * max(1.0, best), (enc.model.getObjVal(), best, seq)
+    value = _skeleton_optimum(enc)
+    assert abs(value - best) <= 1e-5 * max(1.0, best), (value, best, seq)
