@@ -92,9 +92,16 @@ def finish(task: GroundTask, run: Run, reason: str, timing, t_start, opts: Optio
         plan, check = _repair(task, ir, plan, check)
     record_check(plan, check)
     plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
-    if opts.polish and run.status == "optimal" and steps and task.n_state and not opts.disc_sides:
-        plan = cross_check(task, ir, plan)
+    plan = polished(task, ir, plan, opts)
     plan.timing_s = timing_with_total(timing, t_start)
+    return plan
+
+
+def polished(task: GroundTask, ir, plan: Plan, opts: Options) -> Plan:
+    """An optimal plan with cvxpy's cross-check (:func:`cross_check`), where it has a continuous part
+    to re-solve exactly (with ``disc_sides`` its guards are polygons: :func:`exact_guards` does it)."""
+    if opts.polish and plan.status == "optimal" and plan.steps and task.n_state and not opts.disc_sides:
+        return cross_check(task, ir, plan)
     return plan
 
 
@@ -208,18 +215,28 @@ def plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reas
     return plan
 
 
-def plan_of_runs(task, ir, start: tuple, run: Run, reason: str, timing, t_start) -> Plan:
-    """The start itself, when SCIP stopped at its limit before it had a solution of its own, or with
-    a dearer one.
+def plan_of_runs(task, ir, start: tuple, run: Run, reason: str, timing, t_start,
+                 read_back: float | None = None) -> Plan:
+    """The start itself, when SCIP stopped before it had a solution of its own, or with a dearer one
+    (by its value, or ``read_back``: the cost of its plan as read back and validated).
 
     On large models presolving can use the whole limit before the MIP start is even completed; the
     start is a valid plan of this problem (re-validated here), so it is the answer, with SCIP's
-    bound where it has one.  Nine boxes of task 2 at 300 s: the full model ended at 146.86 from a
-    start of at most 141.38 (the schema model's plan), and that was the answer.
+    bound where it has one and SCIP's status where SCIP found a plan ('optimal': the start is within
+    the gap of the optimum too).  Nine boxes of task 2 at 300 s: the full model ended at 146.86 from
+    a start of at most 141.38 (the schema model's plan), and that was the answer.  A model SCIP
+    declares infeasible although it holds the start is numerically off (task 5's forced sequence
+    once was): the start is a plan, with no bound.
     """
-    why = ("SCIP found no plan of its own within the time limit" if run.objective is None else
-           f"SCIP's best plan ({run.objective:.6g}) is dearer than its start")
-    plan = plan_of_start(task, ir, start, "feasible" if run.status == "feasible" else "time_limit", run.bound,
+    if run.objective is not None:
+        why, status = (f"SCIP's best plan ({run.objective if read_back is None else read_back:.6g}"
+                       f"{'' if read_back is None else ', as read back and validated'}) is dearer than its start",
+                       run.status if run.status in ("optimal", "feasible") else "time_limit")
+    elif run.status == "infeasible":
+        why, status = "SCIP declared the model infeasible, numerically off: its start is a plan of it", "feasible"
+    else:
+        why, status = "SCIP found no plan of its own within the time limit", "time_limit"
+    plan = plan_of_start(task, ir, start, status, None if run.status == "infeasible" else run.bound,
                          reason, timing, t_start, [run], f"{why}: the start plan is returned", run.size)
     plan.checks["root_bound"] = run.root_bound
     return plan

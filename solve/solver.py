@@ -49,8 +49,8 @@ from hfg.ground import GroundTask, ground
 from hfg.landmarks import action_landmarks
 
 from . import scip_run, starts  # scip_run.run, starts.goal_by_goal: called through their module, one name to wrap
-from .answer import (add_runs, cross_check, exact_guards, finish, plan_of_runs, plan_of_start, record_check,
-                     rounded_answer, start_cost, timing_with_total)
+from .answer import (add_runs, cross_check, exact_guards, finish, plan_of_runs, plan_of_start, polished,
+                     record_check, rounded_answer, start_cost, timing_with_total)
 from .compress import Compression, analyse, length
 from .encode import Encoding
 from .free_order import (ORDER_BOUND_SHARE, by_lengths, deadline_share, path_floor, provable, skeletons_solved,
@@ -337,9 +337,7 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         log.warning("SCIP declared the forced sequence's model infeasible at horizon %d, where the count model "
                     "found a plan; solving it again with the looser bounds of runs up to %d steps", T, opts.max_levels)
     add_runs(timing, spent[:-1])
-    if run.objective is None and start is not None and length(start[1]) <= T:
-        return plan_of_runs(task, ir, start, run, reason, timing, t_start)
-    return finish(task, run, reason, timing, t_start, opts, ir)
+    return _answer(task, ir, opts, start, run, T, reason, timing, t_start)
 
 
 def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int, S: int, start: tuple,
@@ -384,13 +382,27 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     return with_proofs(plan, record, proof, floor, searched)
 
 
-def _answer(task, ir, opts: Options, start: tuple, run: Run, T: int, reason: str, timing, t_start) -> Plan:
-    """The full model's plan, or its start where SCIP stopped with none or a dearer one
-    (:func:`solve.answer.plan_of_runs`)."""
-    dearer = run.objective is not None and run.objective > start_cost(task, start) * (1 + OPTIMALITY_GAP)
-    if run.status in ("time_limit", "feasible") and (run.objective is None or dearer) and length(start[1]) <= T:
+def _answer(task, ir, opts: Options, start: tuple | None, run: Run, T: int, reason: str, timing, t_start) -> Plan:
+    """The model's plan, or the start it was given where that is a plan of the horizon and SCIP has
+    none or a dearer one (:func:`solve.answer.plan_of_runs`): the answer is never dearer than its start.
+
+    Dearer by SCIP's value (past its gap: a plan within it is SCIP's to return), or by the cost of the
+    plan read back, validated and repaired: four boxes of task 2 in the suite returned 81.04106 from a
+    start of 81.04033, SCIP's value being within its 1e-5 gap of the start and the plan's not.
+    """
+    if start is None or length(start[1]) > T:
+        return finish(task, run, reason, timing, t_start, opts, ir)
+    cost = start_cost(task, start)
+    if run.objective is None or (run.status != "optimal" and run.objective > cost * (1 + OPTIMALITY_GAP)):
         return plan_of_runs(task, ir, start, run, reason, timing, t_start)
-    return finish(task, run, reason, timing, t_start, opts, ir)
+    plan = finish(task, run, reason, dict(timing), t_start, opts, ir)  # a copy: the start's plan counts the run too
+    if plan.objective > cost * (1 + START_TOL):
+        return polished(task, ir, plan_of_runs(task, ir, start, run, reason, timing, t_start,
+                                               read_back=plan.objective), opts)
+    return plan
+
+
+START_TOL = 1e-9  # relative: a plan of the model this much dearer than its start is its start's equal
 
 
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):

@@ -519,6 +519,38 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     assert timely.seconds > 0.0 and timely.objective is not None
 
 
+def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypatch):
+    """Four boxes of task 2 once returned 81.04106 from a start of 81.04033: SCIP's value was within
+    its gap of the start, the plan read back was not.  Here a run whose value is just below the
+    start's cost reads back paper mode's plan (11.50, the start 7.50): the start is the answer, with
+    the run's status and bound; a model declared infeasible although it holds its start (numerically
+    off) answers with the start as a feasible plan, no bound."""
+    import dataclasses
+    import time
+
+    import solve.solver as solver
+    from solve.answer import start_cost
+    from solve.compress import expand
+
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    held = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp, len(start[1]))
+    best = held.enc.read_runs()
+    cost = start_cost(task, best)
+    assert cost < paper.objective * 0.9
+    monkeypatch.setattr(held.enc, "read", lambda: expand(task, start[0][0], start[1]))  # paper mode's plan
+    for status in ("time_limit", "optimal"):
+        run = dataclasses.replace(held, status=status, objective=cost * (1 - 1e-7), bound=cost * (1 - 1e-6))
+        plan = solver._answer(task, problem.ir, options.Options(), best, run, T, "test", {}, time.perf_counter())
+        assert plan.valid and plan.objective == pytest.approx(cost, rel=1e-9) and plan.status == status
+        assert plan.bound == pytest.approx(cost * (1 - 1e-6)) and "as read back and validated" in plan.message
+    run = dataclasses.replace(held, status="time_limit", objective=paper.objective * 0.5)  # its plan is read
+    assert solver._answer(task, problem.ir, options.Options(), None, run, T, "test", {}, 0.0).objective == \
+        pytest.approx(paper.objective, rel=1e-6)  # no start: SCIP's plan, whatever its value said
+    run = dataclasses.replace(held, status="infeasible", objective=None, bound=None)
+    plan = solver._answer(task, problem.ir, options.Options(), best, run, T, "test", {}, time.perf_counter())
+    assert plan.valid and plan.status == "feasible" and plan.bound is None and "numerically off" in plan.message
+
+
 def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     """SCIP completes a partial start itself before it searches (completesol), the twin's own search:
     30 boxes' full model, whose twin ran out of time, spent all its 101 s there, found nothing and
