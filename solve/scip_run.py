@@ -197,16 +197,21 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
     again over where a cost leaves far fewer than ``first_orders`` (:attr:`Encoding.first_orders`)).
     ``before``: called with the encoding once it is built; when it returns True (it holds a plan and
     the time is up), SCIP does not solve it and the model ends as at its time limit.  So it does when
-    the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`), unless there
-    is a hook (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past
-    its deadline (the stages left past the goal-by-goal plan's share must still be solved) and solved
-    without cuts and with one round of nonlinear propagation.  A model holding a start, built in more
-    than ``BUILD_GRACE``, is not solved either where the twin that completes its start
-    (:func:`complete_start`) ran out of time, or where less time is left than its build took.
+    the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`; for a model
+    holding a start, the deadline alone: that start is the answer), unless there is a hook (which
+    reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past its deadline
+    (the stages left past the goal-by-goal plan's share must still be solved) and solved without cuts
+    and with one round of nonlinear propagation.  A model holding a start is not solved either where
+    its deadline has passed once the twin that completes its start (:func:`complete_start`) is done
+    (SCIP's least second would be spent past it: task 3 at ``time_limit=30`` ended at 33.2 s, its full
+    model built 1.2 s late and then solved), nor, built in more than ``BUILD_GRACE``, where that twin
+    ran out of time or less time is left than its build took.
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
-    built_by = None if small or before is not None or deadline is None else deadline + BUILD_GRACE
+    # a model holding a start has its answer without SCIP: past the deadline it is not built on, nor solved
+    built_by = None if small or before is not None or deadline is None else deadline + (
+        0.0 if start is not None else BUILD_GRACE)
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
                    first_orders=first_orders, deadline=built_by)
     if enc.unfinished:
@@ -272,14 +277,15 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
         completed, out_of_time = complete_start(enc, task, graph, T, objective, opts, deadline, comp, slots, start,
                                                 skeleton, around)
         left = math.inf if deadline is None else deadline - time.perf_counter()
-        if t1 - t0 > BUILD_GRACE and (out_of_time or left < t1 - t0):
+        if left <= 0 or (t1 - t0 > BUILD_GRACE and (out_of_time or left < t1 - t0)):
             # A large model would end the solve late with nothing better than the start it holds.  Where
             # its twin ran out of time, SCIP would complete the start itself first (completesol), the same
             # search with the same discrete part fixed: 30 boxes' full model (328k rows) spent all its 101 s
             # there, found nothing, and ended 2.1 s past its limit.  And SCIP's presolve checks the clock
             # rarely and takes about as long as the build: that model (built in 37 s) given its last 2 s
             # ended the solve 4.5 s late
-            log.info("horizon %d: %s: not solved", T, "its twin ran out of time completing the start" if out_of_time
+            log.info("horizon %d: %s: not solved", T, "past its deadline" if left <= 0 else
+                     "its twin ran out of time completing the start" if out_of_time
                      else f"{left:.1f} s left, less than its model's build ({t1 - t0:.1f} s)")
             return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed,
                        cutoff=cutoff)

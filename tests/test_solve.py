@@ -519,6 +519,32 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     assert timely.seconds > 0.0 and timely.objective is not None
 
 
+def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadline(monkeypatch):
+    """Task 3 (nine boxes) at time_limit=30 ended at 33.2 s: its full model, holding the search's
+    plan, was built past the deadline and then given SCIP's least second.  Past its deadline a model
+    holding a start stops being built (at its first level) and is not solved: the start is the
+    answer.  One with no start still gets its least second of SCIP: it may be the only plan."""
+    import time
+
+    import solve.solver as solver
+
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    late = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, start, comp,
+                        len(start[1]))
+    assert late.enc.unfinished and late.status == "time_limit" and late.objective is None and late.seconds == 0.0
+    plan = solver._answer(task, problem.ir, options.Options(), start, late, T, "test", {}, time.perf_counter())
+    assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
+    assert "no plan of its own" in plan.message
+    real = scip_run.complete_start
+    monkeypatch.setattr(scip_run, "complete_start", lambda *a, **k: (time.sleep(0.5), real(*a, **k))[1])
+    slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 0.3, start, comp,
+                        len(start[1]))  # its twin ends past the deadline
+    assert slow.objective is None and slow.seconds == 0.0 and slow.enc.model.getStatus() == "unknown"
+    bare = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, None, comp,
+                        len(start[1]))
+    assert not bare.enc.unfinished and bare.seconds > 0.0 and bare.objective is not None
+
+
 def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypatch):
     """Four boxes of task 2 once returned 81.04106 from a start of 81.04033: SCIP's value was within
     its gap of the start, the plan read back was not.  Here a run whose value is just below the
