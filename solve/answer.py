@@ -135,7 +135,7 @@ def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | N
     sequence = [(s.t, s.action.index) for s in read.steps]
     bound = None if bound is None else min(bound, pol.objective)
     new = build_plan(task, pol.states, pol.steps(sequence), status=status, objective=pol.objective, bound=bound,
-                     horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason)
+                     horizon=plan.horizon, model=plan.model, horizon_reason=plan.horizon_reason, message=plan.message)
     return new, validate(ir, new)
 
 
@@ -200,7 +200,11 @@ def exact_guards(ir: ProblemIR, task: GroundTask, plan: Plan, sides: int) -> Pla
 
 def plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reason: str, timing, t_start,
                   runs: list, message: str, size: dict | None = None) -> Plan:
-    """A plan (level states, runs) as the answer, re-validated, with a bound where one is known."""
+    """A plan (level states, runs) as the answer, re-validated, with a bound where one is known.
+
+    A start read back from a model meets its rows only to SCIP's tolerance, as the model's own plan
+    does, and is repaired as that one is (:func:`_repair`): 19 boxes of task 1 at ``time_limit=10``
+    from paper mode's plan ended in an error, its search's plan missing a separation by 1e-6."""
     add_runs(timing, runs)
     x, steps = expand(task, start[0][0], start[1])
     objective = steps_cost(task, x, steps)
@@ -210,7 +214,10 @@ def plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reas
         bound = objective if status == "optimal" else None  # within tolerances; else it is not this plan's
     plan = build_plan(task, x, steps, status=status, objective=objective, bound=bound, model=size or {},
                       horizon_reason=reason, message=message)
-    record_check(plan, validate(ir, plan), "the start plan")
+    check = validate(ir, plan)
+    if not check.valid:
+        plan, check = _repair(task, ir, plan, check)
+    record_check(plan, check, "the start plan")
     plan.timing_s = timing_with_total(timing, t_start)
     return plan
 

@@ -545,6 +545,33 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     assert not bare.enc.unfinished and bare.seconds > 0.0 and bare.objective is not None
 
 
+def test_a_start_that_misses_a_row_by_solver_tolerance_is_repaired_when_it_is_the_answer():
+    """19 boxes of task 1 at time_limit=10 from paper mode's plan ended in an error: the answer, the
+    order search's plan read back from its model, put two boxes 0.499999 apart (separation 0.5, SCIP's
+    1e-6 tolerance).  A start returned as the answer is repaired as the model's own plan is.  Here the
+    two-box optimum (its boxes 0.5 apart) with one placement moved 2e-6 towards the other."""
+    import time
+
+    from solve.answer import plan_of_start, start_cost
+    from solve.compress import expand
+    from solve.plan import build_plan
+
+    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    states, runs = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp,
+                                len(start[1])).enc.read_runs()
+    place = next(r for r, (_, a, _, _) in enumerate(runs) if task.actions[a].name == "place(b1)")
+    level, a, U, k = runs[place]
+    runs = [*runs[:place], (level, a, U + [0.0, 2e-6], k), *runs[place + 1:]]  # b1 is placed below b2
+    x, steps = expand(task, states[0], runs)
+    cost = start_cost(task, (states, runs))
+    check = validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=cost))
+    assert [e.split(" are ")[0] for e in check.errors] == ["final state: separation 'b1' and 'b2'"]
+    plan = plan_of_start(task, problem.ir, (states, runs), "time_limit", None, "test", {}, time.perf_counter(), [],
+                         "the start")
+    assert plan.valid and plan.checks["repaired"] == list(check.errors) and plan.message == "the start"
+    assert plan.objective == pytest.approx(cost, rel=1e-4)
+
+
 def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypatch):
     """Four boxes of task 2 once returned 81.04106 from a start of 81.04033: SCIP's value was within
     its gap of the start, the plan read back was not.  Here a run whose value is just below the
