@@ -73,9 +73,9 @@ def main() -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
     print(f"time limit {args.limit:g} s per solve, medians of {args.runs}\n")
     print("| task | boxes | horizon | binaries | constraints | graph s (paper's) | paper mode: objective | s | "
-          "free: MICP s (paper's) | objective | bound | gap | free / paper | pymunk | HPD: horizon | objective | "
+          "free: s | MICP s (paper's) | objective | bound | gap | free / paper | pymunk | HPD: horizon | objective | "
           "status |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|")
     for k in (int(s) for s in args.tasks.split(",")):
         rows = [run_task(k, args.limit, not args.no_hpd) for _ in range(args.runs)]
         r = rows[0]
@@ -85,13 +85,14 @@ def main() -> int:
         cells = [f"{k} ({LETTERS[k]})", str(PAPER_TASKS[k][2])]
         if free is None:
             cells += ["-", "-", "-", f"{graph_s:.3f} ({PAPER_GRAPH_S[k]})", f"{paper.status}", f"{paper_s:.1f}"]
-            cells += ["-"] * 7
+            cells += ["-"] * 7  # free s ... pymunk
         else:
+            free_s = statistics.median(x["free"].timing_s["total"] for x in rows)  # against the limit
             micp_s = statistics.median(x["free"].timing_s.get("solve", 0.0) for x in rows)
             sim = _execute(free, k, out_dir)
             cells += [str(free.horizon), str(free.model.get("binaries", "-")), str(free.model.get("constraints", "-")),
                       f"{graph_s:.3f} ({PAPER_GRAPH_S[k]})", f"{paper.objective:.5g} ({paper.status})",
-                      f"{paper_s:.1f}", f"{micp_s:.1f} ({PAPER_MICP_S[k]})", f"{free.objective:.5g} ({free.status})",
+                      f"{paper_s:.1f}", f"{free_s:.1f}", f"{micp_s:.1f} ({PAPER_MICP_S[k]})", f"{free.objective:.5g} ({free.status})",
                       _f(free.bound), _f(free.gap, ".3g"), f"{free.objective / paper.objective:.4f}", sim]
         if hpd is not None:
             cells += [str(hpd.horizon), _f(hpd.objective), hpd.status]
