@@ -217,7 +217,8 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
     if enc.unfinished:
         built = time.perf_counter() - t0
         log.info("horizon %d: the time limit came while its model was built (%.1f s)", T, built)
-        return Run(enc, "time_limit", None, None, 0.0, built, enc.size().as_dict(), cutoff=cutoff)
+        # no size: a part of the model (none of it past a deadline already gone) would read as the model's
+        return Run(enc, "time_limit", None, None, 0.0, built, {}, cutoff=cutoff)
     if around is not None:
         if window is not None:
             enc.fix_outside(*around, *window)

@@ -386,9 +386,9 @@ def _answer(task, ir, opts: Options, start: tuple | None, run: Run, T: int, reas
     """The model's plan, or the start it was given where that is a plan of the horizon and SCIP has
     none or a dearer one (:func:`solve.answer.plan_of_runs`): the answer is never dearer than its start.
 
-    Dearer by SCIP's value (past its gap: a plan within it is SCIP's to return), or by the cost of the
-    plan read back, validated and repaired: four boxes of task 2 in the suite returned 81.04106 from a
-    start of 81.04033, SCIP's value being within its 1e-5 gap of the start and the plan's not.
+    Dearer by SCIP's value past its gap (its plan is then not even read back), or by the cost of its
+    plan as read back, validated and repaired, at all: four boxes of task 2 in the suite returned
+    81.04106 from a start of 81.04033, SCIP's value being within its 1e-5 gap of the start.
     """
     if start is None or length(start[1]) > T:
         return finish(task, run, reason, timing, t_start, opts, ir)

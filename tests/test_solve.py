@@ -447,6 +447,7 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     past = time.perf_counter() - scip_run.BUILD_GRACE - 5.0  # past the deadline and the grace after it
     cut = scip_run.run(task, graph, 40, "problem", options.Options(), past, comp=comp, slots=9)
     assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
+    assert cut.size == {}  # a part of a model has no size to report as the model's
     whole = scip_run.run(task, graph, 40, "count", options.Options(), past, comp=comp, slots=9, small=True)
     assert not whole.enc.unfinished and whole.objective is not None
 
@@ -534,7 +535,7 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     assert late.enc.unfinished and late.status == "time_limit" and late.objective is None and late.seconds == 0.0
     plan = solver._answer(task, problem.ir, options.Options(), start, late, T, "test", {}, time.perf_counter())
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
-    assert "no plan of its own" in plan.message
+    assert "no plan of its own" in plan.message and plan.model == {}  # not the size of a model never built
     real = scip_run.complete_start
     monkeypatch.setattr(scip_run, "complete_start", lambda *a, **k: (time.sleep(0.5), real(*a, **k))[1])
     slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 0.3, start, comp,
