@@ -198,20 +198,22 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
     ``before``: called with the encoding once it is built; when it returns True (it holds a plan and
     the time is up), SCIP does not solve it and the model ends as at its time limit.  So it does when
     the deadline and ``BUILD_GRACE`` pass while it is built (:attr:`Encoding.unfinished`; for a model
-    holding a start, the deadline alone: that start is the answer), unless there is a hook (which
-    reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past its deadline
+    with a start or a cutoff, the deadline alone: the solve holds a plan), unless there is a hook
+    (which reads the whole model) or it is ``small``: a goal-by-goal stage, built whole past its deadline
     (the stages left past the goal-by-goal plan's share must still be solved) and solved without cuts
     and with one round of nonlinear propagation.  A model holding a start is not solved either where
     its deadline has passed once the twin that completes its start (:func:`complete_start`) is done
     (SCIP's least second would be spent past it: task 3 at ``time_limit=30`` ended at 33.2 s, its full
     model built 1.2 s late and then solved), nor, built in more than ``BUILD_GRACE``, where that twin
-    ran out of time or less time is left than its build took.
+    ran out of time or less time is left than its build took.  (A cutoff model built past its deadline
+    ran SCIP's least second past it: task 3 at ``time_limit=3`` ended at 4.5 s, now at 3.1 s.)
 
     SCIP runs without the GIL (``optimizeNogil``), so another thread's model solves meanwhile."""
     t0 = time.perf_counter()
-    # a model holding a start has its answer without SCIP: past the deadline it is not built on, nor solved
-    built_by = None if small or before is not None or deadline is None else deadline + (
-        0.0 if start is not None else BUILD_GRACE)
+    # with a start or a cutoff the solve holds a plan without this model: past its deadline it is not
+    # built on, nor solved (a model with neither may hold the only plan: it gets the grace and SCIP's second)
+    held = start is not None or cutoff is not None
+    built_by = None if small or before is not None or deadline is None else deadline + (0.0 if held else BUILD_GRACE)
     enc = Encoding(task, graph, T, objective, comp, slots, opts.order, opts.disc_sides, skeleton,
                    first_orders=first_orders, deadline=built_by)
     if enc.unfinished:

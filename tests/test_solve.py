@@ -524,7 +524,8 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     """Task 3 (nine boxes) at time_limit=30 ended at 33.2 s: its full model, holding the search's
     plan, was built past the deadline and then given SCIP's least second.  Past its deadline a model
     holding a start stops being built (at its first level) and is not solved: the start is the
-    answer.  One with no start still gets its least second of SCIP: it may be the only plan."""
+    answer; so does a cutoff model (a proof's).  One with neither still gets its least second of SCIP:
+    it may be the only plan."""
     import time
 
     import solve.solver as solver
@@ -541,6 +542,9 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 0.3, start, comp,
                         len(start[1]))  # its twin ends past the deadline
     assert slow.objective is None and slow.seconds == 0.0 and slow.enc.model.getStatus() == "unknown"
+    cut = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, None, comp,
+                       len(start[1]), cutoff=paper.objective)  # a proof's model: the solve holds its incumbent
+    assert cut.enc.unfinished and cut.objective is None and cut.seconds == 0.0
     bare = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, None, comp,
                         len(start[1]))
     assert not bare.enc.unfinished and bare.seconds > 0.0 and bare.objective is not None
