@@ -92,7 +92,8 @@ def main() -> int:
             sim = _execute(free, k, out_dir)
             cells += [str(free.horizon), str(free.model.get("binaries", "-")), str(free.model.get("constraints", "-")),
                       f"{graph_s:.3f} ({PAPER_GRAPH_S[k]})", f"{paper.objective:.5g} ({paper.status})",
-                      f"{paper_s:.1f}", f"{free_s:.1f}", f"{micp_s:.1f} ({PAPER_MICP_S[k]})", f"{free.objective:.5g} ({free.status})",
+                      f"{paper_s:.1f}", f"{free_s:.1f}", f"{micp_s:.1f} ({PAPER_MICP_S[k]})",
+                      f"{free.objective:.5g} ({free.status})",
                       _f(free.bound), _f(free.gap, ".3g"), f"{free.objective / paper.objective:.4f}", sim]
         if hpd is not None:
             cells += [str(hpd.horizon), _f(hpd.objective), hpd.status]

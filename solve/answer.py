@@ -236,9 +236,9 @@ def plan_of_runs(task, ir, start: tuple, run: Run, reason: str, timing, t_start,
     once was): the start is a plan, with no bound.
     """
     if run.objective is not None:
-        why, status = (f"SCIP's best plan ({run.objective if read_back is None else read_back:.6g}"
-                       f"{'' if read_back is None else ', as read back and validated'}) is dearer than its start",
-                       run.status if run.status in ("optimal", "feasible") else "time_limit")
+        found = f"{run.objective:.6g}" if read_back is None else f"{read_back:.6g}, as read back and validated"
+        why = f"SCIP's best plan ({found}) is dearer than its start"
+        status = run.status if run.status in ("optimal", "feasible") else "time_limit"
     elif run.status == "infeasible":
         why, status = "SCIP declared the model infeasible, numerically off: its start is a plan of it", "feasible"
     else:
