@@ -71,10 +71,13 @@ from .validate import validate
 log = logging.getLogger("gtpmip")
 
 
-def solve(problem, **options: Any) -> Plan:
+def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     """Plan a problem (a :class:`dsl.model.Problem` or a :class:`dsl.ir.ProblemIR`) with one MICP.
 
-    Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, whole process), ``gap``,
+    ``started``: the ``time.perf_counter()`` reading that ``time_limit`` and ``timing_s["total"]``
+    count from (default: this call's); :func:`solve.solve` passes its own call's, so that a process's
+    first solve counts the two seconds of importing this module, JAX and cvxpy as the caller does.
+    Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, from the call), ``gap``,
     ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
     ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
@@ -93,7 +96,7 @@ def solve(problem, **options: Any) -> Plan:
         raise ValueError(f"disc_sides={opts.disc_sides}: an inscribed polygon needs at least 3 sides")
     if opts.jobs is not None and opts.jobs < 1:
         raise ValueError(f"jobs={opts.jobs}: at least one model must be solved at a time")
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() if started is None else started
     task = ground(ir)
     with stop_on_ctrl_c(opts.stop):
         plan = _solve(ir, task, opts, t_start)

@@ -402,6 +402,31 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
     assert plan.message.startswith("no plan: the time limit was reached") and "start=" in plan.message
 
 
+def test_the_time_limit_counts_from_the_public_call_the_import_of_the_solver_included(monkeypatch):
+    """``solve.solve`` gives the solver the moment it was called: a process's first solve spends about
+    2 s importing the solver (JAX, cvxpy, SCIP) before the solver's own clock would start, so that
+    ``time_limit=10`` ended near 12 s.  Told that it started 100 s ago, with a limit of 50 s, the
+    solver returns its first plan with SCIP never run, and counts its total from then."""
+    import time
+
+    import solve.solver as solver
+
+    called = {}
+    real = solver.solve
+
+    def spy(problem, **kwargs):
+        called.update(kwargs)
+        return real(problem, **kwargs)
+
+    monkeypatch.setattr(solver, "solve", spy)
+    before = time.perf_counter()
+    solve(two_boxes(), time_limit=30)
+    assert before <= called["started"] <= time.perf_counter() and called["time_limit"] == 30
+    late = real(two_boxes(), started=time.perf_counter() - 100.0, time_limit=50)
+    assert late.status == "time_limit" and late.valid and late.timing_s["total"] >= 100.0
+    assert late.timing_s["solve"] == 0.0  # every model's build stopped at the deadline: SCIP never ran
+
+
 def _fixed_pair(gap: float):
     """A robot to move; two markers that no action moves, ``gap`` apart, to be kept 0.5 apart."""
     d = dsl.Domain("markers")
