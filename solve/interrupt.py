@@ -57,13 +57,20 @@ class _Stop(Eventhdlr):
             self.model.interruptSolve()
 
 
-def optimize(m: Model, stop: threading.Event) -> None:
+def optimize(m: Model, stop: threading.Event) -> bool:
     """``m.optimizeNogil()`` (another thread's model solves meanwhile), ended as at a time limit
-    once ``stop`` is set (by a Ctrl-C under :func:`stop_on_ctrl_c`, or by anyone else)."""
+    once ``stop`` is set (by a Ctrl-C under :func:`stop_on_ctrl_c`, or by anyone else).
+
+    False, with the model not solved, where ``stop`` was set before it could start: a Ctrl-C after
+    its caller last looked (while a start's twin solved, say) would otherwise start it, for SCIP to
+    stop at its first event.  :func:`_interrupt` sets ``stop`` before it takes the lock, so a model
+    registered after it sees the stop here, and one registered before is interrupted by it."""
     m.setParam("misc/catchctrlc", False)
     m.includeEventhdlr(_Stop(stop), "gtpmip_stop", "ends the solve once the user has pressed Ctrl-C")
     main = threading.current_thread() is threading.main_thread()
     with _lock:
+        if stop.is_set():
+            return False
         _solving[id(m)] = (m, stop)
     if main:
         _in_scip.set()
@@ -74,6 +81,7 @@ def optimize(m: Model, stop: threading.Event) -> None:
             _in_scip.clear()
         with _lock:
             del _solving[id(m)]
+    return True
 
 
 def _interrupt(stop: threading.Event) -> None:

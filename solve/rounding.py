@@ -153,7 +153,9 @@ def _solved(m: Model, deadline: float | None, stop: threading.Event, what: str) 
     """Solve a relaxed model by ``deadline``: whether it found a plan (else it says so in the log, for ``what``)."""
     if deadline is not None:
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
-    optimize(m, stop)
+    if not optimize(m, stop):
+        log.info("%s: stopped before it started", what)
+        return False
     if m.getNSols() == 0:
         log.info("%s: the relaxed model has no plan (%s)", what, m.getStatus())
         return False

@@ -299,7 +299,9 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
     if deadline is not None:  # after completing the start, whose twin solve takes its share of the time
         m.setParam("limits/time", max(1.0, deadline - time.perf_counter()))
     with soplex_filtered(not opts.verbose):
-        optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
+        solved = optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
+    if not solved:
+        return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed, cutoff=cutoff)
     seconds = m.getSolvingTime()
     scip = m.getStatus()
     has_sol = m.getNSols() > 0
@@ -426,7 +428,8 @@ def _completed(enc: Encoding | None, twin, objective, comp, skeleton, deadline, 
         if deadline is not None:
             tm.setParam("limits/time", max(1.0, TWIN_SHARE * (deadline - time.perf_counter())))
         with soplex_filtered():
-            optimize(tm, opts.stop)
+            if not optimize(tm, opts.stop):
+                return None, False  # the solve was stopped: its model will not start either
         if tm.getNSols() == 0:
             log.info("the start could not be completed with its discrete part fixed (%s)", tm.getStatus())
             return None, tm.getStatus() == "timelimit"

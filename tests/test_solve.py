@@ -220,7 +220,8 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
     """Send the process a real SIGINT from inside SCIP's solve of the schema skeleton's model (the
     main thread's model that offers to the proof's shared incumbent) at its first node after 0.5 s,
     as a user's Ctrl-C would arrive.
-    Returns when each model SCIP solved started, and when the key was pressed."""
+    Returns when each model SCIP solved started, and when the solve had taken the press (its stop set:
+    a model in the other thread may start between the signal and that, before any stop exists)."""
     import os
     import signal
     import threading
@@ -249,8 +250,11 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
             if event.getType() != SCIP_EVENTTYPE.NODEFOCUSED:
                 return super().eventexec(event)
             if not pressed and self.model.getSolvingTime() > 0.5:
-                pressed.append(time.perf_counter())
                 os.kill(os.getpid(), signal.SIGINT)
+                taken = time.perf_counter() + 5.0
+                while not self.live.halted and time.perf_counter() < taken:
+                    time.sleep(0.001)  # until the solve has taken the press (its watcher thread sets the stop)
+                pressed.append(time.perf_counter())
 
     monkeypatch.setattr(scip_run, "_Progress", Pressing)
     return started, pressed
@@ -296,6 +300,37 @@ def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     assert live.halted
     run = scip_run.run(task, compressed_graph(task, comp, 20, opts, {}), 20, "count", opts, None, comp=comp, slots=9)
     assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
+
+
+def test_a_model_whose_stop_came_after_its_callers_last_look_is_not_started():
+    """A Ctrl-C after a model's caller last looked at the stop (while the twin that completes its start
+    solved, say) left it to start, for SCIP to stop it at its first event: the suite once saw a model
+    start after the press.  ``optimize`` looks again under the lock that the press takes: the model
+    is left unsolved (its handlers never initialised) and the caller is told."""
+    import threading
+
+    from pyscipopt import SCIP_STAGE, Eventhdlr, Model
+
+    from solve.interrupt import optimize
+
+    def model(started: list):
+        class Seen(Eventhdlr):
+            def eventinit(self):
+                started.append(True)
+
+        m = Model()
+        m.hideOutput()
+        m.setObjective(m.addVar(lb=1.0, ub=2.0))
+        m.includeEventhdlr(Seen(), "seen", "records that the solve started")
+        return m
+
+    stop = threading.Event()
+    stop.set()
+    started: list = []
+    m = model(started)
+    assert optimize(m, stop) is False and started == [] and m.getStage() == SCIP_STAGE.PROBLEM
+    m = model(started)
+    assert optimize(m, threading.Event()) is True and started == [True] and m.getObjVal() == 1.0
 
 
 def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypatch, ctrl_c):
