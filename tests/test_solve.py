@@ -686,7 +686,7 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
         solved.append(m)
         if len(solved) == 1:  # a model holding a start solves its twin first (complete_start)
             m.setParam("limits/time", 0.0)
-        real(m, stop)
+        return real(m, stop)
 
     monkeypatch.setattr(scip_run, "optimize", twin_out_of_time)
     fast = _slow_builds(monkeypatch)
