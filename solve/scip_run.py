@@ -233,9 +233,14 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
              size.binaries, size.continuous, size.constraints)
     if enc.infeasible_reason:
         return Run(enc, "infeasible", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
+
+    def unsolved(completed: tuple | None = None) -> Run:
+        """This model ended as at its time limit, SCIP not having solved it."""
+        return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed, cutoff=cutoff)
+
     # the user stopped the solve, or the caller has its answer: this model ends as at its time limit, unsolved
     if (before is not None and before(enc)) or opts.stop.is_set():
-        return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), cutoff=cutoff)
+        return unsolved()
     m = enc.model
     if opts.verbose:
         m.hideOutput(False)
@@ -290,8 +295,7 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
             log.info("horizon %d: %s: not solved", T, "past its deadline" if left <= 0 else
                      "its twin ran out of time completing the start" if out_of_time
                      else f"{left:.1f} s left, less than its model's build ({t1 - t0:.1f} s)")
-            return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed,
-                       cutoff=cutoff)
+            return unsolved(completed)
     if start is not None and completed is None:
         for param, value in START_SETTINGS.items():
             m.setParam(param, value)
@@ -301,7 +305,7 @@ def run(task, graph, T: int, objective: str, opts: Options, deadline: float | No
     with soplex_filtered(not opts.verbose):
         solved = optimize(m, opts.stop)  # a Ctrl-C sets opts.stop: the models beside stop, and no other starts
     if not solved:
-        return Run(enc, "time_limit", None, None, 0.0, t1 - t0, size.as_dict(), completed=completed, cutoff=cutoff)
+        return unsolved(completed)
     seconds = m.getSolvingTime()
     scip = m.getStatus()
     has_sol = m.getNSols() > 0

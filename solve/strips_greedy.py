@@ -71,13 +71,13 @@ def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 200
         h = _h_add(task, s, pre, n_pre)
         if not np.isfinite(h):
             continue  # the goal is unreachable from it even when delete effects are ignored
-        ok = np.flatnonzero((~pos | s).all(axis=1) & ~(neg & s).any(axis=1))
-        for a in ok:
+        here = s.tobytes()
+        for a in np.flatnonzero((~pos | s).all(axis=1) & ~(neg & s).any(axis=1)):
             nxt = (s & ~dele[a]) | add[a]
             key = nxt.tobytes()
             if key in parent:
                 continue
-            parent[key] = (s.tobytes(), int(a))
+            parent[key] = (here, int(a))
             if is_goal(nxt):
                 return _path(parent, key)
             heapq.heappush(heap, (h, next(tie), nxt))
