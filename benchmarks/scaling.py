@@ -20,9 +20,10 @@ valid plan (paper mode's first: its forced sequence's count model with the
 run lengths relaxed and rounded up, ``solve/rounding.py``, else that model's
 own plan, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
-(``solve/path_bound.py``: valid for every plan of the horizon), the order bound
-(``solve/order_bound.py``: the boxes kept apart, its least over every number of non-motion actions,
-and its median seconds; "-" past ``MAX_OBJECTS`` boxes), SCIP's root bound of the full model
+(``solve/path_bound.py``: valid for every plan of the horizon), the path and order bounds together
+(``solve/order_bound.py``: the boxes kept apart; for each number of non-motion actions the larger of
+the two, the least over them: ``PathBound.floor``) and the order bound's median seconds; "-" past
+``MAX_OBJECTS`` boxes), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
 and order bounds and the bound by lengths) and the gap, the bound
 by lengths (:func:`solve.free_order.by_lengths`: for each number of non-motion actions, its skeleton's model or
@@ -96,13 +97,15 @@ def _lengths(proof: dict | None) -> str:
 
 
 def _ordered(rows: list[dict]) -> str:
-    """The order bound's least floor over every number of non-motion actions and its median seconds:
-    ``105.65 (4.7 s)``; "-" where it was not computed (the task lacks its structure, or more boxes
-    than ``solve.order_bound.MAX_OBJECTS``)."""
-    found = [((r["free"].checks.get("path_bound") or {}).get("orders")) for r in rows if r.get("free") is not None]
-    if not found or found[0] is None:
+    """The path and order bounds' floor and the order bound's median seconds: ``105.65 (4.7 s)``; "-"
+    where the order bound was not computed (the task lacks its structure, or more boxes than
+    ``solve.order_bound.MAX_OBJECTS``).  Not the order bound's own least over every number of
+    non-motion actions: where its searches stopped at their deadline, those of many re-handled boxes
+    (whose terms the path bound covers) are far below it (nine boxes: 42.6 against 105.86)."""
+    found = [r["free"].checks.get("path_bound") or {} for r in rows if r.get("free") is not None]
+    if not found or found[0].get("orders") is None:
         return "-"
-    return f"{found[0]['floor']:.5g} ({statistics.median(f['seconds'] for f in found):.1f} s)"
+    return f"{found[0]['floor']:.5g} ({statistics.median(f['orders']['seconds'] for f in found):.1f} s)"
 
 
 def _searched(rows: list[dict]) -> str:
@@ -144,7 +147,7 @@ def main() -> int:
     jobs += "; free solve from no start (first plan s: its own)" if args.no_start else ""
     print(f"task {args.task}'s boxes and letter; time limit {args.limit:g} s per solve; medians of {args.runs}{jobs}\n")
     print("| boxes | horizon | paper objective | paper s | paper status | first plan s | free s | free status "
-          "| free objective | free / paper | path bound | order bound | root bound | final bound | gap | by lengths "
+          "| free objective | free / paper | path bound | path and order bounds | root bound | final bound | gap | by lengths "
           "| schema status | schema objective | schema bound | schema root | order search |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
     for n in (int(s) for s in args.sizes.split(",")):

@@ -41,6 +41,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -54,9 +55,11 @@ from .skeleton import _abstract_graph, _keeps_atoms
 
 log = logging.getLogger(__name__)
 
-MAX_OBJECTS = 8  # landmarks ordered: the nodes grow as n! (nine boxes: 200,000 per search did not end)
+MAX_OBJECTS = 10  # landmarks ordered: the nodes grow as n! (nine boxes: each search ends within 440,000)
 MAX_CELLS = 400  # pieces of the adders' sets, cell by cell
-MAX_NODES = 200_000  # per search (8 boxes have 109,600 prefixes); past it the queue's least bound is the answer
+MAX_NODES = 500_000  # per search; past it the queue's least bound is the answer
+# prefixes :meth:`OrderBound.first_orders` may look at (8 objects have 109,600): past it, every order is left
+MAX_PREFIXES = 110_000
 # orders a model may be restricted to (:meth:`OrderBound.first_orders`); past it the model takes every order
 MAX_FIRST_ORDERS = 100
 _INF = 1e9  # an impossible transition in the assignment (every real cost is far below)
@@ -86,7 +89,8 @@ class OrderBound:
         ``cost``, so a model that looks for a cheaper plan (a cutoff model, or one whose start costs
         ``cost``) need only take these (:attr:`solve.encode.Encoding.first_orders`).  Four boxes of
         task 2 at 81.04: 4 of the 24 orders with each box handled once, 2 with one handled twice.
-        None where every order is left, or more than ``MAX_FIRST_ORDERS`` (the model then takes every order).
+        None where every order is left, or more than ``MAX_FIRST_ORDERS``, or where the search looks at
+        ``MAX_PREFIXES`` prefixes without an end (the model then takes every order).
 
         A depth-first search over prefixes: a prefix's bound is below each of its completions'
         (:func:`_node_bound`), so one at ``cost`` or above is not extended."""
@@ -97,7 +101,9 @@ class OrderBound:
         found: list[tuple[int, ...]] = []
         pruned = False
         stack = [(a,) for a in reversed(range(n))]
-        while stack:
+        for _ in range(MAX_PREFIXES):
+            if not stack:
+                return found if pruned else None
             prefix = stack.pop()
             if least_cost(_node_bound(self.costs.first, self.costs.W, prefix, free), moving) >= cost:
                 pruned = True
@@ -108,7 +114,7 @@ class OrderBound:
                     return None
                 continue
             stack.extend(prefix + (j,) for j in reversed(range(n)) if j not in prefix)
-        return found if pruned else None
+        return None  # (nine boxes near their least bound: 45 s to look at every prefix)
 
     def floor_of(self, actions: list[int], horizon: int) -> float:
         """The bound on the plans whose non-motion actions are ``actions``: their landmarks' order of
@@ -128,25 +134,91 @@ class OrderBound:
                 "complete": self.complete, "seconds": self.seconds}
 
 
-def order_bound(task: GroundTask, comp: Compression, deadline: float | None = None) -> OrderBound | None:
+def order_bound(task: GroundTask, comp: Compression, deadline: float | None = None, horizon: int | None = None,
+                beside: Callable[[int], float] | None = None) -> OrderBound | None:
     """The bound, or None where the task lacks the structure (a pivot, its adders writing separated
     objects, the re-handling argument), has more than ``MAX_OBJECTS`` landmarks or too many cells, or
-    the deadline passes while the transitions are priced (six boxes: about 2 s); the searches over
-    orders stop at the deadline with their queue's least bound, valid and weaker (``complete`` False)."""
+    the deadline passes while the transitions are priced (six boxes: about 2 s, nine: 3 s).
+
+    One search per number r of re-handled objects; they take turns (:func:`_searched`), and at the
+    deadline each one's least open bound is its length: valid and weaker (``complete`` False)."""
     t0 = time.perf_counter()
     found = transitions(task, comp, deadline)
     if found is None:
         return None
-    lengths, nodes, complete = [], 0, True
-    for r in range(len(found.group) + 1):  # past the deadline each search stops at once, with a weaker bound
-        least, used, done = _least_length(found.first, found.W, r, deadline)
-        lengths.append(least)
-        nodes += used
-        complete &= done
-    out = OrderBound(lengths, len(found.group), found.W.shape[2], nodes, complete, time.perf_counter() - t0, found)
-    log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s", ", ".join(f"{v:.5g}" for v in lengths),
-             out.cells, nodes, out.seconds)
+    searches = _searched(found, deadline, horizon, beside)
+    lengths = [s.bound for s in searches]
+    out = OrderBound(lengths, len(found.group), found.W.shape[2], sum(s.nodes for s in searches),
+                     all(s.complete for s in searches), time.perf_counter() - t0, found)
+    log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s%s", ", ".join(f"{v:.5g}" for v in lengths),
+             out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)")
     return out
+
+
+SEARCH_BATCH = 100  # nodes a search expands in its turn
+
+
+def _searched(found: Transitions, deadline: float | None, horizon: int | None,
+              beside: Callable[[int], float] | None) -> list[_Search]:
+    """The searches for r = 0 .. n re-handled objects, expanded in turns until each ends or the deadline.
+
+    The turn goes to the search that holds the bound down: the one whose term at its ``L = 2n + 2r``
+    non-motion actions, the larger of ``beside(L)`` (the path bound's) and its own cost over the
+    ``horizon - L`` moving steps left (:func:`least_cost`), is least.  Nine boxes of task 2: each
+    search alone takes 45-60 s to end (about 430,000 nodes), so under a deadline the searches whose
+    terms lie far above the least (few moving steps, or a path bound already above them) wait.
+    Without a horizon they take turns by their bounds (every search ends where there is no deadline)."""
+    n = len(found.group)
+    searches = [_Search(found.first, found.W, r) for r in range(n + 1)]
+
+    def term(r: int) -> float:
+        if horizon is None:
+            return searches[r].bound
+        L = 2 * n + 2 * r
+        return max(-math.inf if beside is None else beside(L), least_cost(searches[r].bound, horizon - L))
+    while deadline is None or time.perf_counter() <= deadline:
+        live = [r for r, s in enumerate(searches) if s.open and term(r) < math.inf]  # (inf: no steps left to move)
+        if not live:
+            break
+        searches[min(live, key=term)].expand(SEARCH_BATCH)
+    return searches
+
+
+class _Search:
+    """Best first over the prefixes of the order, with ``free`` of the transitions sharing cells: the
+    first complete order taken is the least over all orders (:func:`_node_bound` never drops below its
+    parent's); before that, the least open bound is below every order's."""
+
+    def __init__(self, first: np.ndarray, W: np.ndarray, free: int):
+        self.first, self.W, self.free = first, W, free
+        n = len(first)
+        self.heap = [(_node_bound(first, W, (a,), free), (a,)) for a in range(n)]
+        heapq.heapify(self.heap)
+        self.nodes = n
+        self.complete = False  # the least order was taken (or there is none)
+
+    @property
+    def bound(self) -> float:
+        return self.heap[0][0] if self.heap else math.inf
+
+    @property
+    def open(self) -> bool:
+        """Whether :meth:`expand` can still raise the bound: neither ended nor past ``MAX_NODES``."""
+        return not self.complete and self.nodes <= MAX_NODES
+
+    def expand(self, pops: int) -> None:
+        n = len(self.first)
+        for _ in range(pops):
+            if not self.heap or len(self.heap[0][1]) == n or not math.isfinite(self.heap[0][0]):
+                self.complete = True
+            if not self.open:
+                del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
+                return
+            _, prefix = heapq.heappop(self.heap)
+            for j in range(n):
+                if j not in prefix:
+                    self.nodes += 1
+                    heapq.heappush(self.heap, (_node_bound(self.first, self.W, prefix + (j,), self.free), prefix + (j,)))
 
 
 @dataclass
@@ -354,26 +426,6 @@ def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chai
 
 
 MISS = 1e-6  # a cell an adder's set misses by less than this (above the solver's tolerance) is kept: a relaxation
-
-
-def _least_length(first: np.ndarray, W: np.ndarray, free: int, deadline: float | None) -> tuple[float, int, bool]:
-    """``min over orders of first[o_1] + an assignment of the transitions to distinct cells`` (``free``
-    of them may share), best first; with the nodes used and whether the search ended."""
-    n = len(first)
-    heap = [(_node_bound(first, W, (a,), free), (a,)) for a in range(n)]
-    heapq.heapify(heap)
-    nodes = n
-    while heap:
-        bound, prefix = heapq.heappop(heap)
-        if len(prefix) == n or not math.isfinite(bound):
-            return bound, nodes, True
-        if nodes > MAX_NODES or (deadline is not None and time.perf_counter() > deadline):
-            return bound, nodes, False  # the least open bound: still below every order's
-        for j in range(n):
-            if j not in prefix:
-                nodes += 1
-                heapq.heappush(heap, (_node_bound(first, W, prefix + (j,), free), prefix + (j,)))
-    return math.inf, nodes, True
 
 
 def _node_bound(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int) -> float:

@@ -355,7 +355,8 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
         if opts.order_bound and provable(sks, floor):  # before the models: the cutoff models skip what it covers
-            floor.orders = order_bound(task, comp, deadline_share(deadline, ORDER_BOUND_SHARE, False))
+            floor.orders = order_bound(task, comp, deadline_share(deadline, ORDER_BOUND_SHARE, False), T,
+                                       floor.floor_with)
             if floor.orders is not None:
                 timing["order_bound"] = floor.orders.seconds
         start, searched, record, models = skeletons_solved(task, comp, objective, opts, deadline, timing, T, start,

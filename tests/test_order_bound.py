@@ -21,7 +21,8 @@ from solve.compress import analyse
 from solve.free_order import _sequence_model
 from solve.graphs import compressed_graph
 from solve.options import Options
-from solve.order_bound import OrderBound, Transitions, _least_length, _node_bound, order_bound, transitions
+from solve.order_bound import (OrderBound, Transitions, _node_bound, _Search, _searched, order_bound,
+                               transitions)
 from solve.path_bound import SLACK, path_bound
 from solve.skeleton import schema_skeletons
 from solve.starts import read_start
@@ -48,10 +49,16 @@ def test_best_first_search_finds_the_least_order_and_bounds_never_drop_below_a_p
     rng = np.random.default_rng(seed)
     n, cells = int(rng.integers(3, 6)), int(rng.integers(4, 9))
     first, W = _random_costs(rng, n, cells)
-    for free in range(n + 1):
+    searches = _searched(Transitions(list(range(n)), first, W), None, None, None)
+    for free, search in enumerate(searches):
         brute = min(_node_bound(first, W, order, free) for order in itertools.permutations(range(n)))
-        least, nodes, complete = _least_length(first, W, free, None)
-        assert complete and least == pytest.approx(brute, rel=1e-12) if math.isfinite(brute) else least == brute
+        least = search.bound
+        assert search.complete and least == pytest.approx(brute, rel=1e-12) if math.isfinite(brute) else least == brute
+        partial, bounds = _Search(first, W, free), []  # stopped anywhere, a search's bound is below the least
+        while partial.open:
+            bounds.append(partial.bound)
+            partial.expand(int(rng.integers(1, 4)))
+        assert all(b <= least + 1e-12 for b in bounds) and bounds == sorted(bounds)
         for order in itertools.permutations(range(n)):
             for k in range(1, n):
                 assert _node_bound(first, W, order[:k + 1], free) >= _node_bound(first, W, order[:k], free) - 1e-9
@@ -112,8 +119,23 @@ def test_a_cell_holds_one_object_but_two_neighbours_need_not_be_apart():
     first = np.zeros(3)
     W = np.ones((3, 4, 2))
     W[np.arange(3), np.arange(3)] = math.inf
-    assert _least_length(first, W, 0, None)[0] == math.inf
-    assert _least_length(first, W, 1, None)[0] == pytest.approx(3.0)
+    none, shared = _searched(Transitions([0, 1, 2], first, W), None, None, None)[:2]
+    assert none.bound == math.inf and shared.bound == pytest.approx(3.0)
+
+
+def test_under_a_deadline_the_turns_go_to_the_search_that_holds_the_bound_down(monkeypatch):
+    """Each turn goes to the search whose term (the larger of the path bound's at its L and its own
+    cost) is least: where the path bound already lies above every term of r = 0, its search waits,
+    though it is the first and the least in length."""
+    rng = np.random.default_rng(3)
+    n, T = 5, 40
+    first, W = _random_costs(rng, n, 8)
+    clock = itertools.count()
+    monkeypatch.setattr(ob.time, "perf_counter", lambda: float(next(clock)))
+    searches = _searched(Transitions(list(range(n)), first, W), 2.0, T, lambda L: 1e6 if L == 2 * n else 0.0)
+    assert searches[0].nodes == n  # never expanded
+    assert sum(s.nodes > n for s in searches[1:]) >= 1
+    assert _searched(Transitions(list(range(n)), first, W), math.inf, T, lambda L: 0.0)[0].complete
 
 
 @pytest.mark.parametrize("seed", TWO_BOX_SEEDS)
