@@ -101,7 +101,7 @@ def _ordered(rows: list[dict]) -> str:
     where the order bound was not computed (the task lacks its structure, or more boxes than
     ``solve.order_bound.MAX_OBJECTS``).  Not the order bound's own least over every number of
     non-motion actions: where its searches stopped at their deadline, those of many re-handled boxes
-    (whose terms the path bound covers) are far below it (nine boxes: 42.6 against 105.86)."""
+    (whose terms the path bound covers) are far below it (nine boxes: 42.6 against 105.86 in one run)."""
     found = [r["free"].checks.get("path_bound") or {} for r in rows if r.get("free") is not None]
     if not found or found[0].get("orders") is None:
         return "-"
