@@ -195,11 +195,15 @@ class _Search:
         self.heap = [(_node_bound(first, W, (a,), free), (a,)) for a in range(n)]
         heapq.heapify(self.heap)
         self.nodes = n
-        self.complete = False  # the least order was taken (or there is none)
 
     @property
     def bound(self) -> float:
         return self.heap[0][0] if self.heap else math.inf
+
+    @property
+    def complete(self) -> bool:
+        """Whether the bound is the least: a complete order comes first, or no order is possible."""
+        return not self.heap or len(self.heap[0][1]) == len(self.first) or not math.isfinite(self.heap[0][0])
 
     @property
     def open(self) -> bool:
@@ -209,8 +213,6 @@ class _Search:
     def expand(self, pops: int) -> None:
         n = len(self.first)
         for _ in range(pops):
-            if not self.heap or len(self.heap[0][1]) == n or not math.isfinite(self.heap[0][0]):
-                self.complete = True
             if not self.open:
                 del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
                 return

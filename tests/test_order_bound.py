@@ -120,7 +120,7 @@ def test_a_cell_holds_one_object_but_two_neighbours_need_not_be_apart():
     W = np.ones((3, 4, 2))
     W[np.arange(3), np.arange(3)] = math.inf
     none, shared = _searched(Transitions([0, 1, 2], first, W), None, None, None)[:2]
-    assert none.bound == math.inf and shared.bound == pytest.approx(3.0)
+    assert none.bound == math.inf and shared.bound == pytest.approx(3.0) and none.complete and shared.complete
 
 
 def test_under_a_deadline_the_turns_go_to_the_search_that_holds_the_bound_down(monkeypatch):
