@@ -177,10 +177,11 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
         L = 2 * n + 2 * r
         return max(-math.inf if beside is None else beside(L), least_cost(searches[r].bound, horizon - L))
     while deadline is None or time.perf_counter() <= deadline:
-        live = [r for r, s in enumerate(searches) if s.open and term(r) < math.inf]  # (inf: no steps left to move)
+        terms = {r: term(r) for r, s in enumerate(searches) if s.open}
+        live = {r: t for r, t in terms.items() if t < math.inf}  # (inf: no steps left to move)
         if not live:
             break
-        searches[min(live, key=term)].expand(SEARCH_BATCH)
+        searches[min(live, key=live.__getitem__)].expand(SEARCH_BATCH)
     return searches
 
 
@@ -214,13 +215,14 @@ class _Search:
         n = len(self.first)
         for _ in range(pops):
             if not self.open:
-                del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
-                return
+                break
             _, prefix = heapq.heappop(self.heap)
             for j in range(n):
                 if j not in prefix:
                     self.nodes += 1
                     heapq.heappush(self.heap, (_node_bound(self.first, self.W, prefix + (j,), self.free), prefix + (j,)))
+        if not self.open:
+            del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
 
 
 @dataclass

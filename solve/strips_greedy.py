@@ -43,7 +43,7 @@ def greedy_strips(task: GroundTask, deadline: float | None, max_nodes: int = 200
 
     Deferred evaluation: a state's successors enter the queue with its own heuristic value, and each
     state's value is computed only when it is expanded, not once per state generated.  Over the 48
-    shared PDDL instances: 12.0 s in all against 9.2 s, plans 1.7 % longer in all (17 shorter, 9
+    shared PDDL instances: 9.2 s in all against 12.0 s, plans 1.7 % longer in all (17 shorter, 9
     longer); blocks-12-1 takes 1.17 s against 1.82 s, within the half of a 3 s limit it gets
     (:func:`solve.strips.search`), which then returns its plan instead of none.
     Raises :class:`NoPlan` when the search ran out of states before its budget: the task is unsolvable.
