@@ -48,10 +48,11 @@ from scipy.optimize import linear_sum_assignment
 
 from hfg.ground import GroundTask
 from hfg.landmarks import action_landmarks
+from hfg.mutex import follows
 
 from .compress import Compression
 from .path_bound import _action_sets, _Chains, _first_sets, _goal_sets, _pivot, _Set, least_cost
-from .skeleton import _abstract_graph, _keeps_atoms
+from .skeleton import _keeps_atoms
 
 log = logging.getLogger(__name__)
 
@@ -90,13 +91,15 @@ class OrderBound:
         ``cost``) need only take these (:attr:`solve.encode.Encoding.first_orders`).  Four boxes of
         task 2 at 81.04: 4 of the 24 orders with each box handled once, 2 with one handled twice.
         None where every order is left, or more than ``MAX_FIRST_ORDERS``, or where the search looks at
-        ``MAX_PREFIXES`` prefixes without an end (the model then takes every order).
+        ``MAX_PREFIXES`` prefixes without an end, or past ``MAX_OBJECTS`` (the model then takes every order).
 
         A depth-first search over prefixes: a prefix's bound is below each of its completions'
         (:func:`_node_bound`), so one at ``cost`` or above is not extended."""
         n, moving = self.objects, horizon - actions
         if actions < 2 * n or moving <= 0:
             return []  # no plan takes so few
+        if self.costs.W is None:
+            return None
         free = self._rehandled(actions)
         found: list[tuple[int, ...]] = []
         pruned = False
@@ -137,21 +140,25 @@ class OrderBound:
 def order_bound(task: GroundTask, comp: Compression, deadline: float | None = None, horizon: int | None = None,
                 beside: Callable[[int], float] | None = None) -> OrderBound | None:
     """The bound, or None where the task lacks the structure (a pivot, its adders writing separated
-    objects, the re-handling argument), has more than ``MAX_OBJECTS`` landmarks or too many cells, or
-    the deadline passes while the transitions are priced (six boxes: about 2 s, nine: 3 s).
+    objects, the re-handling argument) or has too many cells, or the deadline passes while the
+    transitions are priced (six boxes: about 2 s, nine: 3 s); past ``MAX_OBJECTS`` landmarks it is
+    :func:`_apart`'s alone, or None where that one's argument does not hold.
 
     One search per number r of re-handled objects; they take turns (:func:`_searched`), and at the
-    deadline each one's least open bound is its length: valid and weaker (``complete`` False)."""
+    deadline each one's least open bound is its length: valid and weaker (``complete`` False).  Each
+    length is at least :func:`_apart`'s with r shared cells."""
     t0 = time.perf_counter()
     found = transitions(task, comp, deadline)
     if found is None:
         return None
-    searches = _searched(found, deadline, horizon, beside)
-    lengths = [s.bound for s in searches]
-    out = OrderBound(lengths, len(found.group), found.W.shape[2], sum(s.nodes for s in searches),
-                     all(s.complete for s in searches), time.perf_counter() - t0, found)
+    n = len(found.group)
+    apart = [_apart(found, r) for r in range(n + 1)]
+    searches = [] if found.W is None else _searched(found, deadline, horizon, beside, apart)
+    lengths = [max(s.bound, a) for s, a in zip(searches, apart)] if searches else apart
+    out = OrderBound(lengths, n, (found.out if found.W is None else found.W).shape[-1], sum(s.nodes for s in searches),
+                     bool(searches) and all(s.complete for s in searches), time.perf_counter() - t0, found)
     log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s%s", ", ".join(f"{v:.5g}" for v in lengths),
-             out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)")
+             out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)" if searches else " (no search)")
     return out
 
 
@@ -159,12 +166,12 @@ SEARCH_BATCH = 100  # nodes a search expands in its turn
 
 
 def _searched(found: Transitions, deadline: float | None, horizon: int | None,
-              beside: Callable[[int], float] | None) -> list[_Search]:
+              beside: Callable[[int], float] | None, apart: list[float] | None = None) -> list[_Search]:
     """The searches for r = 0 .. n re-handled objects, expanded in turns until each ends or the deadline.
 
     The turn goes to the search that holds the bound down: the one whose term at its ``L = 2n + 2r``
     non-motion actions, the larger of ``beside(L)`` (the path bound's) and its own cost over the
-    ``horizon - L`` moving steps left (:func:`least_cost`), is least.  Nine boxes of task 2: each
+    ``horizon - L`` moving steps left (:func:`least_cost`; at least ``apart[r]``'s), is least.  Nine boxes of task 2: each
     search alone takes 45-60 s to end (about 430,000 nodes), so under a deadline the searches whose
     terms lie far above the least (few moving steps, or a path bound already above them) wait.
     Without a horizon they take turns by their bounds (every search ends where there is no deadline)."""
@@ -175,7 +182,8 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
         if horizon is None:
             return searches[r].bound
         L = 2 * n + 2 * r
-        return max(-math.inf if beside is None else beside(L), least_cost(searches[r].bound, horizon - L))
+        own = max(searches[r].bound, 0.0 if apart is None else apart[r])
+        return max(-math.inf if beside is None else beside(L), least_cost(own, horizon - L))
     while deadline is None or time.perf_counter() <= deadline:
         terms = {r: term(r) for r, s in enumerate(searches) if s.open}
         live = {r: t for r, t in terms.items() if t < math.inf}  # (inf: no steps left to move)
@@ -229,24 +237,33 @@ class _Search:
 class Transitions:
     """The landmarks ``group`` (ground actions, each placing one object), ``first[i]``: the least path
     from the start to ``group[i]``'s set, ``W[i, j, c]``: from ``group[i]``'s set through its adders'
-    set with the object in cell c to ``group[j]``'s set (``j = n``: the goal's), inf where impossible."""
+    set with the object in cell c to ``group[j]``'s set (``j = n``: the goal's), inf where impossible
+    (None past ``MAX_OBJECTS``: no search).  The legs of :func:`_apart` (None where its argument does
+    not hold): ``out[i, c]`` from ``group[i]``'s set to its adders' with the object in cell c,
+    ``into[i, c]`` from an adder's set with another object in cell c to ``group[i]``'s, ``home`` from
+    any adder's set to the goal's."""
 
     group: list[int]
     first: np.ndarray
-    W: np.ndarray
+    W: np.ndarray | None
+    out: np.ndarray | None = None
+    into: np.ndarray | None = None
+    home: float = 0.0
 
     def least_over(self, order: list[int], free: int = 0) -> float:
         """The bound on the paths that first take the landmarks in this order (indices into ``group``)."""
-        return _node_bound(self.first, self.W, tuple(order), free)
+        apart = _apart(self, free)
+        return apart if self.W is None else max(apart, _node_bound(self.first, self.W, tuple(order), free))
 
 
 def transitions(task: GroundTask, comp: Compression, deadline: float | None = None) -> Transitions | None:
-    """The costs the search over orders works on (None where the argument does not hold, or when the
-    deadline passes first)."""
+    """The costs the bound works on (None where the argument does not hold, or when the deadline
+    passes first): the search's only up to ``MAX_OBJECTS`` landmarks, :func:`_apart`'s legs for any
+    number where its own argument holds."""
     S = comp.stage_rows
     reads = sorted(int(c) for c in np.flatnonzero(np.any(S != 0, axis=0)))
     pivot, group, adders = _pivot(task, action_landmarks(task))
-    if pivot is None or not 2 <= len(group) <= MAX_OBJECTS:
+    if pivot is None or len(group) < 2:
         return None
     found = _structure(task, comp, pivot, group, adders)
     if found is None:
@@ -259,7 +276,14 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     start = _Set(task.n_state, (), tuple((c, float(task.init_state[c])) for c in range(task.n_state)
                                          if not np.isnan(task.init_state[c])), ())
     firsts = {a: _first_sets(task, a) for a in group}
-    ends = [firsts[s] for s in group] + [_goal_sets(task)]
+    goal = _goal_sets(task)
+    first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
+    deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
+    legs = (_legs(group, firsts, goal, pieces, len(cells), reads, chains, deadline)
+            if deleters <= set(group) and set(adders) <= set().union(*follow.values()) else None)
+    if len(group) > MAX_OBJECTS:
+        return None if legs is None else Transitions(group, first, None, *legs)
+    ends = [firsts[s] for s in group] + [goal]
     n = len(group)
     W = np.full((n, n + 1, len(cells)), math.inf)
     for i, a in enumerate(group):
@@ -271,8 +295,58 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
                 for p, e in itertools.product(firsts[a], end):
                     found = chains.lengths([(p, q, e) for _, q in part])
                     W[i, j, where] = np.minimum(W[i, j, where], found)
-    first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
-    return Transitions(group, first, W)
+    return Transitions(group, first, W, *(legs or (None, None, 0.0)))
+
+
+def _legs(group: list[int], firsts: dict, goal: list, pieces: dict, cells: int, reads: list[int], chains: _Chains,
+          deadline: float | None) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """``(out, into, home)`` of :class:`Transitions` (None when the deadline passes first).  An adder's
+    set with a cell has the same distances for every object whose columns it renames alike
+    (:meth:`_Set.key`), so ``into`` solves each such set once per landmark (thirty boxes: 1.4 s)."""
+    n = len(group)
+    out, into = np.full((n, cells), math.inf), np.full((n, cells), math.inf)
+    shared: dict[tuple, tuple[list, set]] = {}  # a part's key -> (the part, the landmarks whose part it is)
+    for i, a in enumerate(group):
+        for part in pieces[a]:
+            shared.setdefault(tuple(q.key(set(reads)) for _, q in part), (part, set()))[1].add(i)
+    for i, a in enumerate(group):
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
+        for part in pieces[a]:
+            where = [c for c, _ in part]
+            for p in firsts[a]:
+                out[i, where] = np.minimum(out[i, where], chains.lengths([(p, q) for _, q in part]))
+        for part, owners in shared.values():
+            if owners - {i}:  # the object set down before a's first time is another one
+                where = [c for c, _ in part]
+                for p in firsts[a]:
+                    into[i, where] = np.minimum(into[i, where], chains.lengths([(q, p) for _, q in part]))
+    home = min(float(chains.lengths([(q, g) for _, q in part]).min()) for part, _ in shared.values() for g in goal)
+    return out, into, home
+
+
+def _apart(t: Transitions, free: int) -> float:
+    """A bound over every order: each landmark's first time is reached from the adder's set before it
+    (or, for the first one, from the start) and left for the adder's set right after it; with the
+    cells of both kinds of leg distinct, less ``free`` of each, and a last leg to the goal.
+
+    The legs are distinct stretches of the path, in order: into ``a_k``'s first time from the last
+    object set down before it, out of it to the object's first placement, and after the last
+    placement to the goal.  Where every deleter of the pivot is a landmark (re-handling is taking a
+    landmark again) and every adder follows one, nothing is set down before the first landmark, the
+    placements a landmark is reached from are distinct, and all but at most ``r`` of them are final
+    (each one that is not is followed by another handler of its object: an extra pair), as all but
+    ``r`` of the first placements are; final values lie in distinct cells.  Relaxed: the legs into
+    and out of the landmarks are assigned apart (two Hungarian assignments, the start taken by one
+    landmark), not joined into one path.  Six boxes of task 2: 76.6 against the path bound's 74.5
+    (the search over orders: 80.3); nineteen: 230.8 against 184.9; thirty: 394.2 against 292.7.
+    0 where :class:`Transitions` has no legs."""
+    if t.out is None:
+        return 0.0
+    n = len(t.first)
+    leave = _assigned(list(t.out), free, n)
+    reach = min(t.first[k] + _assigned([t.into[j] for j in range(n) if j != k], free, n - 1) for k in range(n))
+    return float(leave + reach + t.home)
 
 
 def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int], adders: list[int]):
@@ -296,22 +370,11 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
     """
     if not task.separations or not all(_keeps_atoms(task, int(a)) for a in np.flatnonzero(comp.compressible)):
         return None  # (a motion that changes atoms could come between two non-motion actions)
-    edges_start = _abstract_graph(task, np.flatnonzero(~comp.compressible), "free")
-    if edges_start is None:
-        return None
-    edges, s0 = edges_start
-    after: dict[int, set] = {}  # action -> actions that can come next
-    before: dict[int, set] = {}
-    post: dict[int, list[np.ndarray]] = {}  # action -> the atoms it can leave
-    for s, outs in edges.items():
-        for x, s2 in outs:
-            post.setdefault(x, []).append(np.frombuffer(s2, dtype=bool))
-            for h, _ in edges[s2]:
-                after.setdefault(x, set()).add(h)
-                before.setdefault(h, set()).add(x)
+    rel = follows(task, np.flatnonzero(~comp.compressible))
+    after, before = rel.after, rel.before()
     deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
     adds = set(adders)
-    if not all(after.get(x, set()) <= adds for x in deleters) or any(h in adds for h, _ in edges[s0]) \
+    if not all(after.get(x, set()) <= adds for x in deleters) or any(h in adds for h in rel.first) \
             or not all(before.get(h, set()) <= deleters for h in adds):
         return None
     cols, d = task.separations[0]
@@ -331,7 +394,7 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
         objects[a], mine[a] = [(int(c), copied[int(c)]) for c in cols[i]], i  # in the separation's dimension order
     if len(set(mine.values())) != len(group):
         return None
-    handlers = _handlers(task, comp, owner, {mine[a]: after[a] for a in group}, post)
+    handlers = _handlers(task, comp, owner, {mine[a]: after[a] for a in group}, rel.maybe)
     if handlers is None:
         return None
     handled = {}
@@ -360,7 +423,7 @@ def _copies(task: GroundTask, h: int, owner: dict[int, int]) -> dict[int, dict[i
 
 
 def _handlers(task: GroundTask, comp: Compression, owner: dict[int, int], after: dict[int, set],
-              post: dict[int, list]) -> dict[int, set] | None:
+              maybe: dict[int, np.ndarray]) -> dict[int, set] | None:
     """``H_i`` for each object i with a landmark (``after[i]``: the adders that can follow it): its
     non-motion writers and the adders of a gate atom of each compressible writer; None where a
     compressible writer has no gate."""
@@ -373,7 +436,7 @@ def _handlers(task: GroundTask, comp: Compression, owner: dict[int, int], after:
             if not comp.compressible[act.index]:
                 acts.add(act.index)
                 continue
-            gates = [int(p) for p in act.pre_pos if all(not s[p] for h in nexts for s in post.get(h, []))]
+            gates = [int(p) for p in act.pre_pos if not any(maybe[h][p] for h in nexts if h in maybe)]
             if not gates:
                 return None
             acts |= {int(b) for b in np.flatnonzero(task.add_mask[:, gates[0]]) if not comp.compressible[b]}

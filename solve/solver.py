@@ -53,7 +53,7 @@ from .answer import (add_runs, cross_check, exact_guards, finish, plan_of_runs, 
                      record_check, rounded_answer, start_cost, timing_with_total)
 from .compress import Compression, analyse, length
 from .encode import Encoding
-from .free_order import (ORDER_BOUND_SHARE, by_lengths, deadline_share, path_floor, provable, skeletons_solved,
+from .free_order import (ORDER_BOUND_SHARE, by_lengths, deadline_share, path_floor, skeletons_solved,
                          with_floor, with_proofs)
 from .graphs import backend_for, compressed_graph
 from .interrupt import stop_on_ctrl_c
@@ -354,7 +354,8 @@ def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int
     floor = path_floor(task, comp, objective, opts, T)
     if opts.skeleton and objective != "count":
         sks = schema_skeletons(task, comp, opts.order, T)
-        if opts.order_bound and provable(sks, floor):  # before the models: the cutoff models skip what it covers
+        # before the models: the cutoff models skip what it covers; without skeletons it still lifts the bound
+        if opts.order_bound and floor is not None and floor.all_still:
             floor.orders = order_bound(task, comp, deadline_share(deadline, ORDER_BOUND_SHARE, False), T,
                                        floor.floor_with)
             if floor.orders is not None:

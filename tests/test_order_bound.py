@@ -21,9 +21,9 @@ from solve.compress import analyse
 from solve.free_order import _sequence_model
 from solve.graphs import compressed_graph
 from solve.options import Options
-from solve.order_bound import (OrderBound, Transitions, _node_bound, _Search, _searched, order_bound,
+from solve.order_bound import (OrderBound, Transitions, _apart, _node_bound, _Search, _searched, order_bound,
                                transitions)
-from solve.path_bound import SLACK, path_bound
+from solve.path_bound import SLACK, least_cost, path_bound
 from solve.skeleton import schema_skeletons
 from solve.starts import read_start
 
@@ -184,6 +184,72 @@ def test_each_order_of_three_boxes_costs_at_least_its_bound(three_i):
         costs.append(start_cost(task, plan))
         assert (1 - SLACK) * found.least_over(list(order)) ** 2 / (T - 6) <= costs[-1] * (1 + 1e-6)
     assert order_bound(task, comp).floor_at(6, T) <= min(costs) * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_legs_apart_are_below_every_order_and_every_choice_of_distinct_cells(seed):
+    """Random legs: :func:`_apart` is below the least, over every order and every injective choice of
+    first placements, of the start's leg, each landmark's leg out to its cell and the next one's leg
+    in from it, and the leg home (brute force); sharing cells never raises it."""
+    rng = np.random.default_rng(200 + seed)
+    n, cells = int(rng.integers(3, 5)), int(rng.integers(4, 7))
+    out, into = rng.uniform(1.0, 10.0, size=(n, cells)), rng.uniform(1.0, 10.0, size=(n, cells))
+    out[rng.random(out.shape) < 0.15] = math.inf
+    first, home = rng.uniform(0.0, 5.0, size=n), float(rng.uniform(0.0, 3.0))
+    legs = Transitions(list(range(n)), first, None, out, into, home)
+    brute = min(first[order[0]] + sum(out[i, c] for i, c in zip(order, placed))
+                + sum(into[j, c] for j, c in zip(order[1:], placed)) + home
+                for order in itertools.permutations(range(n)) for placed in itertools.permutations(range(cells), n))
+    apart = [_apart(legs, r) for r in range(n + 1)]
+    assert apart[0] <= brute * (1 + 1e-12) and apart[0] > first.min() + home
+    assert all(b <= a + 1e-12 for a, b in zip(apart, apart[1:]))
+    assert _apart(Transitions(list(range(n)), first, None), 0) == 0.0  # no legs: no bound
+
+
+def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
+    """Three boxes on the letter I, every order of first picks with one box picked and set down again
+    at any later point (36 sequences; the 17 with a plan of the horizon solved to optimality): each
+    costs at least the legs apart with one shared cell over the ``T - 8`` moving steps, and its order's
+    own bound."""
+    task, comp, _, T = three_i
+    found = transitions(task, comp)
+    assert found.out is not None
+    ids = {a.name: a.index for a in task.actions}
+    floor = least_cost(_apart(found, 1), T - 8)
+    costs = []
+    for order in itertools.permutations(range(3)):
+        names = [f"{s}(b{i + 1})" for i in order for s in ("pick", "place")]
+        for k, i in enumerate(order):
+            for gap in range(k + 1, 4):  # again after the first placement of the box in position ``gap - 1``
+                seq = names[:2 * gap] + [f"pick(b{i + 1})", f"place(b{i + 1})"] + names[2 * gap:]
+                plan = _sequence_model(task, comp, "problem", Options(), {}, T, [], [ids[x] for x in seq],
+                                       None, None, None)
+                if plan is None:  # no plan of the horizon takes this sequence
+                    continue
+                cost = start_cost(task, plan)
+                costs.append(cost)
+                assert floor <= cost * (1 + 1e-6)
+                assert least_cost(found.least_over(list(order), 1), T - 8) <= cost * (1 + 1e-6)
+    assert len(costs) >= 15, costs
+
+
+def test_past_the_search_s_objects_the_legs_apart_still_bound_nineteen_boxes():
+    """Nineteen boxes of task 2 (past ``MAX_OBJECTS`` and the exact walk's budget): no search, the
+    lengths are the legs apart's, a quarter above the path bound's length (230.8 against 184.9), and
+    the floor over every number of non-motion actions rises from 169.9 to 197.4; no order is left out
+    of a model."""
+    task = ground(paper_task(2, boxes=19).ir)
+    comp, _ = analyse(task)
+    T = 239
+    floor = path_bound(task, comp, T)
+    assert 169.0 < floor.floor < 171.0
+    found = order_bound(task, comp)
+    assert found.objects == 19 and found.nodes == 0 and not found.complete and found.costs.W is None
+    assert found.lengths[0] > 1.2 * floor.length
+    assert all(a >= b - 1e-9 for a, b in zip(found.lengths, found.lengths[1:]))
+    assert found.first_orders(40, T, 1e9) is None
+    floor.orders = found
+    assert 196.0 < floor.floor < 199.0
 
 
 def test_the_bound_keeps_the_boxes_apart_and_grows_past_the_path_bound():
