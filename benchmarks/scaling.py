@@ -22,8 +22,8 @@ own plan, ``solve/skeleton.py``, or else the goal-by-goal plan,
 ``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
 (``solve/path_bound.py``: valid for every plan of the horizon), the path and order bounds together
 (``solve/order_bound.py``: the boxes kept apart; for each number of non-motion actions the larger of
-the two, the least over them: ``PathBound.floor``) and the order bound's median seconds; "-" past
-``MAX_OBJECTS`` boxes), SCIP's root bound of the full model
+the two, the least over them: ``PathBound.floor``) and the order bound's median seconds; past
+``MAX_OBJECTS`` boxes the order bound is its legs apart alone, with no search), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
 and order bounds and the bound by lengths) and the gap, the bound
 by lengths (:func:`solve.free_order.by_lengths`: for each number of non-motion actions, its skeleton's model or
@@ -98,8 +98,7 @@ def _lengths(proof: dict | None) -> str:
 
 def _ordered(rows: list[dict]) -> str:
     """The path and order bounds' floor and the order bound's median seconds: ``105.65 (4.7 s)``; "-"
-    where the order bound was not computed (the task lacks its structure, or more boxes than
-    ``solve.order_bound.MAX_OBJECTS``).  Not the order bound's own least over every number of
+    where the order bound was not computed (the task lacks its structure).  Not the order bound's own least over every number of
     non-motion actions: where its searches stopped at their deadline, those of many re-handled boxes
     (whose terms the path bound covers) are far below it (nine boxes: 42.6 against 105.86 in one run)."""
     found = [r["free"].checks.get("path_bound") or {} for r in rows if r.get("free") is not None]

@@ -23,8 +23,14 @@ handle each box once; about 5 s, most of it the transitions' small convex progra
   transitions to distinct cells is then a bound on every completion, never below its parent's.
   Best first, the first complete order taken is the least over all orders.
 - *Re-handling.*  A plan with ``L = 2n + e`` non-motion actions re-handles at most ``e // 2``
-  objects (:func:`_structure` checks the argument on the task's symbols); a re-handled object's
-  first placement need not be its last, so up to ``r = e // 2`` transitions may share cells.
+  objects (:func:`_structure` checks the argument on the task's symbols, with what may follow what
+  from :mod:`hfg.mutex`); a re-handled object's first placement need not be its last, so up to
+  ``r = e // 2`` transitions may share cells.
+- *Legs apart* (:func:`_apart`).  Without the order: the leg into each landmark's first time and
+  the leg out of it, each kind assigned to distinct cells, the start taken by one landmark.  Weaker
+  than the search where the search ends, but two assignments for any number of objects: past
+  ``MAX_OBJECTS`` (nineteen boxes: 230.8 against the path bound's 184.9) it is the bound alone, and
+  every length is at least its own.
 
 So a plan with L non-motion actions has a path of at least ``lengths[r]`` over at most ``T - L``
 moving steps and costs at least ``lengths[r]^2 / (T - L)`` (Cauchy-Schwarz, as for the path
@@ -56,7 +62,7 @@ from .skeleton import _keeps_atoms
 
 log = logging.getLogger(__name__)
 
-MAX_OBJECTS = 10  # landmarks ordered: the nodes grow as n! (nine boxes: each search ends within 440,000)
+MAX_OBJECTS = 10  # landmarks the search orders: its nodes grow as n! (nine boxes: each search ends within 440,000)
 MAX_CELLS = 400  # pieces of the adders' sets, cell by cell
 MAX_NODES = 500_000  # per search; past it the queue's least bound is the answer
 # prefixes :meth:`OrderBound.first_orders` may look at (8 objects have 109,600): past it, every order is left
@@ -352,9 +358,9 @@ def _apart(t: Transitions, free: int) -> float:
 def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int], adders: list[int]):
     """``(follow, objects, d)`` where the argument holds, else None.
 
-    ``follow[a]``: the adders that can come right after landmark ``a`` (the symbolic abstraction's
-    edges: compressible actions keep the atoms, so the next non-motion action is one applicable
-    after ``a``); ``objects[a]``: the columns of ``a``'s object, each ``(state column, source
+    ``follow[a]``: the adders that can come right after landmark ``a`` (:func:`hfg.mutex.follows`
+    over the non-motion actions: compressible actions keep the atoms, so the next non-motion action
+    is one applicable after ``a``; a superset of the exact answer, so every check below is sound); ``objects[a]``: the columns of ``a``'s object, each ``(state column, source
     column)`` with the source the entry of ``z = [x, u]`` every following adder copies into it.
 
     Checked, with ``H_i`` the *handlers* of object i (the non-motion actions that write its columns,
