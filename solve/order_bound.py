@@ -27,7 +27,8 @@ handle each box once; about 5 s, most of it the transitions' small convex progra
   from :mod:`hfg.mutex`); a re-handled object's first placement need not be its last, so up to
   ``r = e // 2`` transitions may share cells.
 - *Legs apart* (:func:`_apart`).  Without the order: the leg into each landmark's first time and
-  the leg out of it, each kind assigned to distinct cells, the start taken by one landmark.  Weaker
+  the leg out of it, each kind assigned to distinct cells, the start taken by one landmark, and
+  the legs of each re-handle, priced per re-handle (a Lagrangian bound).  Weaker
   than the search where the search ends, but two assignments for any number of objects: past
   ``MAX_OBJECTS`` (nineteen boxes: 230.8 against the path bound's 184.9) it is the bound alone, and
   every length is at least its own.
@@ -158,10 +159,11 @@ def order_bound(task: GroundTask, comp: Compression, deadline: float | None = No
     if found is None:
         return None
     n = len(found.group)
-    apart = [_apart(found, r) for r in range(n + 1)]
+    apart = [found.apart(r) for r in range(n + 1)]
     searches = [] if found.W is None else _searched(found, deadline, horizon, beside, apart)
     lengths = [max(s.bound, a) for s, a in zip(searches, apart)] if searches else apart
-    out = OrderBound(lengths, n, (found.out if found.W is None else found.W).shape[-1], sum(s.nodes for s in searches),
+    cells = (found.out if found.W is None else found.W).shape[-1]
+    out = OrderBound(lengths, n, cells, sum(s.nodes for s in searches),
                      bool(searches) and all(s.complete for s in searches), time.perf_counter() - t0, found)
     log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s%s", ", ".join(f"{v:.5g}" for v in lengths),
              out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)" if searches else " (no search)")
@@ -177,10 +179,11 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
 
     The turn goes to the search that holds the bound down: the one whose term at its ``L = 2n + 2r``
     non-motion actions, the larger of ``beside(L)`` (the path bound's) and its own cost over the
-    ``horizon - L`` moving steps left (:func:`least_cost`; at least ``apart[r]``'s), is least.  Nine boxes of task 2: each
-    search alone takes 45-60 s to end (about 430,000 nodes), so under a deadline the searches whose
-    terms lie far above the least (few moving steps, or a path bound already above them) wait.
-    Without a horizon they take turns by their bounds (every search ends where there is no deadline)."""
+    ``horizon - L`` moving steps left (:func:`least_cost`; its length at least ``apart[r]``), is
+    least.  Nine boxes of task 2: each search alone takes 45-60 s to end (about 430,000 nodes), so
+    under a deadline the searches whose terms lie far above the least (few moving steps, or a path
+    bound already above them) wait.  Without a horizon they take turns by their bounds (every search
+    ends where there is no deadline)."""
     n = len(found.group)
     searches = [_Search(found.first, found.W, r) for r in range(n + 1)]
 
@@ -247,7 +250,7 @@ class Transitions:
     (None past ``MAX_OBJECTS``: no search).  The legs of :func:`_apart` (None where its argument does
     not hold): ``out[i, c]`` from ``group[i]``'s set to its adders' with the object in cell c,
     ``into[i, c]`` from an adder's set with another object in cell c to ``group[i]``'s, ``home`` from
-    any adder's set to the goal's."""
+    any adder's set to the goal's, ``moved`` the legs out through re-handles (:func:`_moved`)."""
 
     group: list[int]
     first: np.ndarray
@@ -255,11 +258,19 @@ class Transitions:
     out: np.ndarray | None = None
     into: np.ndarray | None = None
     home: float = 0.0
+    moved: tuple = ()  # (price, M) of :func:`_moved`, one per re-handle price
+    known_apart: dict = dataclasses.field(default_factory=dict, repr=False)
 
     def least_over(self, order: list[int], free: int = 0) -> float:
         """The bound on the paths that first take the landmarks in this order (indices into ``group``)."""
-        apart = _apart(self, free)
+        apart = self.apart(free)
         return apart if self.W is None else max(apart, _node_bound(self.first, self.W, tuple(order), free))
+
+    def apart(self, free: int) -> float:
+        """:func:`_apart` with ``free`` shared cells, computed once (the order search asks per move)."""
+        if free not in self.known_apart:
+            self.known_apart[free] = _apart(self, free)
+        return self.known_apart[free]
 
 
 def transitions(task: GroundTask, comp: Compression, deadline: float | None = None) -> Transitions | None:
@@ -285,7 +296,7 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     goal = _goal_sets(task)
     first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
     deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
-    legs = (_legs(group, firsts, goal, pieces, len(cells), reads, chains, deadline)
+    legs = (_legs(task, group, objects, firsts, goal, cells, pieces, reads, chains, d, deadline)
             if deleters <= set(group) and set(adders) <= set().union(*follow.values()) else None)
     if len(group) > MAX_OBJECTS:
         return None if legs is None else Transitions(group, first, None, *legs)
@@ -301,20 +312,23 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
                 for p, e in itertools.product(firsts[a], end):
                     found = chains.lengths([(p, q, e) for _, q in part])
                     W[i, j, where] = np.minimum(W[i, j, where], found)
-    return Transitions(group, first, W, *(legs or (None, None, 0.0)))
+    return Transitions(group, first, W, *(legs or (None, None, 0.0, ())))
 
 
-def _legs(group: list[int], firsts: dict, goal: list, pieces: dict, cells: int, reads: list[int], chains: _Chains,
-          deadline: float | None) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """``(out, into, home)`` of :class:`Transitions` (None when the deadline passes first).  An adder's
-    set with a cell has the same distances for every object whose columns it renames alike
-    (:meth:`_Set.key`), so ``into`` solves each such set once per landmark (thirty boxes: 1.4 s)."""
-    n = len(group)
-    out, into = np.full((n, cells), math.inf), np.full((n, cells), math.inf)
+def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal: list, cells: list, pieces: dict,
+          reads: list[int], chains: _Chains, d: float, deadline: float | None):
+    """``(out, into, home, moved)`` of :class:`Transitions` (None when the deadline passes first).
+
+    An adder's set with a cell has the same distances for every object whose columns it renames
+    alike (:meth:`_Set.key`), and so has a landmark's set with its object in a cell: ``into`` solves
+    each such set once per landmark, and the legs of a re-handle once per kind of landmark (thirty
+    boxes: the whole bound in 4 s)."""
+    n, m = len(group), len(cells)
+    out, into = np.full((n, m), math.inf), np.full((n, m), math.inf)
     shared: dict[tuple, tuple[list, set]] = {}  # a part's key -> (the part, the landmarks whose part it is)
     for i, a in enumerate(group):
         for part in pieces[a]:
-            shared.setdefault(tuple(q.key(set(reads)) for _, q in part), (part, set()))[1].add(i)
+            shared.setdefault(_part_key(part, reads), (part, set()))[1].add(i)
     for i, a in enumerate(group):
         if deadline is not None and time.perf_counter() > deadline:
             return None
@@ -328,7 +342,45 @@ def _legs(group: list[int], firsts: dict, goal: list, pieces: dict, cells: int, 
                 for p in firsts[a]:
                     into[i, where] = np.minimum(into[i, where], chains.lengths([(q, p) for _, q in part]))
     home = min(float(chains.lengths([(q, g) for _, q in part]).min()) for part, _ in shared.values() for g in goal)
-    return out, into, home
+    kinds: dict[tuple, list[int]] = {}  # landmarks whose re-handles have the same legs
+    taken = {a: [[dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for (c, _), (lo, hi) in zip(objects[a], box)))
+                  for box in cells] for s in _action_sets(task, a, {})] for a in group}
+    for i, a in enumerate(group):
+        key = (tuple(p.key(set(reads)) for sets in taken[a] for p in sets), tuple(_part_key(part, reads) for part in pieces[a]))
+        kinds.setdefault(key, []).append(i)
+    moved = []
+    for rows in kinds.values():
+        if deadline is not None and time.perf_counter() > deadline:
+            return None
+        a = group[rows[0]]
+        hop = np.full((m, m), math.inf)  # from the object taken again in cell c to its adders' set in cell c'
+        for sets in taken[a]:
+            for c, p in enumerate(sets):
+                for part in pieces[a]:
+                    where = [cc for cc, _ in part]
+                    hop[c, where] = np.minimum(hop[c, where], chains.lengths([(p, q) for _, q in part]))
+        moved.append((rows, hop))
+    return out, into, home, tuple(_moved(out, moved, lam * d) for lam in HOP_PRICES)
+
+
+HOP_PRICES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # of one re-handle, in cell sides (:func:`_apart`)
+
+
+def _part_key(part: list, reads: list[int]) -> tuple:
+    return tuple(q.key(set(reads)) for _, q in part)
+
+
+def _moved(out: np.ndarray, kinds: list, price: float) -> tuple[float, np.ndarray]:
+    """``(price, M)``: ``M[i, f]`` the least over the object's first cell c and its re-handles of the leg
+    out to c and each re-handle's leg, each one priced ``price`` more (shortest paths over cells)."""
+    M = out.copy()
+    for rows, hop in kinds:
+        H = hop + price
+        np.fill_diagonal(H, 0.0)
+        for k in range(len(H)):  # Floyd-Warshall
+            H = np.minimum(H, H[:, [k]] + H[[k], :])
+        M[rows] = (out[rows][:, :, None] + H[None, :, :]).min(axis=1)
+    return price, M
 
 
 def _apart(t: Transitions, free: int) -> float:
@@ -344,15 +396,31 @@ def _apart(t: Transitions, free: int) -> float:
     (each one that is not is followed by another handler of its object: an extra pair), as all but
     ``r`` of the first placements are; final values lie in distinct cells.  Relaxed: the legs into
     and out of the landmarks are assigned apart (two Hungarian assignments, the start taken by one
-    landmark), not joined into one path.  Six boxes of task 2: 76.6 against the path bound's 74.5
-    (the search over orders: 80.3); nineteen: 230.8 against 184.9; thirty: 394.2 against 292.7.
-    0 where :class:`Transitions` has no legs."""
+    landmark), not joined into one path.
+
+    A re-handled object is also carried from each placement to the next: a stretch from its
+    landmark's set with the object in the old cell to the adder's set in the new one, again apart
+    from the others.  Priced ``p`` more per re-handle, the legs out then run from the landmark to the
+    final cell over any number of them (:func:`_moved`), assigned to distinct cells; at most ``free``
+    re-handles take away at most ``p * free`` (Lagrange), and each price in ``HOP_PRICES`` gives a
+    bound.  A robot that sets a box down within reach and takes it again moves it a reach's length
+    for nothing, so only the price makes a re-handle cost.  Six boxes of task 2: 76.6 against the
+    path bound's 74.5 (the search over orders: 80.3); nineteen: 230.8 against 184.9, and the least
+    over every number of non-motion actions 214.3 against 169.9.  0 where :class:`Transitions` has
+    no legs."""
     if t.out is None:
         return 0.0
     n = len(t.first)
-    leave = _assigned(list(t.out), free, n)
     reach = min(t.first[k] + _assigned([t.into[j] for j in range(n) if j != k], free, n - 1) for k in range(n))
-    return float(leave + reach + t.home)
+    return float(_leaving(t, free) + reach + t.home)
+
+
+def _leaving(t: Transitions, free: int) -> float:
+    """The legs out of the landmarks, with at most ``free`` re-handles: the larger of two bounds, one
+    with ``free`` objects out to any cell, one per price of the re-handles (:func:`_apart`)."""
+    n = len(t.first)
+    plain = _assigned(list(t.out), free, n)
+    return max([plain] + [_assigned(list(M), 0, n) - price * free for price, M in t.moved]) if free else plain
 
 
 def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int], adders: list[int]):
@@ -360,8 +428,9 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
 
     ``follow[a]``: the adders that can come right after landmark ``a`` (:func:`hfg.mutex.follows`
     over the non-motion actions: compressible actions keep the atoms, so the next non-motion action
-    is one applicable after ``a``; a superset of the exact answer, so every check below is sound); ``objects[a]``: the columns of ``a``'s object, each ``(state column, source
-    column)`` with the source the entry of ``z = [x, u]`` every following adder copies into it.
+    is one applicable after ``a``; a superset of the exact answer, so every check below is sound);
+    ``objects[a]``: the columns of ``a``'s object, each ``(state column, source column)`` with the
+    source the entry of ``z = [x, u]`` every following adder copies into it.
 
     Checked, with ``H_i`` the *handlers* of object i (the non-motion actions that write its columns,
     or add an atom that each compressible writer of them needs and that every adder after ``a_i``
@@ -452,9 +521,9 @@ def _handlers(task: GroundTask, comp: Compression, owner: dict[int, int], after:
 
 def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: float, reads: list[int],
             chains: _Chains):
-    """The cells (their grid indices) and, for each landmark, one list per set of its adders of
-    ``(cell, the set with its placement in that closed cell)``; ``(None, None)`` where a placement is
-    unbounded or past ``MAX_CELLS``.
+    """The cells (each one's closed box, a range per separated entry) and, for each landmark, one list
+    per set of its adders of ``(cell, the set with its placement in that closed cell)``; ``(None,
+    None)`` where a placement is unbounded or past ``MAX_CELLS``.
 
     Any grid gives a bound; this one starts just below the least value each coordinate can take
     (``d / 1000`` below), so that its first cells begin where the placements do: two objects at the
@@ -483,7 +552,8 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
     grid: dict[tuple, int] = {}
     pieces = {a: [[(grid.setdefault(cell, len(grid)), piece) for cell, piece in cut[key]] for key in keys[a]]
               for a in group}
-    return (list(grid), pieces) if len(grid) <= MAX_CELLS else (None, None)
+    boxes = [[(o + k * d, o + (k + 1) * d) for k, o in zip(cell, origin)] for cell in grid]
+    return (boxes, pieces) if len(grid) <= MAX_CELLS else (None, None)
 
 
 def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chains: _Chains) -> list | None:

@@ -21,8 +21,8 @@ from solve.compress import analyse
 from solve.free_order import _sequence_model
 from solve.graphs import compressed_graph
 from solve.options import Options
-from solve.order_bound import (OrderBound, Transitions, _apart, _node_bound, _Search, _searched, order_bound,
-                               transitions)
+from solve.order_bound import (OrderBound, Transitions, _apart, _leaving, _moved, _node_bound, _Search,
+                               _searched, order_bound, transitions)
 from solve.path_bound import SLACK, least_cost, path_bound
 from solve.skeleton import schema_skeletons
 from solve.starts import read_start
@@ -206,11 +206,52 @@ def test_the_legs_apart_are_below_every_order_and_every_choice_of_distinct_cells
     assert _apart(Transitions(list(range(n)), first, None), 0) == 0.0  # no legs: no bound
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_a_re_handled_object_s_legs_out_are_the_least_over_its_cells_in_turn(seed):
+    """Random legs out and hops between cells: :func:`_moved` gives, for each object and final cell,
+    the least over every sequence of cells (brute force, up to ``m`` of them) of the leg out to the
+    first and each hop priced ``p`` more; the objects of one kind share the hops."""
+    rng = np.random.default_rng(300 + seed)
+    n, m, price = 3, 4, float(rng.uniform(0.1, 2.0))
+    out, hop = rng.uniform(1.0, 10.0, size=(n, m)), rng.uniform(0.0, 6.0, size=(m, m))
+    hop[rng.random(hop.shape) < 0.3] = math.inf
+    got_price, M = _moved(out, [([0, 2], hop), ([1], hop.T)], price)
+    assert got_price == price
+    for i, H in ((0, hop), (1, hop.T), (2, hop)):
+        for f in range(m):
+            best = min(out[i, cs[0]] + sum(H[a, b] + price for a, b in zip(cs, cs[1:]))
+                       for h in range(1, m + 1) for cs in itertools.product(range(m), repeat=h) if cs[-1] == f)
+            assert M[i, f] == pytest.approx(best, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_legs_out_with_re_handles_are_below_every_choice_of_cells_in_turn(seed):
+    """Random legs out and cheap hops: for up to two re-handles in all, :func:`_leaving` is below the
+    least, over each object's cells in turn (its first placement, then one per re-handle; final cells
+    distinct), of the leg out to the first and the hops (brute force), and it falls as re-handles
+    are allowed, where hops are cheaper than the detours they save."""
+    rng = np.random.default_rng(400 + seed)
+    n, m = 3, 4
+    out, hop = rng.uniform(1.0, 10.0, size=(n, m)), rng.uniform(0.0, 1.0, size=(m, m))
+    out[:, 0] = 0.5  # every object's nearest cell is the same one: without re-handles two must go further
+    moved = tuple(_moved(out, [([0, 1, 2], hop)], price) for price in ob.HOP_PRICES)
+    legs = Transitions(list(range(n)), np.zeros(n), None, out, np.zeros((n, m)), 0.0, moved)
+    paths = [(cs, out[i, cs[0]] + sum(hop[a, b] for a, b in zip(cs, cs[1:])))
+             for i in range(n) for h in range(1, 4) for cs in itertools.product(range(m), repeat=h)]
+    each = [[(cs, c) for cs, c in paths[i * len(paths) // n:(i + 1) * len(paths) // n]] for i in range(n)]
+    for r in range(3):
+        brute = min(sum(c for _, c in choice) for choice in itertools.product(*each)
+                    if sum(len(cs) - 1 for cs, _ in choice) <= r and len({cs[-1] for cs, _ in choice}) == n)
+        assert _leaving(legs, r) <= brute * (1 + 1e-12)
+    assert _leaving(legs, 2) < _leaving(legs, 0)
+
+
 def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
     """Three boxes on the letter I, every order of first picks with one box picked and set down again
     at any later point (36 sequences; the 17 with a plan of the horizon solved to optimality): each
-    costs at least the legs apart with one shared cell over the ``T - 8`` moving steps, and its order's
-    own bound."""
+    costs at least the legs apart with one re-handle over the ``T - 8`` moving steps, and its order's
+    own bound; after the three, two more re-handles (one box twice, or two boxes; at horizon T + 10,
+    where they fit) cost at least the legs apart with two over the moving steps left."""
     task, comp, _, T = three_i
     found = transitions(task, comp)
     assert found.out is not None
@@ -231,12 +272,24 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
                 assert floor <= cost * (1 + 1e-6)
                 assert least_cost(found.least_over(list(order), 1), T - 8) <= cost * (1 + 1e-6)
     assert len(costs) >= 15, costs
+    longer = T + 10  # (no such plan fits T)
+    twice = least_cost(_apart(found, 2), longer - 10)  # one box re-handled twice, or two boxes once each
+    costs = []
+    for first, second in itertools.product(range(3), repeat=2):
+        names = [f"{s}(b{i + 1})" for i in range(3) for s in ("pick", "place")]
+        again = [f"{s}(b{j + 1})" for j in (first, second) for s in ("pick", "place")]
+        plan = _sequence_model(task, comp, "problem", Options(), {}, longer, [], [ids[x] for x in names + again],
+                               None, None, None)
+        if plan is not None:
+            costs.append(start_cost(task, plan))
+            assert twice <= costs[-1] * (1 + 1e-6)
+    assert len(costs) == 9, costs
 
 
 def test_past_the_search_s_objects_the_legs_apart_still_bound_nineteen_boxes():
     """Nineteen boxes of task 2 (past ``MAX_OBJECTS`` and the exact walk's budget): no search, the
     lengths are the legs apart's, a quarter above the path bound's length (230.8 against 184.9), and
-    the floor over every number of non-motion actions rises from 169.9 to 197.4; no order is left out
+    the floor over every number of non-motion actions rises from 169.9 to 214.3; no order is left out
     of a model."""
     task = ground(paper_task(2, boxes=19).ir)
     comp, _ = analyse(task)
@@ -249,7 +302,7 @@ def test_past_the_search_s_objects_the_legs_apart_still_bound_nineteen_boxes():
     assert all(a >= b - 1e-9 for a, b in zip(found.lengths, found.lengths[1:]))
     assert found.first_orders(40, T, 1e9) is None
     floor.orders = found
-    assert 196.0 < floor.floor < 199.0
+    assert 213.0 < floor.floor < 216.0
 
 
 def test_the_bound_keeps_the_boxes_apart_and_grows_past_the_path_bound():
