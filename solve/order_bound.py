@@ -71,6 +71,7 @@ MAX_PREFIXES = 110_000
 # orders a model may be restricted to (:meth:`OrderBound.first_orders`); past it the model takes every order
 MAX_FIRST_ORDERS = 100
 _INF = 1e9  # an impossible transition in the assignment (every real cost is far below)
+HOP_PRICES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # of one re-handle, in cell sides (:func:`_apart`)
 
 
 @dataclass
@@ -322,7 +323,8 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
     An adder's set with a cell has the same distances for every object whose columns it renames
     alike (:meth:`_Set.key`), and so has a landmark's set with its object in a cell: ``into`` solves
     each such set once per landmark, and the legs of a re-handle once per kind of landmark (thirty
-    boxes: the whole bound in 4 s)."""
+    boxes: the whole bound in 3.7 s; six: 5.0 s against 2.2 s without the legs, which the search
+    beats there)."""
     n, m = len(group), len(cells)
     out, into = np.full((n, m), math.inf), np.full((n, m), math.inf)
     shared: dict[tuple, tuple[list, set]] = {}  # a part's key -> (the part, the landmarks whose part it is)
@@ -343,10 +345,10 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
                     into[i, where] = np.minimum(into[i, where], chains.lengths([(q, p) for _, q in part]))
     home = min(float(chains.lengths([(q, g) for _, q in part]).min()) for part, _ in shared.values() for g in goal)
     kinds: dict[tuple, list[int]] = {}  # landmarks whose re-handles have the same legs
-    taken = {a: [[dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for (c, _), (lo, hi) in zip(objects[a], box)))
-                  for box in cells] for s in _action_sets(task, a, {})] for a in group}
+    taken = {a: [[_within(s, objects[a], box) for box in cells] for s in _action_sets(task, a, {})] for a in group}
     for i, a in enumerate(group):
-        key = (tuple(p.key(set(reads)) for sets in taken[a] for p in sets), tuple(_part_key(part, reads) for part in pieces[a]))
+        key = (tuple(p.key(set(reads)) for sets in taken[a] for p in sets),
+               tuple(_part_key(part, reads) for part in pieces[a]))
         kinds.setdefault(key, []).append(i)
     moved = []
     for rows in kinds.values():
@@ -363,7 +365,10 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
     return out, into, home, tuple(_moved(out, moved, lam * d) for lam in HOP_PRICES)
 
 
-HOP_PRICES = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # of one re-handle, in cell sides (:func:`_apart`)
+def _within(s: _Set, columns: list, box: list) -> _Set:
+    """``s`` with the object's state columns (``(state column, source)`` pairs) in a cell's box: where
+    the object is when it is taken again."""
+    return dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for (c, _), (lo, hi) in zip(columns, box)))
 
 
 def _part_key(part: list, reads: list[int]) -> tuple:
