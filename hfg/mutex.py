@@ -49,8 +49,11 @@ def follows(task: GroundTask, actions: np.ndarray) -> Follows:
     live = [int(a) for a in actions if _reachable(pairs, pos[a])]
     maybe = {x: add[x] | (~dele[x] & ~neg[x] & pairs[:, pos[x]].all(axis=1) & pairs.diagonal()) for x in live}
     sure = {x: add[x] | (pos[x] & ~dele[x]) for x in live}  # true right after x whatever x was applied to
-    after = {x: {h for h in live if maybe[x][pos[h]].all() and not (neg[h] & sure[x]).any()
-                 and _reachable(pairs | _made(add[x], maybe[x]), pos[h])} for x in live}
+    after: dict[int, set[int]] = {}
+    for x in live:
+        beside = pairs | _made(add[x], maybe[x])  # the pairs that may hold right after x
+        after[x] = {h for h in live if maybe[x][pos[h]].all() and not (neg[h] & sure[x]).any()
+                    and _reachable(beside, pos[h])}
     init = task.init_atoms.astype(bool)
     first = {h for h in live if init[pos[h]].all() and not init[neg[h]].any()}
     return Follows(after, maybe, first)

@@ -296,7 +296,7 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     firsts = {a: _first_sets(task, a) for a in group}
     goal = _goal_sets(task)
     first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
-    deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
+    deleters = _deleters(task, pivot)
     legs = (_legs(task, group, objects, firsts, goal, cells, pieces, reads, chains, d, deadline)
             if deleters <= set(group) and set(adders) <= set().union(*follow.values()) else None)
     if len(group) > MAX_OBJECTS:
@@ -345,7 +345,8 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
                     into[i, where] = np.minimum(into[i, where], chains.lengths([(q, p) for _, q in part]))
     home = min(float(chains.lengths([(q, g) for _, q in part]).min()) for part, _ in shared.values() for g in goal)
     kinds: dict[tuple, list[int]] = {}  # landmarks whose re-handles have the same legs
-    taken = {a: [[_within(s, objects[a], box) for box in cells] for s in _action_sets(task, a, {})] for a in group}
+    taken = {a: [[_within(s, [c for c, _ in objects[a]], box) for box in cells] for s in _action_sets(task, a, {})]
+             for a in group}
     for i, a in enumerate(group):
         key = (tuple(p.key(set(reads)) for sets in taken[a] for p in sets),
                tuple(_part_key(part, reads) for part in pieces[a]))
@@ -365,10 +366,10 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
     return out, into, home, tuple(_moved(out, moved, lam * d) for lam in HOP_PRICES)
 
 
-def _within(s: _Set, columns: list, box: list) -> _Set:
-    """``s`` with the object's state columns (``(state column, source)`` pairs) in a cell's box: where
-    the object is when it is taken again."""
-    return dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for (c, _), (lo, hi) in zip(columns, box)))
+def _within(s: _Set, columns: list[int], box: list) -> _Set:
+    """``s`` with ``columns`` in a cell's box (a range per column): a placement in that cell (the
+    copied entries), or the object there when it is taken again (its state columns)."""
+    return dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for c, (lo, hi) in zip(columns, box)))
 
 
 def _part_key(part: list, reads: list[int]) -> tuple:
@@ -452,7 +453,7 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
         return None  # (a motion that changes atoms could come between two non-motion actions)
     rel = follows(task, np.flatnonzero(~comp.compressible))
     after, before = rel.after, rel.before()
-    deleters = {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
+    deleters = _deleters(task, pivot)
     adds = set(adders)
     if not all(after.get(x, set()) <= adds for x in deleters) or any(h in adds for h in rel.first) \
             or not all(before.get(h, set()) <= deleters for h in adds):
@@ -487,6 +488,11 @@ def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int]
     if any(x in handled and h in handled and handled[x] != handled[h] for x in deleters for h in after.get(x, ())):
         return None
     return {a: after[a] for a in group}, objects, float(d)
+
+
+def _deleters(task: GroundTask, pivot: int) -> set[int]:
+    """The actions that require and delete the pivot."""
+    return {int(x) for x in np.flatnonzero(task.pre_pos_mask[:, pivot] & task.del_mask[:, pivot])}
 
 
 def _copies(task: GroundTask, h: int, owner: dict[int, int]) -> dict[int, dict[int, int]] | None:
@@ -557,7 +563,7 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
     grid: dict[tuple, int] = {}
     pieces = {a: [[(grid.setdefault(cell, len(grid)), piece) for cell, piece in cut[key]] for key in keys[a]]
               for a in group}
-    boxes = [[(o + k * d, o + (k + 1) * d) for k, o in zip(cell, origin)] for cell in grid]
+    boxes = [_box(cell, origin, d) for cell in grid]
     return (boxes, pieces) if len(grid) <= MAX_CELLS else (None, None)
 
 
@@ -567,10 +573,15 @@ def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chai
     if math.prod(len(r) for r in ranges) > MAX_CELLS:
         return None
     cells = list(itertools.product(*ranges))
-    boxes = [[(o + k * d, o + (k + 1) * d) for k, o in zip(cell, origin)] for cell in cells]
+    boxes = [_box(cell, origin, d) for cell in cells]
     misses = chains.misses(s, sources, boxes)
-    return [(cell, dataclasses.replace(s, bounds=s.bounds + tuple((c, lo, hi) for c, (lo, hi) in zip(sources, box))))
+    return [(cell, _within(s, list(sources), box))
             for cell, box, miss in zip(cells, boxes, misses) if miss <= MISS]
+
+
+def _box(cell: tuple, origin: list, d: float) -> list[tuple[float, float]]:
+    """The closed cell ``origin + d [k, k + 1]``, a range per coordinate."""
+    return [(o + k * d, o + (k + 1) * d) for k, o in zip(cell, origin)]
 
 
 MISS = 1e-6  # a cell an adder's set misses by less than this (above the solver's tolerance) is kept: a relaxation
