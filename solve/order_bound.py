@@ -31,7 +31,8 @@ handle each box once; about 5 s, most of it the transitions' small convex progra
   the legs of each re-handle, priced per re-handle (a Lagrangian bound).  Weaker
   than the search where the search ends, but two assignments for any number of objects: past
   ``MAX_OBJECTS`` (nineteen boxes: 230.8 against the path bound's 184.9) it is the bound alone, and
-  every length is at least its own.
+  below it every length is at least its own where a search does not end (where all end, the legs
+  are not priced).
 
 So a plan with L non-motion actions has a path of at least ``lengths[r]`` over at most ``T - L``
 moving steps and costs at least ``lengths[r]^2 / (T - L)`` (Cauchy-Schwarz, as for the path
@@ -42,6 +43,7 @@ here knows boxes or letters: where the symbols do not support the argument, ther
 from __future__ import annotations
 
 import dataclasses
+import functools
 import heapq
 import itertools
 import logging
@@ -153,38 +155,46 @@ def order_bound(task: GroundTask, comp: Compression, deadline: float | None = No
     :func:`_apart`'s alone, or None where that one's argument does not hold.
 
     One search per number r of re-handled objects; they take turns (:func:`_searched`), and at the
-    deadline each one's least open bound is its length: valid and weaker (``complete`` False).  Each
-    length is at least :func:`_apart`'s with r shared cells."""
+    deadline each one's least open bound is its length: valid and weaker (``complete`` False).  Where
+    they do not all end, each length is at least :func:`_apart`'s with r shared cells."""
     t0 = time.perf_counter()
     found = transitions(task, comp, deadline)
     if found is None:
         return None
     n = len(found.group)
-    apart = [found.apart(r) for r in range(n + 1)]
-    searches = [] if found.W is None else _searched(found, deadline, horizon, beside, apart)
-    lengths = [max(s.bound, a) for s, a in zip(searches, apart)] if searches else apart
+    searches = [] if found.W is None else _searched(found, deadline, horizon, beside)
+    lengths = [max(found.apart(r), searches[r].bound if searches else 0.0) for r in range(n + 1)]
     cells = (found.out if found.W is None else found.W).shape[-1]
     out = OrderBound(lengths, n, cells, sum(s.nodes for s in searches),
                      bool(searches) and all(s.complete for s in searches), time.perf_counter() - t0, found)
-    log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s%s", ", ".join(f"{v:.5g}" for v in lengths),
-             out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)" if searches else " (no search)")
+    log.info("order bound: lengths %s over %d cells, %d nodes, %.2f s%s%s", ", ".join(f"{v:.5g}" for v in lengths),
+             out.cells, out.nodes, out.seconds, "" if out.complete else " (stopped)" if searches else " (no search)",
+             "" if found.out is None else ", legs apart priced")
     return out
 
 
 SEARCH_BATCH = 100  # nodes a search expands in its turn
+# nodes the searches take before the legs apart are priced (2-3 s; six boxes of task 2 end within 6,500
+# nodes, seven within 53,000 in 4.7 s, eight take 500,000): where every search ends they are not needed
+TRIAL_NODES = 60_000
 
 
 def _searched(found: Transitions, deadline: float | None, horizon: int | None,
-              beside: Callable[[int], float] | None, apart: list[float] | None = None) -> list[_Search]:
+              beside: Callable[[int], float] | None) -> list[_Search]:
     """The searches for r = 0 .. n re-handled objects, expanded in turns until each ends or the deadline.
 
     The turn goes to the search that holds the bound down: the one whose term at its ``L = 2n + 2r``
     non-motion actions, the larger of ``beside(L)`` (the path bound's) and its own cost over the
-    ``horizon - L`` moving steps left (:func:`least_cost`; its length at least ``apart[r]``), is
-    least.  Nine boxes of task 2: each search alone takes 45-60 s to end (about 430,000 nodes), so
-    under a deadline the searches whose terms lie far above the least (few moving steps, or a path
-    bound already above them) wait.  Without a horizon they take turns by their bounds (every search
-    ends where there is no deadline)."""
+    ``horizon - L`` moving steps left (:func:`least_cost`; its length at least ``found.apart(r)``),
+    is least.  Nine boxes of task 2: each search alone takes 45-60 s to end (about 430,000 nodes),
+    so under a deadline the searches whose terms lie far above the least (few moving steps, or a
+    path bound already above them) wait.  Without a horizon they take turns by their bounds (every
+    search ends where there is no deadline).
+
+    Where the searches have not all ended after ``TRIAL_NODES`` nodes, the legs apart are priced
+    (:meth:`Transitions.price_legs`) and the turns go on with them: where every search ends, each is
+    the least over its orders, and the legs were below it on every task measured (six boxes of task
+    2: 76.6 against 80.3 at r = 0), so their 2-3 s would buy nothing."""
     n = len(found.group)
     searches = [_Search(found.first, found.W, r) for r in range(n + 1)]
 
@@ -192,14 +202,20 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
         if horizon is None:
             return searches[r].bound
         L = 2 * n + 2 * r
-        own = max(searches[r].bound, 0.0 if apart is None else apart[r])
+        own = max(searches[r].bound, found.apart(r))
         return max(-math.inf if beside is None else beside(L), least_cost(own, horizon - L))
-    while deadline is None or time.perf_counter() <= deadline:
-        terms = {r: term(r) for r, s in enumerate(searches) if s.open}
-        live = {r: t for r, t in terms.items() if t < math.inf}  # (inf: no steps left to move)
-        if not live:
-            break
-        searches[min(live, key=live.__getitem__)].expand(SEARCH_BATCH)
+
+    def turns(nodes: float) -> None:
+        while (deadline is None or time.perf_counter() <= deadline) and sum(s.nodes for s in searches) < nodes:
+            terms = {r: term(r) for r, s in enumerate(searches) if s.open}
+            live = {r: t for r, t in terms.items() if t < math.inf}  # (inf: no steps left to move)
+            if not live:
+                break
+            searches[min(live, key=live.__getitem__)].expand(SEARCH_BATCH)
+    turns(TRIAL_NODES)
+    if not all(s.complete for s in searches):
+        found.price_legs(deadline)
+        turns(math.inf)
     return searches
 
 
@@ -251,7 +267,8 @@ class Transitions:
     (None past ``MAX_OBJECTS``: no search).  The legs of :func:`_apart` (None where its argument does
     not hold): ``out[i, c]`` from ``group[i]``'s set to its adders' with the object in cell c,
     ``into[i, c]`` from an adder's set with another object in cell c to ``group[i]``'s, ``home`` from
-    any adder's set to the goal's, ``moved`` the legs out through re-handles (:func:`_moved`)."""
+    any adder's set to the goal's, ``moved`` the legs out through re-handles (:func:`_moved`); with a
+    search they are priced only when :meth:`price_legs` is called (``unpriced`` until then)."""
 
     group: list[int]
     first: np.ndarray
@@ -260,7 +277,16 @@ class Transitions:
     into: np.ndarray | None = None
     home: float = 0.0
     moved: tuple = ()  # (price, M) of :func:`_moved`, one per re-handle price
+    unpriced: Callable[[float | None], tuple | None] | None = dataclasses.field(default=None, repr=False)
     known_apart: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def price_legs(self, deadline: float | None) -> None:
+        """Prices the legs apart (:func:`_legs`) where they are not yet, and nothing past the deadline."""
+        if self.unpriced is not None:
+            legs, self.unpriced = self.unpriced(deadline), None
+            if legs is not None:
+                self.out, self.into, self.home, self.moved = legs
+                self.known_apart.clear()
 
     def least_over(self, order: list[int], free: int = 0) -> float:
         """The bound on the paths that first take the landmarks in this order (indices into ``group``)."""
@@ -268,7 +294,8 @@ class Transitions:
         return apart if self.W is None else max(apart, _node_bound(self.first, self.W, tuple(order), free))
 
     def apart(self, free: int) -> float:
-        """:func:`_apart` with ``free`` shared cells, computed once (the order search asks per move)."""
+        """:func:`_apart` with ``free`` shared cells, computed once (the order search asks per move); 0
+        while the legs are not priced."""
         if free not in self.known_apart:
             self.known_apart[free] = _apart(self, free)
         return self.known_apart[free]
@@ -297,10 +324,11 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     goal = _goal_sets(task)
     first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
     deleters = _deleters(task, pivot)
-    legs = (_legs(task, group, objects, firsts, goal, cells, pieces, reads, chains, d, deadline)
+    legs = (functools.partial(_legs, task, group, objects, firsts, goal, cells, pieces, reads, chains, d)
             if deleters <= set(group) and set(adders) <= set().union(*follow.values()) else None)
     if len(group) > MAX_OBJECTS:
-        return None if legs is None else Transitions(group, first, None, *legs)
+        priced = None if legs is None else legs(deadline)
+        return None if priced is None else Transitions(group, first, None, *priced)
     ends = [firsts[s] for s in group] + [goal]
     n = len(group)
     W = np.full((n, n + 1, len(cells)), math.inf)
@@ -313,7 +341,7 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
                 for p, e in itertools.product(firsts[a], end):
                     found = chains.lengths([(p, q, e) for _, q in part])
                     W[i, j, where] = np.minimum(W[i, j, where], found)
-    return Transitions(group, first, W, *(legs or (None, None, 0.0, ())))
+    return Transitions(group, first, W, unpriced=legs)
 
 
 def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal: list, cells: list, pieces: dict,
@@ -323,8 +351,8 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
     An adder's set with a cell has the same distances for every object whose columns it renames
     alike (:meth:`_Set.key`), and so has a landmark's set with its object in a cell: ``into`` solves
     each such set once per landmark, and the legs of a re-handle once per kind of landmark (thirty
-    boxes: the whole bound in 3.7 s; six: 5.0 s against 2.2 s without the legs, which the search
-    beats there)."""
+    boxes: the whole bound in 3.7 s; six: 2-3 s, as long as the rest of the transitions, which is
+    why they wait for the searches, :func:`_searched`)."""
     n, m = len(group), len(cells)
     out, into = np.full((n, m), math.inf), np.full((n, m), math.inf)
     shared: dict[tuple, tuple[list, set]] = {}  # a part's key -> (the part, the landmarks whose part it is)

@@ -254,6 +254,8 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
     where they fit) cost at least the legs apart with two over the moving steps left."""
     task, comp, _, T = three_i
     found = transitions(task, comp)
+    assert found.out is None and found.unpriced is not None  # priced only when a search does not end
+    found.price_legs(None)
     assert found.out is not None
     ids = {a.name: a.index for a in task.actions}
     floor = least_cost(_apart(found, 1), T - 8)
@@ -284,6 +286,23 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
             costs.append(start_cost(task, plan))
             assert twice <= costs[-1] * (1 + 1e-6)
     assert len(costs) == 9, costs
+
+
+def test_the_legs_apart_are_priced_only_where_a_search_does_not_end(three_i, monkeypatch):
+    """Three boxes on the I: the searches end, so the legs are not priced; made to stop first (no
+    trial nodes), the searches price them, once, and go on to the same lengths (the searches are
+    above them: 43.85 against 40.10 at r = 0 on three boxes of task 2, for instance)."""
+    task, comp, _, T = three_i
+    ended = order_bound(task, comp, None, T)
+    assert ended.complete and ended.costs.out is None and ended.costs.apart(0) == 0.0
+    calls = []
+    legs = ob._legs
+    monkeypatch.setattr(ob, "_legs", lambda *a: calls.append(1) or legs(*a))
+    monkeypatch.setattr(ob, "TRIAL_NODES", 0)
+    priced = order_bound(task, comp, None, T)
+    assert calls == [1] and priced.complete and priced.costs.out is not None
+    assert 0.0 < priced.costs.apart(0) < priced.lengths[0]
+    assert priced.lengths == pytest.approx(ended.lengths, rel=1e-12)
 
 
 def test_past_the_search_s_objects_the_legs_apart_still_bound_nineteen_boxes():
