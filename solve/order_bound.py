@@ -177,6 +177,7 @@ SEARCH_BATCH = 100  # nodes a search expands in its turn
 # nodes the searches take before the legs apart are priced (2-3 s; six boxes of task 2 end within 6,500
 # nodes, seven within 53,000 in 4.7 s, eight take 500,000): where every search ends they are not needed
 TRIAL_NODES = 60_000
+TRIAL_SHARE = 0.25  # of the time to the deadline, at most, for those nodes: the legs must fit after them
 
 
 def _searched(found: Transitions, deadline: float | None, horizon: int | None,
@@ -191,10 +192,12 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
     path bound already above them) wait.  Without a horizon they take turns by their bounds (every
     search ends where there is no deadline).
 
-    Where the searches have not all ended after ``TRIAL_NODES`` nodes, the legs apart are priced
-    (:meth:`Transitions.price_legs`) and the turns go on with them: where every search ends, each is
-    the least over its orders, and the legs were below it on every task measured (six boxes of task
-    2: 76.6 against 80.3 at r = 0), so their 2-3 s would buy nothing."""
+    Where the searches have not all ended after ``TRIAL_NODES`` nodes, or ``TRIAL_SHARE`` of the
+    time to the deadline, the legs apart are priced (:meth:`Transitions.price_legs`) and the turns go
+    on with them: where every search ends, each is the least over its orders, and the legs were below
+    it on every task measured (six boxes of task 2: 76.6 against 80.3 at r = 0), so their 2-3 s would
+    buy nothing.  Where the searches stop, the legs hold most of the bound (nine boxes of the I at a
+    60 s limit, about 5 s for the order bound: 181.7 with them, 156.8 without)."""
     n = len(found.group)
     searches = [_Search(found.first, found.W, r) for r in range(n + 1)]
 
@@ -205,17 +208,18 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
         own = max(searches[r].bound, found.apart(r))
         return max(-math.inf if beside is None else beside(L), least_cost(own, horizon - L))
 
-    def turns(nodes: float) -> None:
-        while (deadline is None or time.perf_counter() <= deadline) and sum(s.nodes for s in searches) < nodes:
+    def turns(nodes: float, until: float | None) -> None:
+        while (until is None or time.perf_counter() <= until) and sum(s.nodes for s in searches) < nodes:
             terms = {r: term(r) for r, s in enumerate(searches) if s.open}
             live = {r: t for r, t in terms.items() if t < math.inf}  # (inf: no steps left to move)
             if not live:
                 break
             searches[min(live, key=live.__getitem__)].expand(SEARCH_BATCH)
-    turns(TRIAL_NODES)
+    now = time.perf_counter()
+    turns(TRIAL_NODES, None if deadline is None else now + TRIAL_SHARE * (deadline - now))
     if not all(s.complete for s in searches):
         found.price_legs(deadline)
-        turns(math.inf)
+        turns(math.inf, deadline)
     return searches
 
 

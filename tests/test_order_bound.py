@@ -305,6 +305,24 @@ def test_the_legs_apart_are_priced_only_where_a_search_does_not_end(three_i, mon
     assert priced.lengths == pytest.approx(ended.lengths, rel=1e-12)
 
 
+def test_under_a_deadline_the_legs_are_priced_within_the_trial_s_share_of_it(monkeypatch):
+    """Searches that cannot end by the deadline: the trial stops at its share of the time, not at its
+    nodes, so the legs are priced before the deadline (asked with it) and count in the turns after."""
+    rng = np.random.default_rng(5)
+    n, cells, T = 7, 9, 40
+    first, W = _random_costs(rng, n, cells)
+    out, into = rng.uniform(20.0, 30.0, size=(n, cells)), rng.uniform(20.0, 30.0, size=(n, cells))
+    asked = []
+    found = Transitions(list(range(n)), first, W, unpriced=lambda deadline: asked.append(deadline) or
+                        (out, into, 1.0, ()))
+    clock = itertools.count()
+    monkeypatch.setattr(ob.time, "perf_counter", lambda: float(next(clock)))
+    searches = _searched(found, 12.0, T, None)
+    assert asked == [12.0] and found.unpriced is None and found.apart(0) > 0.0
+    assert sum(s.nodes for s in searches) < ob.TRIAL_NODES  # (they end soon after, given the time)
+    assert found.apart(0) > max(s.bound for s in searches)  # the legs hold the bound here
+
+
 def test_past_the_search_s_objects_the_legs_apart_still_bound_nineteen_boxes():
     """Nineteen boxes of task 2 (past ``MAX_OBJECTS`` and the exact walk's budget): no search, the
     lengths are the legs apart's, a quarter above the path bound's length (230.8 against 184.9), and
