@@ -220,8 +220,11 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
     """Send the process a real SIGINT from inside SCIP's solve of the schema skeleton's model (the
     main thread's model that offers to the proof's shared incumbent) at its first node after 0.5 s,
     as a user's Ctrl-C would arrive.
-    Returns when each model SCIP solved started, and when the solve had taken the press (its stop set:
-    a model in the other thread may start between the signal and that, before any stop exists)."""
+    Returns when each model the solve let SCIP solve was handed over (its call of
+    :func:`solve.interrupt.optimize`, kept where the call passed the stop's check), and when the solve
+    had taken the press (its stop set: a model in the other thread may start between the signal and
+    that, before any stop exists).  Not SCIP's own start of the model: one let through just before the
+    stop may reach it after the press (a fresh-clone CI run, 12-23), to be stopped at its first event."""
     import os
     import signal
     import threading
@@ -231,11 +234,18 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
 
 
     started, pressed = [], []
+    handed = scip_run.optimize
+
+    def optimize(m, stop):
+        t = time.perf_counter()
+        let = handed(m, stop)
+        if let:
+            started.append(t)
+        return let
 
     class Pressing(scip_run._Progress):
         def eventinit(self):
             super().eventinit()
-            started.append(time.perf_counter())
             self.armed = (not pressed and self.live is not None
                           and threading.current_thread() is threading.main_thread())
             if self.armed:
@@ -257,6 +267,7 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
                 pressed.append(time.perf_counter())
 
     monkeypatch.setattr(scip_run, "_Progress", Pressing)
+    monkeypatch.setattr(scip_run, "optimize", optimize)
     return started, pressed
 
 
