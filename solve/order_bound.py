@@ -6,7 +6,7 @@ box, which ignores what costs most: the boxes must end ``d`` apart (:class:`dsl.
 every further box is set down further along the letter.  Six boxes of task 2: path bound 95.5,
 best plan known 111.66.  This bound keeps the order and the separation, in a relaxation that a
 branch and bound over orders solves exactly (six boxes: 107.3, and 111.1 over the plans that
-handle each box once; about 5 s, most of it the transitions' small convex programs):
+handle each box once; about 2 s, most of it the transitions' small convex programs):
 
 - *Cells.*  Cut the space of the separated columns into half-open cubes of side ``d``.  Two points
   in one cube are closer than ``d`` in every coordinate, so each cube holds at most one object's
@@ -595,8 +595,9 @@ def _pieces(task: GroundTask, group: list[int], follow: dict, objects: dict, d: 
     grid: dict[tuple, int] = {}
     pieces = {a: [[(grid.setdefault(cell, len(grid)), piece) for cell, piece in cut[key]] for key in keys[a]]
               for a in group}
-    boxes = [_box(cell, origin, d) for cell in grid]
-    return (boxes, pieces) if len(grid) <= MAX_CELLS else (None, None)
+    if len(grid) > MAX_CELLS:
+        return None, None
+    return [_box(cell, origin, d) for cell in grid], pieces
 
 
 def _cells_of(s: _Set, sources: tuple, spans: list, origin: list, d: float, chains: _Chains) -> list | None:
