@@ -113,12 +113,18 @@ class OrderBound:
         free = self._rehandled(actions)
         found: list[tuple[int, ...]] = []
         pruned = False
-        stack = [(a,) for a in reversed(range(n))]
+        tails: dict = {}
+
+        def children(prefix: tuple) -> list[tuple[float, tuple]]:
+            rest = [j for j in range(n) if j not in prefix]
+            bounds = _child_bounds(self.costs.first, self.costs.W, prefix, free, tails=tails)
+            return [(b, prefix + (j,)) for j, b in reversed(list(zip(rest, bounds)))]
+        stack = children(())
         for _ in range(MAX_PREFIXES):
             if not stack:
                 return found if pruned else None
-            prefix = stack.pop()
-            if least_cost(_node_bound(self.costs.first, self.costs.W, prefix, free), moving) >= cost:
+            bound, prefix = stack.pop()
+            if least_cost(bound, moving) >= cost:
                 pruned = True
                 continue
             if len(prefix) == n:
@@ -126,7 +132,7 @@ class OrderBound:
                 if len(found) > MAX_FIRST_ORDERS:
                     return None
                 continue
-            stack.extend(prefix + (j,) for j in reversed(range(n)) if j not in prefix)
+            stack.extend(children(prefix))
         return None  # (nine boxes near their least bound: 45 s to look at every prefix)
 
     def floor_of(self, actions: list[int], horizon: int) -> float:
@@ -199,7 +205,8 @@ def _searched(found: Transitions, deadline: float | None, horizon: int | None,
     buy nothing.  Where the searches stop, the legs hold most of the bound (nine boxes of the I at a
     60 s limit, about 5 s for the order bound: 181.7 with them, 156.8 without)."""
     n = len(found.group)
-    searches = [_Search(found.first, found.W, r) for r in range(n + 1)]
+    tails: dict = {}
+    searches = [_Search(found.first, found.W, r, tails) for r in range(n + 1)]
 
     def term(r: int) -> float:
         if horizon is None:
@@ -228,10 +235,11 @@ class _Search:
     first complete order taken is the least over all orders (:func:`_node_bound` never drops below its
     parent's); before that, the least open bound is below every order's."""
 
-    def __init__(self, first: np.ndarray, W: np.ndarray, free: int):
+    def __init__(self, first: np.ndarray, W: np.ndarray, free: int, tails: dict | None = None):
         self.first, self.W, self.free = first, W, free
+        self.tails = {} if tails is None else tails  # :func:`_child_bounds`'s, shared by the searches
         n = len(first)
-        self.heap = [(_node_bound(first, W, (a,), free), (a,)) for a in range(n)]
+        self.heap = [(float(b), (a,)) for a, b in enumerate(_child_bounds(first, W, (), free, tails=self.tails))]
         heapq.heapify(self.heap)
         self.nodes = n
 
@@ -255,10 +263,10 @@ class _Search:
             if not self.open:
                 break
             _, prefix = heapq.heappop(self.heap)
-            for j in range(n):
-                if j not in prefix:
-                    self.nodes += 1
-                    heapq.heappush(self.heap, (_node_bound(self.first, self.W, prefix + (j,), self.free), prefix + (j,)))
+            rest = [j for j in range(n) if j not in prefix]
+            for j, bound in zip(rest, _child_bounds(self.first, self.W, prefix, self.free, tails=self.tails)):
+                self.nodes += 1
+                heapq.heappush(self.heap, (float(bound), prefix + (j,)))
         if not self.open:
             del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
 
@@ -449,7 +457,7 @@ def _apart(t: Transitions, free: int) -> float:
     if t.out is None:
         return 0.0
     n = len(t.first)
-    reach = min(t.first[k] + _assigned([t.into[j] for j in range(n) if j != k], free, n - 1) for k in range(n))
+    reach = min(t.first[k] + _assigned([t.into[j] for j in range(n) if j != k], free) for k in range(n))
     return float(_leaving(t, free) + reach + t.home)
 
 
@@ -457,8 +465,8 @@ def _leaving(t: Transitions, free: int) -> float:
     """The legs out of the landmarks, with at most ``free`` re-handles: the larger of two bounds, one
     with ``free`` objects out to any cell, one per price of the re-handles (:func:`_apart`)."""
     n = len(t.first)
-    plain = _assigned(list(t.out), free, n)
-    return max([plain] + [_assigned(list(M), 0, n) - price * free for price, M in t.moved]) if free else plain
+    plain = _assigned(list(t.out), free)
+    return max([plain] + [_assigned(list(M), 0) - price * free for price, M in t.moved]) if free else plain
 
 
 def _structure(task: GroundTask, comp: Compression, pivot: int, group: list[int], adders: list[int]):
@@ -623,25 +631,81 @@ MISS = 1e-6  # a cell an adder's set misses by less than this (above the solver'
 def _node_bound(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int) -> float:
     """The bound on every order that starts with ``prefix`` (see the module's docstring): the larger of
     two assignments, the unknown transitions taken by where they start or by where they end."""
-    n = len(first)
-    rest = [j for j in range(n) if j not in prefix]
-    known = [W[a, b] for a, b in zip(prefix, prefix[1:])]
-    if not rest:
-        return float(first[prefix[0]]) + _assigned(known + [W[prefix[-1], n]], free, n)
-    starts = [prefix[-1]] + rest  # every one of them starts a transition, into the rest or the goal
-    out = [W[prefix[-1], rest].min(axis=0)] + [W[a, [j for j in rest if j != a] + [n]].min(axis=0) for a in rest]
-    into = [W[[i for i in starts if i != b], b].min(axis=0) for b in rest] + [W[rest, n].min(axis=0)]
-    return float(first[prefix[0]]) + max(_assigned(known + out, free, n), _assigned(known + into, free, n))
+    return float(_child_bounds(first, W, prefix[:-1], free, [prefix[-1]])[0])
 
 
-def _assigned(rows: list[np.ndarray], free: int, n: int) -> float:
+def _child_bounds(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int, children: list[int] | None = None,
+                  tails: dict | None = None) -> np.ndarray:
+    """:func:`_node_bound` of ``prefix + (j,)`` for each j of ``children`` (default: each one not in
+    ``prefix``), built together: a search expands a node into all of them at once.  The rows that
+    depend only on the landmarks left (:func:`_tails`) are kept in ``tails``, shared by the searches:
+    nine boxes have 512 sets of them, where each search expands about 130,000 nodes.  Built one child
+    at a time, a nine-box search took 37.7 s to its end, against 24.0 s (the same 422,548 nodes)."""
+    n, cells = len(first), W.shape[2]
+    rest = tuple(j for j in range(n) if j not in prefix)
+    kids = list(rest) if children is None else list(children)
+    k, p = len(kids), len(prefix)
+    base = first[prefix[0]] if prefix else first[kids]
+    if len(rest) == 1:  # complete orders: the last transition goes to the goal
+        rows = np.empty((k, n, cells))
+        rows[:, -1] = W[kids, n]
+    else:
+        tails = {} if tails is None else tails
+        if rest not in tails:
+            tails[rest] = _tails(W, rest)
+        out, into = tails[rest]
+        at = [rest.index(j) for j in kids]
+        rows = np.empty((2 * k, n, cells))  # by where the unknown transitions start, then by where they end
+        rows[:k, p:], rows[k:, p:] = out[at], into[at]
+    if prefix:  # the known transitions
+        rows[:, :p - 1] = W[list(prefix[:-1]), list(prefix[1:])]
+        rows[:, p - 1] = np.tile(W[prefix[-1], kids], (len(rows) // k, 1))
+    bounds = _assigned_each(rows, free)
+    return base + (bounds if len(rest) == 1 else np.maximum(bounds[:k], bounds[k:]))
+
+
+def _tails(W: np.ndarray, rest: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of the unknown transitions of each child ``j`` of a node whose landmarks left are
+    ``rest`` (``R``), per child ``(out, into)``.  The child leaves ``R' = R - {j}``: by where they
+    start, from ``j`` to the cheapest of ``R'``, and from each ``a`` of ``R'`` to the cheapest of
+    ``R' + {goal}`` less ``a``; by where they end, into each ``b`` of ``R'`` from the cheapest of ``R``
+    less ``b``, and into the goal from the cheapest of ``R'``.  Per cell, each is a least over ``R``'s
+    entries with at most ``j`` left out (:func:`_least_without`)."""
+    m, n = len(rest), W.shape[0]
+    A = W[np.ix_(rest, rest)].copy()
+    A[np.arange(m), np.arange(m)] = np.inf  # (never a transition from a landmark to itself)
+    to_goal = W[list(rest), n]
+    every = np.arange(m)
+    by_start = _least_without(np.concatenate([A, to_goal[:, None]], axis=1), every, axis=1)  # [child, a]
+    others = np.array([[i for i in every if i != a] for a in every])
+    out = np.concatenate([A.min(axis=1)[:, None], by_start[every[:, None], others]], axis=1)
+    into = np.concatenate([A.min(axis=0)[others], _least_without(to_goal, every, axis=0)[:, None]], axis=1)
+    return out, into
+
+
+def _least_without(X: np.ndarray, leave: np.ndarray, axis: int) -> np.ndarray:
+    """For each index i of ``leave``, the least of ``X`` along ``axis`` with its entry i left out
+    (stacked on a new first axis): the least, or the second least where entry i is the least."""
+    X = np.moveaxis(X, axis, 0)
+    where = X.argmin(axis=0)
+    least = np.take_along_axis(X, where[None], axis=0)[0]
+    index = np.arange(len(X)).reshape((-1,) + (1,) * where.ndim)
+    second = np.where(index == where, np.inf, X).min(axis=0)
+    return np.where(np.asarray(leave).reshape((-1,) + (1,) * where.ndim) == where, second, least)
+
+
+def _assigned(rows: list[np.ndarray], free: int) -> float:
     """The least sum of one cell per row, distinct cells except for ``free`` rows (inf: impossible)."""
-    M = np.array(rows)
+    return float(_assigned_each(np.array(rows)[None], free)[0])
+
+
+def _assigned_each(rows: np.ndarray, free: int) -> np.ndarray:
+    """:func:`_assigned` of each matrix ``rows[i]`` (rows by cells)."""
     if free:
-        M = np.hstack([M, np.repeat(M.min(axis=1, keepdims=True), free, axis=1)])
-    if M.shape[1] < n:
-        return math.inf
-    M = np.where(np.isfinite(M), M, _INF)
-    i, j = linear_sum_assignment(M)
-    total = float(M[i, j].sum())
-    return math.inf if total >= _INF else total
+        rows = np.concatenate([rows, np.repeat(rows.min(axis=2, keepdims=True), free, axis=2)], axis=2)
+    if rows.shape[2] < rows.shape[1]:
+        return np.full(len(rows), math.inf)
+    rows = np.where(np.isfinite(rows), rows, _INF)
+    cols = np.array([linear_sum_assignment(M)[1] for M in rows])  # (its rows are all assigned, in order)
+    totals = rows[np.arange(len(rows))[:, None], np.arange(rows.shape[1]), cols].sum(axis=1)
+    return np.where(totals >= _INF, math.inf, totals)

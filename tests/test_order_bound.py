@@ -21,7 +21,7 @@ from solve.compress import analyse
 from solve.free_order import _sequence_model
 from solve.graphs import compressed_graph
 from solve.options import Options
-from solve.order_bound import (OrderBound, Transitions, _apart, _leaving, _moved, _node_bound, _Search,
+from solve.order_bound import (OrderBound, Transitions, _apart, _child_bounds, _leaving, _moved, _node_bound, _Search,
                                _searched, order_bound, transitions)
 from solve.path_bound import SLACK, least_cost, path_bound
 from solve.skeleton import schema_skeletons
@@ -62,6 +62,47 @@ def test_best_first_search_finds_the_least_order_and_bounds_never_drop_below_a_p
         for order in itertools.permutations(range(n)):
             for k in range(1, n):
                 assert _node_bound(first, W, order[:k + 1], free) >= _node_bound(first, W, order[:k], free) - 1e-9
+
+
+def _bound_by_definition(first, W, prefix, free) -> float:
+    """A prefix's bound as the module's docstring defines it, row by row: the reference for the rows
+    the search builds for all children at once."""
+    n, cells = len(first), W.shape[2]
+    rest = [j for j in range(n) if j not in prefix]
+    known = [W[a, b] for a, b in zip(prefix, prefix[1:])]
+
+    def assigned(rows):  # brute force over the cells, distinct but for `free` rows
+        best = math.inf
+        for cols in itertools.product(range(cells), repeat=len(rows)):
+            shared = len(cols) - len(set(cols))
+            if shared <= free:
+                best = min(best, sum(r[c] for r, c in zip(rows, cols)))
+        return best
+    if not rest:
+        return first[prefix[0]] + assigned(known + [W[prefix[-1], n]])
+    out = [W[prefix[-1], rest].min(axis=0)] + [W[a, [j for j in rest if j != a] + [n]].min(axis=0) for a in rest]
+    into = [W[[i for i in [prefix[-1]] + rest if i != b], b].min(axis=0) for b in rest] + [W[rest, n].min(axis=0)]
+    return first[prefix[0]] + max(assigned(known + out), assigned(known + into))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_node_s_children_built_together_have_each_its_own_bound(seed):
+    """Random transition costs, with impossible ones: the bounds of a node's children, built
+    together and with the rows left over shared between searches, are each child's bound by the
+    definition (a brute force over the cells for the assignments)."""
+    rng = np.random.default_rng(200 + seed)
+    n, cells = 4, 3 + seed
+    first, W = _random_costs(rng, n, cells)
+    tails: dict = {}
+    for free in range(3):
+        for k in range(n):
+            for prefix in itertools.permutations(range(n), k):
+                rest = [j for j in range(n) if j not in prefix]
+                built = _child_bounds(first, W, prefix, free, tails=tails)
+                for j, b in zip(rest, built):
+                    want = _bound_by_definition(first, W, prefix + (j,), free)
+                    assert b == pytest.approx(want, rel=1e-12) if math.isfinite(want) else b == want
+    assert len(tails) == 2 ** n - n - 1  # one per set of two or more landmarks left
 
 
 @pytest.mark.parametrize("seed", range(4))
