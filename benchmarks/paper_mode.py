@@ -23,6 +23,7 @@ columns are the first run's.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import statistics
 import sys
@@ -38,6 +39,7 @@ from solve import solve  # noqa: E402
 
 
 def timed(k: int, limit: float, skeleton: bool):
+    gc.collect()  # the last solve's cycles, not this one's time (benchmarks/scaling.py)
     t0 = time.perf_counter()
     plan = solve(paper_task(k, fixed_slots=True), order="fixed", time_limit=limit, skeleton=skeleton)
     return plan, time.perf_counter() - t0

@@ -43,6 +43,7 @@ only at the limit).
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import math
@@ -63,12 +64,16 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: 
             from_paper: bool = True, **free_options) -> dict:
     """Paper mode, then (``free``) the free solve from its plan, or with ``from_paper`` False from
     nothing, its own first plan timed (``free_options``: the solver's, e.g. ``order_bound``)."""
+    # a solve leaves cycles (SCIP's and cvxpy's objects) whose collection would fall in the next one
+    # timed: nine boxes' paper mode right after six boxes' free solve took 1.8 s, 0.8 s after a collection
+    gc.collect()
     t0 = time.perf_counter()
     paper = solve(paper_task(task, boxes=n, fixed_slots=True), order="fixed", time_limit=limit)
     paper_s = time.perf_counter() - t0
     row = dict(n=n, paper=paper, paper_s=paper_s, first_s=paper.timing_s.get("first_plan", paper_s))
     if paper.objective is None or not free:
         return row
+    gc.collect()
     t1 = time.perf_counter()
     free = solve(paper_task(task, boxes=n), start=paper if from_paper else None, time_limit=limit, jobs=jobs,
                  **free_options)

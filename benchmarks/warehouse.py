@@ -22,6 +22,7 @@ Gurobi on the authors' machine) are printed beside ours.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
 import os
 import statistics
@@ -44,6 +45,7 @@ LETTERS = {1: "U", 2: "M", 3: "I", 4: "C", 5: "H"}
 
 
 def run_task(k: int, limit: float, hpd: bool) -> dict:
+    gc.collect()  # the last solve's cycles, not this one's time (benchmarks/scaling.py)
     t0 = time.perf_counter()
     paper = solve(paper_task(k, fixed_slots=True), order="fixed", time_limit=limit)
     out = dict(paper=paper, paper_s=time.perf_counter() - t0)
