@@ -464,7 +464,6 @@ def _apart(t: Transitions, free: int) -> float:
 def _leaving(t: Transitions, free: int) -> float:
     """The legs out of the landmarks, with at most ``free`` re-handles: the larger of two bounds, one
     with ``free`` objects out to any cell, one per price of the re-handles (:func:`_apart`)."""
-    n = len(t.first)
     plain = _assigned(list(t.out), free)
     return max([plain] + [_assigned(list(M), 0) - price * free for price, M in t.moved]) if free else plain
 
