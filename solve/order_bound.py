@@ -116,9 +116,8 @@ class OrderBound:
         tails: dict = {}
 
         def children(prefix: tuple) -> list[tuple[float, tuple]]:
-            rest = [j for j in range(n) if j not in prefix]
             bounds = _child_bounds(self.costs.first, self.costs.W, prefix, free, tails=tails)
-            return [(b, prefix + (j,)) for j, b in reversed(list(zip(rest, bounds)))]
+            return [(b, prefix + (j,)) for j, b in reversed(bounds)]
         stack = children(())
         for _ in range(MAX_PREFIXES):
             if not stack:
@@ -239,7 +238,7 @@ class _Search:
         self.first, self.W, self.free = first, W, free
         self.tails = {} if tails is None else tails  # :func:`_child_bounds`'s, shared by the searches
         n = len(first)
-        self.heap = [(float(b), (a,)) for a, b in enumerate(_child_bounds(first, W, (), free, tails=self.tails))]
+        self.heap = [(b, (a,)) for a, b in _child_bounds(first, W, (), free, tails=self.tails)]
         heapq.heapify(self.heap)
         self.nodes = n
 
@@ -258,15 +257,13 @@ class _Search:
         return not self.complete and self.nodes <= MAX_NODES
 
     def expand(self, pops: int) -> None:
-        n = len(self.first)
         for _ in range(pops):
             if not self.open:
                 break
             _, prefix = heapq.heappop(self.heap)
-            rest = [j for j in range(n) if j not in prefix]
-            for j, bound in zip(rest, _child_bounds(self.first, self.W, prefix, self.free, tails=self.tails)):
+            for j, bound in _child_bounds(self.first, self.W, prefix, self.free, tails=self.tails):
                 self.nodes += 1
-                heapq.heappush(self.heap, (float(bound), prefix + (j,)))
+                heapq.heappush(self.heap, (bound, prefix + (j,)))
         if not self.open:
             del self.heap[1:]  # the least stays first: the bound, without the memory (nine boxes: 90 MB)
 
@@ -630,13 +627,13 @@ MISS = 1e-6  # a cell an adder's set misses by less than this (above the solver'
 def _node_bound(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int) -> float:
     """The bound on every order that starts with ``prefix`` (see the module's docstring): the larger of
     two assignments, the unknown transitions taken by where they start or by where they end."""
-    return float(_child_bounds(first, W, prefix[:-1], free, [prefix[-1]])[0])
+    return _child_bounds(first, W, prefix[:-1], free, [prefix[-1]])[0][1]
 
 
 def _child_bounds(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int, children: list[int] | None = None,
-                  tails: dict | None = None) -> np.ndarray:
-    """:func:`_node_bound` of ``prefix + (j,)`` for each j of ``children`` (default: each one not in
-    ``prefix``), built together: a search expands a node into all of them at once.  The rows that
+                  tails: dict | None = None) -> list[tuple[int, float]]:
+    """``(j, bound)``: :func:`_node_bound` of ``prefix + (j,)`` for each j of ``children`` (default:
+    each one not in ``prefix``, in order), built together: a search expands a node into all of them at once.  The rows that
     depend only on the landmarks left (:func:`_tails`) are kept in ``tails``, shared by the searches:
     nine boxes have 512 sets of them, where each search expands about 130,000 nodes.  Built one child
     at a time, a nine-box search took 37.7 s to its end, against 24.0 s (the same 422,548 nodes)."""
@@ -660,7 +657,8 @@ def _child_bounds(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int, ch
         rows[:, :p - 1] = W[list(prefix[:-1]), list(prefix[1:])]
         rows[:, p - 1] = np.tile(W[prefix[-1], kids], (len(rows) // k, 1))
     bounds = _assigned_each(rows, free)
-    return base + (bounds if len(rest) == 1 else np.maximum(bounds[:k], bounds[k:]))
+    bounds = base + (bounds if len(rest) == 1 else np.maximum(bounds[:k], bounds[k:]))
+    return list(zip(kids, bounds.tolist()))
 
 
 def _tails(W: np.ndarray, rest: tuple) -> tuple[np.ndarray, np.ndarray]:

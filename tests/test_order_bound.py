@@ -97,9 +97,9 @@ def test_a_node_s_children_built_together_have_each_its_own_bound(seed):
     for free in range(3):
         for k in range(n):
             for prefix in itertools.permutations(range(n), k):
-                rest = [j for j in range(n) if j not in prefix]
                 built = _child_bounds(first, W, prefix, free, tails=tails)
-                for j, b in zip(rest, built):
+                assert [j for j, _ in built] == [j for j in range(n) if j not in prefix]
+                for j, b in built:
                     want = _bound_by_definition(first, W, prefix + (j,), free)
                     assert b == pytest.approx(want, rel=1e-12) if math.isfinite(want) else b == want
     assert len(tails) == 2 ** n - n - 1  # one per set of two or more landmarks left
