@@ -633,10 +633,11 @@ def _node_bound(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int) -> f
 def _child_bounds(first: np.ndarray, W: np.ndarray, prefix: tuple, free: int, children: list[int] | None = None,
                   tails: dict | None = None) -> list[tuple[int, float]]:
     """``(j, bound)``: :func:`_node_bound` of ``prefix + (j,)`` for each j of ``children`` (default:
-    each one not in ``prefix``, in order), built together: a search expands a node into all of them at once.  The rows that
-    depend only on the landmarks left (:func:`_tails`) are kept in ``tails``, shared by the searches:
-    nine boxes have 512 sets of them, where each search expands about 130,000 nodes.  Built one child
-    at a time, a nine-box search took 37.7 s to its end, against 24.0 s (the same 422,548 nodes)."""
+    each one not in ``prefix``, in order), built together: a search expands a node into all of them
+    at once.  The rows that depend only on the landmarks left (:func:`_tails`) are kept in ``tails``,
+    shared by the searches: nine boxes have 512 sets of them, where each search expands about
+    130,000 nodes.  Built one child at a time, a nine-box search took 37.7 s to its end, against
+    24.0 s (the same 422,548 nodes)."""
     n, cells = len(first), W.shape[2]
     rest = tuple(j for j in range(n) if j not in prefix)
     kids = list(rest) if children is None else list(children)
