@@ -438,7 +438,7 @@ class _Program:
         if problem.status in (cp.UNBOUNDED, cp.UNBOUNDED_INACCURATE):
             raise PolishError(f"polish: the objective of {task.problem.name} is unbounded below "
                               f"for the sequence {self.sequence}")
-        if problem.status == cp.OPTIMAL_INACCURATE:  # seen where runs at full speed leave no interior
+        if problem.status == cp.OPTIMAL_INACCURATE:
             log.warning("polish: CLARABEL's optimum for %s is inaccurate (%.8g; the program has little or no "
                         "interior, e.g. runs at full speed); a plan made from it is validated before use",
                         task.problem.name, problem.value)
