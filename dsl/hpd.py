@@ -101,6 +101,15 @@ def _typed_list(node: SList, variables: bool) -> list[tuple[Token, str]]:
     return out
 
 
+def _declare(seen: dict[str, Location], tok: Token, what: str, verb: str = "declared") -> None:
+    """Refuse a second declaration of one name, as the Python DSL does: PDDL gives no meaning to it
+    (a second action or predicate of that name would silently replace the first)."""
+    first = seen.get(tok.text)
+    if first is not None:
+        raise DslError(f"{what} '{tok.text}' is {verb} twice (first at {first})", tok.location)
+    seen[tok.text] = tok.location
+
+
 def _sections(top: SList, kind: str) -> tuple[Token, list[SList]]:
     if top.head() != "define":
         raise ParseError("expected '(define' at the start of the file", top.location)
@@ -141,6 +150,7 @@ class _DomainReader:
         self.source = source
         self.ir = DomainIR("")
         self.raw_actions: list[_RawAction] = []
+        self.declared: dict[str, dict[str, Location]] = {"type": {}, "predicate": {}, "action": {}, "object": {}}
 
     def read(self) -> None:
         top = parse(self.source)
@@ -153,15 +163,18 @@ class _DomainReader:
                 _check_requirements(sec)
             elif head == ":types":
                 for tok, parent in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
+                    _declare(self.declared["type"], tok, "type")
                     self.ir.types[tok.text] = parent
                     self.ir.types.setdefault(parent, "object" if parent != "object" else None)
             elif head == ":constants":
                 for tok, t in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
+                    _declare(self.declared["object"], tok, "constant")
                     self.ir.constants[tok.text] = t
             elif head == ":predicates":
                 for p in sec.items[1:]:
                     p = _expect_list(p, "a predicate declaration such as '(on ?x ?y)'", sec)
                     pname = _expect_token(p.items[0] if p.items else None, "a predicate name", p)
+                    _declare(self.declared["predicate"], pname, "predicate")
                     params = _typed_list(SList(p.items[1:], p.start, p.end, p.source), True)
                     self.ir.predicates[pname.text] = PredicateDef(pname.text, tuple(t for _, t in params))
             elif head == ":action":
@@ -177,8 +190,10 @@ class _DomainReader:
 
     def _action(self, sec: SList) -> None:
         raw = _RawAction(_expect_token(sec.items[1] if len(sec.items) > 1 else None, "an action name", sec))
+        _declare(self.declared["action"], raw.name, "action")
         schema = ActionSchema(raw.name.text, location=raw.name.location)
         fields: dict[str, object] = {}
+        given: dict[str, Location] = {}
         items = sec.items[2:]
         for i in range(0, len(items), 2):
             key = _expect_token(items[i], "an action field such as ':precondition'", sec)
@@ -187,11 +202,14 @@ class _DomainReader:
                                  f"{', '.join(_ACTION_FIELDS)})", key.location)
             if i + 1 >= len(items):
                 raise ParseError(f"expected a value after '{key.text}'", key.location)
+            _declare(given, key, f"in action '{schema.name}', the field", "given")
             fields[key.text] = items[i + 1]
         if ":parameters" in fields:
             plist = _expect_list(fields[":parameters"], "a parameter list", sec)
             raw.params = _typed_list(plist, True)
+            named: dict[str, Location] = {}
             for tok, t in raw.params:
+                _declare(named, tok, f"in action '{schema.name}', the parameter")
                 if t not in self.ir.types:
                     raise UnknownNameError(f"unknown type '{t}'", tok.location, schema.name)
         schema.params = tuple(Param(tok.text[1:], t) for tok, t in raw.params)
@@ -355,6 +373,7 @@ class _ProblemReader:
         math: dict[str, SList] = {}
         goal_node = None
         init_items: list = []
+        objects_seen = dict(d.declared["object"])  # the domain's constants are objects too
         for sec in sections:
             head = sec.head()
             if head == ":domain":
@@ -368,6 +387,7 @@ class _ProblemReader:
                 for tok, t in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
                     if t not in d.ir.types:
                         raise UnknownNameError(f"unknown type '{t}'", tok.location)
+                    _declare(objects_seen, tok, "object")
                     problem.objects[tok.text] = t
             elif head == ":init":
                 init_items = sec.items[1:]
@@ -421,7 +441,11 @@ class _HpdMath:
                     value = None
             if value is None or not value.is_constant:
                 raise ParseError("expected 'name == number' in :continuous_inits", item.location)
-            inits[cmp[0][1][0][1]] = (value.const, item.location)
+            name = cmp[0][1][0][1]
+            if name in inits:
+                raise DslError(f"the initial value of '{name}' is given twice (first at {inits[name][1]})",
+                               item.location)
+            inits[name] = (value.const, item.location)
         self.inits = inits
         self.names = _Names(domain, problem.all_objects(), inits)
 
@@ -500,6 +524,8 @@ class _HpdMath:
         if "bdelta" in self.inits and n.coords == {"x", "y"}:
             self.p.separations.append(Separation(("x", "y"), tuple(self.p.objects), self.inits["bdelta"][0],
                                                  self.inits["bdelta"][1]))
+        self._unread_values()
+        self._unbounded_parameters()
 
     def _action(self, raw: _RawAction) -> None:
         schema = raw.schema
@@ -529,6 +555,35 @@ class _HpdMath:
             schema.effects = list(effects.items())
         except DslError as err:
             raise err.at(action=schema.name)
+
+    def _unread_values(self) -> None:
+        """A note naming the values in ``:continuous_inits`` that nothing reads: a misspelt state
+        variable (``xrr==0.1``) leaves its value here and the variable without one."""
+        nodes = [node for raw in self.d.raw_actions for node in raw.math.values()]
+        nodes += [node for key, node in self.math.items() if key != ":continuous_inits"]
+        read = {t.text for node in nodes for item in node.items[1:] if isinstance(item, SList)
+                for t in tokenize(item.inner_text(), item.start + 1, item.source) if t.kind == "name"}
+        tables = self.names.controls.values()
+        read |= {c + end for table in tables for c, kind in table.items() if kind == "control" for end in ("min", "max")}
+        if self.p.separations:
+            read.add("bdelta")
+        unread = [name for name in self.inits if name not in read and self._state_sym(name, None) is None
+                  and not any(name in table for table in tables)]
+        if unread:
+            self._note("no formula reads the values given to " + ", ".join(unread))
+
+    def _unbounded_parameters(self) -> None:
+        """A note for each action parameter that no guard and no ``:external_constraints`` item names:
+        the action may set a state to any value (a misspelt ``xg`` in an effect does this)."""
+        for schema in self.p.domain.actions:
+            named = {s.name for c in schema.guards for s in c.expr.symbols() if s.kind == "control"}
+            named |= {s.name for tc in self.p.task_constraints if tc.action == schema.name
+                      for region in tc.regions for c in region for s in c.expr.symbols() if s.kind == "control"}
+            free = [c for c, kind in self.names.controls[schema.name].items() if kind == "param" and c not in named]
+            if free:
+                self._note(f"{schema.location}: in action '{schema.name}', no guard and no :external_constraints "
+                           f"item names the parameter {', '.join(repr(c) for c in free)}, so its effects may set "
+                           f"any value")
 
     def _rate(self, rhs, schema: ActionSchema, item: SList) -> Expr:
         """``xr == vx*t`` is one step of ``xr' = xr + vx``: the coefficient of ``t`` at ``t = 1``."""

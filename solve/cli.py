@@ -31,9 +31,15 @@ def _check(args: argparse.Namespace) -> int:
     t2 = time.perf_counter()
     print(task.describe())
     print(f"  time                 parse {t1 - t0:.3f} s, ground {t2 - t1:.3f} s")
-    for note in problem.notes[1:]:
-        print(f"  note: {note}")
+    _print_notes(problem, "  ")
     return 0
+
+
+def _print_notes(problem, indent: str = "") -> None:
+    """The reader's notes (what a file left open, or names a typo may have left unread), after the
+    first, which only says which files were read."""
+    for note in problem.notes[1:]:
+        print(f"{indent}note: {note}")
 
 
 def _solve(args: argparse.Namespace) -> int:
@@ -43,6 +49,8 @@ def _solve(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     problem = dsl.load(args.domain, args.problem)
     parse_s = time.perf_counter() - t0
+    if not args.quiet:
+        _print_notes(problem)
     plan = solve(problem, horizon=args.horizon, extra_levels=args.extra_levels, time_limit=args.time_limit,
                  gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels,
                  disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search,

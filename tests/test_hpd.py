@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import glob
 import os
+import random
+import re
 from pathlib import Path
 
 import pytest
@@ -180,6 +182,21 @@ MALFORMED = [
      ":dynamics ()\n    :continuous_effect (math (xo==xr*xr)", DslError, "not affine", "(xo==xr*xr)", 0),
     ("problem", "(:objects b1 b2)", "(:objects b1 b2)\n    (:metric minimize (total-cost))",
      UnsupportedError, "':metric' is not supported", "(:metric", 0),
+    # a name declared twice is refused, as the Python DSL refuses it, at the second declaration
+    ("domain", "(define (domain west)", "(define (domain west)\n(:types box box)", DslError,
+     "type 'box' is declared twice (first at ", "box)", 0),
+    ("domain", "(laid ?obj))\n", "(laid ?obj) (holding ?x))\n", DslError,
+     "predicate 'holding' is declared twice (first at ", "holding ?x", 0),
+    ("domain", "(:action move", "(:action pick :parameters () :effect (and (handempty)))\n(:action move",
+     DslError, "action 'pick' is declared twice (first at ", "pick :parameters ()", 0),
+    ("domain", ":parameters (?obj)\n", ":parameters (?obj ?obj)\n", DslError,
+     "in action 'pick', the parameter '?obj' is declared twice", "?obj)\n    :precondition", 0),
+    ("domain", ":dynamics ()\n", ":dynamics ()\n    :dynamics ()\n", DslError,
+     "in action 'pick', the field ':dynamics' is given twice", ":dynamics ()\n    :continuous_effect", 0),
+    ("problem", "(:objects b1 b2)", "(:objects b1 b2 b1)", DslError, "object 'b1' is declared twice",
+     "b1)", 0),
+    ("problem", "(xb2==2.0)", "(xb2==2.0) (xb2==3.0)", DslError,
+     "the initial value of 'xb2' is given twice", "(xb2==3.0)", 0),
 ]
 
 
@@ -196,6 +213,46 @@ def test_malformed_hpd_is_reported_with_type_message_and_location(tmp_path, case
     assert fragment in str(e)
     assert e.location is not None and e.location.file == (d if which == "domain" else p)
     assert (e.location.line, e.location.column) == locate(texts[which], located, nth)
+
+
+def test_values_and_parameters_that_a_misspelt_name_leaves_unread_are_noted(tmp_path, capsys):
+    assert not [n for n in dsl.load(*_write(tmp_path, DOMAIN)).notes if "reads" in n or "names the" in n]
+    misspelt = PROBLEM.replace("(xr==0.1)", "(xrr==0.1)")
+    ir = dsl.load(*_write(tmp_path, DOMAIN, misspelt))
+    assert "no initial value for xr" in ir.notes and "no formula reads the values given to xrr" in ir.notes
+    d, p = _write(tmp_path, DOMAIN.replace("(yo==yr))", "(yo==yrr))"))
+    (note,) = [n for n in dsl.load(d, p).notes if "names the" in n]
+    assert note == (f"{d}:{locate(DOMAIN, 'pick')[0]}:{locate(DOMAIN, 'pick')[1]}: in action 'pick', no guard and "
+                    "no :external_constraints item names the parameter 'yrr', so its effects may set any value")
+    assert main(["solve", d, p, "--time-limit", "20"]) == 0  # the solve shows the reader's notes too
+    assert "note: " + note in capsys.readouterr().out
+
+
+def _mutated(text: str, rng: random.Random) -> str:
+    """``text`` with one token (a name, a number, a parenthesis) deleted, doubled or replaced by
+    another of its tokens, one character replaced by another of the languages' characters, or the
+    text cut short."""
+    spans = [m.span() for m in re.finditer(r"\(|\)|[^\s()]+", text)]
+    (a, b), (c, d) = rng.choice(spans), rng.choice(spans)
+    i = rng.randrange(len(text))
+    return rng.choice([text[:a] + text[b:], text[:b] + " " + text[a:b] + text[b:], text[:a] + text[c:d] + text[b:],
+                       text[:a], text[:i] + rng.choice("()|*+-/<=>&.0?x: ") + text[i + 1:]])
+
+
+def test_mutated_files_load_or_fail_with_an_error_that_says_where(tmp_path):
+    rng = random.Random(5)
+    loaded = located = 0
+    for _ in range(1000):
+        texts = {"domain": DOMAIN, "problem": PROBLEM}
+        which = rng.choice(sorted(texts))
+        texts[which] = _mutated(texts[which], rng)
+        try:
+            ground(dsl.load(*_write(tmp_path, texts["domain"], texts["problem"])))
+            loaded += 1
+        except DslError as err:  # anything else escapes and fails the test
+            assert err.location is not None or err.action is not None, str(err)
+            located += 1
+    assert loaded > 0 and located > 700
 
 
 def test_typed_strips_type_mismatch_is_located(tmp_path):
