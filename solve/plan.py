@@ -9,8 +9,9 @@ state vector, so the validator can re-execute a plan from its JSON alone.
 
 from __future__ import annotations
 
+import copy
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,9 @@ class Plan:
     checks: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """What ``dataclasses.asdict`` gives, every container copied, built without its deep copy of
+        each number: paper mode at thirty boxes converts its plan three times, 0.13 s each with asdict."""
+        return _copied(self)
 
     def to_json(self, path: str | None = None) -> str:
         text = json.dumps(self.to_dict(), indent=2, default=_plain)
@@ -103,6 +106,25 @@ def _num(v) -> str:
     if isinstance(v, float):
         return f"{0.0 if abs(v) < 1e-8 else v:.4g}"  # solver noise such as -1e-09 reads as 0
     return str(v)
+
+
+_SCALARS = (str, int, float, bool, type(None))
+
+
+def _copied(v):
+    """``dataclasses.asdict``'s recursion, leaving immutable scalars as they are (not deep-copied)."""
+    if type(v) in _SCALARS:
+        return v
+    if is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _copied(getattr(v, f.name)) for f in fields(v)}
+    if isinstance(v, dict):
+        return {k if type(k) in _SCALARS else _copied(k): x if type(x) in _SCALARS else _copied(x)
+                for k, x in v.items()}
+    if isinstance(v, tuple) and hasattr(v, "_fields"):  # a named tuple
+        return type(v)(*[_copied(x) for x in v])
+    if isinstance(v, (list, tuple)):
+        return type(v)(x if type(x) in _SCALARS else _copied(x) for x in v)
+    return copy.deepcopy(v)
 
 
 def _plain(o):

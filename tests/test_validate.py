@@ -9,6 +9,7 @@ trajectory so that only the intended condition breaks.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 
 import numpy as np
@@ -94,6 +95,18 @@ def test_polished_plans_validate(which, request):
     assert v.objective == pytest.approx(res.objective, rel=1e-9)
     assert validate(ir, Plan.from_dict(plan)).valid  # a Plan record reads the same as its JSON
     assert validate(ir, json.loads(json.dumps(plan))).valid
+
+
+def test_a_plan_s_dict_is_dataclasses_asdict_with_every_container_its_own(boxes):
+    _, _, d, _, _ = boxes
+    plan = Plan.from_dict(d)
+    plan.checks = {"pairs": [(1, 2.5)], "by": {"k": [np.float64(0.5), None]}, "size": np.int64(3)}
+    got, expected = plan.to_dict(), json.dumps(dataclasses.asdict(plan), default=str)
+    assert json.dumps(got, default=str) == expected
+    assert type(got["checks"]["pairs"][0]) is tuple and type(got["checks"]["by"]["k"][0]) is np.float64
+    got["steps"][1]["after"][next(iter(got["steps"][1]["after"]))] = "edited"  # the plan itself unchanged
+    got["checks"]["by"]["k"].append(1)
+    assert json.dumps(plan.to_dict(), default=str) == expected
 
 
 def test_blocks_hand_written_plan_validates(blocks):
