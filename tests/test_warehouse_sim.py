@@ -23,7 +23,7 @@ from examples.warehouse.tasks import letter_task, two_boxes
 from robots.warehouse import ExecutionFailed, PlanFormatError, SimConfig, execute, read_plan
 from robots.warehouse.__main__ import main
 from robots.warehouse.letter import LetterFormatError, is_thin, parse_letter, segment_polygon, thin_ends
-from robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, render_gif, render_png
+from robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, _scene, render_gif, render_png
 
 from .conftest import shared_path
 
@@ -268,6 +268,25 @@ def test_gif_has_the_expected_frames_and_shows_the_robot(two_report, tmp_path):
     assert _color_pixels(frames[0], BOX_COLORS[0]) > 1000     # boxes waiting at the start
     assert _color_pixels(frames[-1], BOX_COLORS[2]) > 1000    # and placed at the end
     assert not np.array_equal(np.asarray(frames[0]), np.asarray(frames[1]))
+
+
+def test_a_blitted_frame_is_the_frame_drawn_afresh(two_report):
+    """Frames after the first restore the static background and draw the moving artists over it: the
+    picture must be the one a new figure draws for that sample (no trail of earlier frames)."""
+    n = len(two_report.trajectory)
+    scene = _scene(two_report, TWO_LETTER)
+    try:
+        for k in (0, n // 3, n - 1):
+            scene.show(k)
+            blitted = np.asarray(scene.image())
+            fresh = _scene(two_report, TWO_LETTER)
+            try:
+                fresh.show(k)
+                assert np.array_equal(blitted, np.asarray(fresh.image())), k
+            finally:
+                fresh.close()
+    finally:
+        scene.close()
 
 
 def test_png_shows_the_final_scene(two_report, tmp_path):

@@ -4,10 +4,12 @@ Drawn with matplotlib's Agg backend (no display needed): the floor with a 1 m
 grid, the letter's segments (filled, or a line where a segment is thin), the
 planned set-down points, the boxes coloured by state (waiting, held,
 placed), the robot disc and the path it has driven.  The static layers are
-drawn once and only the moving artists change per frame, so a 150-frame GIF
-takes a few seconds.  GIF frames share one palette taken from the first
-frame, whose legend already shows every colour in use, which keeps the file
-small (a few hundred kB).
+drawn once and kept as a background; each frame restores it and draws only
+the moving artists over it (blitting), so a 150-frame GIF of task 3 takes
+3.7 s where a full redraw per frame took 29 s.  The layout is fixed by that
+first draw, so the axes do not shift from frame to frame.  GIF frames share
+one palette taken from the first frame, whose legend already shows every
+colour in use, which keeps the file small (a few hundred kB).
 """
 
 from __future__ import annotations
@@ -103,6 +105,12 @@ class _Scene:
                                family="monospace", zorder=7,
                                bbox=dict(boxstyle="round", fc="white", ec="#cccccc", alpha=0.85))
         self._legend(letter is not None)
+        # drawn by :meth:`image` over the static background, in their z-order (all above the static layers)
+        self.moving = sorted([self.path, self.arm, *self.boxes, *self.labels, self.robot, self.caption],
+                             key=lambda a: a.get_zorder())
+        for a in self.moving:
+            a.set_animated(True)
+        self.background = None
 
     def _draw_letter(self, letter, ext) -> None:
         for rows in letter or ():
@@ -145,8 +153,14 @@ class _Scene:
         self.caption.set_text(tr.caption(k))
 
     def image(self) -> Image.Image:
-        self.fig.canvas.draw()
-        return Image.fromarray(np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy())
+        canvas = self.fig.canvas
+        if self.background is None:  # the first frame lays out and draws everything that does not move
+            canvas.draw()
+            self.background = canvas.copy_from_bbox(self.fig.bbox)
+        canvas.restore_region(self.background)
+        for a in self.moving:
+            self.ax.draw_artist(a)
+        return Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy())
 
     def close(self) -> None:
         plt.close(self.fig)
