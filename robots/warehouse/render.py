@@ -9,7 +9,7 @@ the moving artists over it (blitting), so a 150-frame GIF of task 3 takes
 3.7 s where a full redraw per frame took 29 s.  The layout is fixed by that
 first draw, so the axes do not shift from frame to frame.  GIF frames share
 one palette taken from the first frame, whose legend already shows every
-colour in use, which keeps the file small (a few hundred kB).
+colour in use, which keeps the file small (task 3's 150 frames: 1.3 MB).
 """
 
 from __future__ import annotations
