@@ -564,7 +564,8 @@ class _HpdMath:
         read = {t.text for node in nodes for item in node.items[1:] if isinstance(item, SList)
                 for t in tokenize(item.inner_text(), item.start + 1, item.source) if t.kind == "name"}
         tables = self.names.controls.values()
-        read |= {c + end for table in tables for c, kind in table.items() if kind == "control" for end in ("min", "max")}
+        read |= {c + end for table in tables for c, kind in table.items() if kind == "control"
+                 for end in ("min", "max")}  # a control's bounds
         if self.p.separations:
             read.add("bdelta")
         unread = [name for name in self.inits if name not in read and self._state_sym(name, None) is None
