@@ -250,9 +250,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         S = min(max(S + 1, math.ceil(S * 1.5)), opts.max_levels)
     if run.objective is not None:
         states, runs = run.enc.read_runs()
-        proven = "the fewest" if run.status == "optimal" else "at most (count model stopped at its time share)"
+        counted = ("the fewest unit steps over plans of at most {S} runs is {T}" if run.status == "optimal" else
+                   "{T} unit steps, the fewest the count model found over plans of at most {S} runs before its "
+                   "time share ran out, not proven the fewest")
     elif first is not None:
-        (states, runs), proven = first, "at most (the goal-by-goal plan's; the count model found no better)"
+        (states, runs), counted = first, ("{T} unit steps, the goal-by-goal plan's (the count model found no "
+                                          "plan of fewer over plans of at most {S} runs)")
     else:
         why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
                                             "infeasible" else f"not solved within the time limit at {S} runs")
@@ -260,8 +263,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                     bound=None, gap=None, horizon=0, timing_s=timing_with_total(add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")
     t_star = length(runs)
-    reason = (f"{proven} unit steps over plans of at most {S} runs is {t_star} (the unit graph's first goal "
-              f"level is {graph.first_goal_level}, the compressed graph's {cgraph.first_goal_level} runs)")
+    reason = (counted.format(S=S, T=t_star) + f" (the unit graph's first goal level is {graph.first_goal_level}, "
+              f"the compressed graph's {cgraph.first_goal_level} runs)")
     if objective == "count" and opts.extra_levels == 0 and run.objective is not None:
         return finish(task, run, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
     T = t_star + opts.extra_levels
@@ -318,8 +321,10 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         timing.setdefault("first_plan", time.perf_counter() - t_start)  # the count model's plan
         start = count.enc.read_runs()
         T = length(start[1]) + opts.extra_levels
-        proven = "the fewest" if count.status == "optimal" else "at most (the count model stopped at its limit)"
-        reason = f"{why}; {proven} unit steps is {length(start[1])}" + (
+        counted = (f"the fewest unit steps is {length(start[1])}" if count.status == "optimal" else
+                   f"{length(start[1])} unit steps, the fewest the count model found before its limit, not proven "
+                   f"the fewest")
+        reason = f"{why}; {counted}" + (
             f", + {opts.extra_levels} extra" if opts.extra_levels else "")
         if deadline is not None and deadline - time.perf_counter() < count.encode_seconds:
             # the objective's model is as large as the count model: too little time is left to even build
