@@ -9,7 +9,8 @@ the moving artists over it (blitting), so a 150-frame GIF of task 3 takes
 3.7 s where a full redraw per frame took 29 s.  The layout is fixed by that
 first draw, so the axes do not shift from frame to frame.  GIF frames share
 one palette taken from the first frame, whose legend already shows every
-colour in use, which keeps the file small (task 3's 150 frames: 1.3 MB).
+colour in use, and Pillow's ``optimize`` stores them with every frame
+decoding as drawn: task 3's 150 frames take 272 kB (1.3 MB without it).
 """
 
 from __future__ import annotations
@@ -234,5 +235,5 @@ def render_gif(source: ExecutionReport | Trajectory, path: str | Path,
     durations = [round(1000 / fps)] * len(frames)
     durations[-1] = max(durations[-1], 1000)
     frames[0].save(path, format="GIF", save_all=True, append_images=frames[1:], duration=durations, loop=0,
-                   optimize=False, disposal=1)
+                   optimize=True, disposal=1)
     return len(frames)
