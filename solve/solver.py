@@ -254,8 +254,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                    "{T} unit steps, the fewest the count model found over plans of at most {S} runs before its "
                    "time share ran out, not proven the fewest")
     elif first is not None:
-        (states, runs), counted = first, ("{T} unit steps, the goal-by-goal plan's (the count model found no "
-                                          "plan of fewer over plans of at most {S} runs)")
+        (states, runs), counted = first, ("{T} unit steps, the goal-by-goal plan's (the count model found none "
+                                          "with fewer among plans of at most {S} runs)")
     else:
         why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
                                             "infeasible" else f"not solved within the time limit at {S} runs")
