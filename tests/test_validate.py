@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import json
+import random
 
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ from hfg.ground import ground
 from solve.cli import main
 from solve.plan import Plan, build_plan
 from solve.polish import polish
-from solve.validate import simulate, validate
+from solve.validate import KINDS, simulate, validate
 
 from .conftest import shared_path
 
@@ -302,6 +304,36 @@ def test_not_an_object_is_a_format_error(boxes):
     for plan in ([], "plan", None, 3):
         v = validate(ir, plan)
         assert not v.valid and v.kinds == ["format"]
+
+
+def _leaves(o, path=()):
+    """Every path into a plan's JSON: each key of an object, each item of a list."""
+    yield path
+    children = o.items() if isinstance(o, dict) else enumerate(o) if isinstance(o, list) else ()
+    for k, v in children:
+        yield from _leaves(v, path + (k,))
+
+
+def test_any_edit_of_a_plan_is_reported_never_raised(boxes):
+    """Seeded edits of a good plan's JSON (a value replaced by another JSON value, a key or item
+    removed): the validator answers each with a verdict, its errors of known kinds."""
+    ir, _, plan, _, _ = boxes
+    rng = random.Random(11)
+    paths = list(_leaves(plan))[1:]
+    values = [None, "zz", -1, 0, 2.5, 1e308, float("nan"), [], {}, [1, 2, 3], {"t": 0}, True]
+    invalid = 0
+    for _ in range(400):
+        bad = copy.deepcopy(plan)
+        *head, key = rng.choice(paths)
+        parent = functools.reduce(lambda o, k: o[k], head, bad)
+        if rng.random() < 0.25:
+            del parent[key]
+        else:
+            parent[key] = copy.deepcopy(rng.choice(values))
+        v = validate(ir, bad)  # an exception here fails the test
+        assert set(v.kinds) <= set(KINDS) and len(v.kinds) == len(v.errors)
+        invalid += not v.valid
+    assert invalid > 250
 
 
 # --------------------------------------------------------------------------- the CLI verb
