@@ -101,13 +101,13 @@ def _typed_list(node: SList, variables: bool) -> list[tuple[Token, str]]:
     return out
 
 
-def _declare(seen: dict[str, Location], tok: Token, what: str, verb: str = "declared") -> None:
+def _declare(seen: dict[str, Location], name: str, where: Location, what: str, verb: str = "declared") -> None:
     """Refuse a second declaration of one name, as the Python DSL does: PDDL gives no meaning to it
     (a second action or predicate of that name would silently replace the first)."""
-    first = seen.get(tok.text)
+    first = seen.get(name)
     if first is not None:
-        raise DslError(f"{what} '{tok.text}' is {verb} twice (first at {first})", tok.location)
-    seen[tok.text] = tok.location
+        raise DslError(f"{what} '{name}' is {verb} twice (first at {first})", where)
+    seen[name] = where
 
 
 def _sections(top: SList, kind: str) -> tuple[Token, list[SList]]:
@@ -163,18 +163,18 @@ class _DomainReader:
                 _check_requirements(sec)
             elif head == ":types":
                 for tok, parent in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
-                    _declare(self.declared["type"], tok, "type")
+                    _declare(self.declared["type"], tok.text, tok.location, "type")
                     self.ir.types[tok.text] = parent
                     self.ir.types.setdefault(parent, "object" if parent != "object" else None)
             elif head == ":constants":
                 for tok, t in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
-                    _declare(self.declared["object"], tok, "constant")
+                    _declare(self.declared["object"], tok.text, tok.location, "constant")
                     self.ir.constants[tok.text] = t
             elif head == ":predicates":
                 for p in sec.items[1:]:
                     p = _expect_list(p, "a predicate declaration such as '(on ?x ?y)'", sec)
                     pname = _expect_token(p.items[0] if p.items else None, "a predicate name", p)
-                    _declare(self.declared["predicate"], pname, "predicate")
+                    _declare(self.declared["predicate"], pname.text, pname.location, "predicate")
                     params = _typed_list(SList(p.items[1:], p.start, p.end, p.source), True)
                     self.ir.predicates[pname.text] = PredicateDef(pname.text, tuple(t for _, t in params))
             elif head == ":action":
@@ -190,7 +190,7 @@ class _DomainReader:
 
     def _action(self, sec: SList) -> None:
         raw = _RawAction(_expect_token(sec.items[1] if len(sec.items) > 1 else None, "an action name", sec))
-        _declare(self.declared["action"], raw.name, "action")
+        _declare(self.declared["action"], raw.name.text, raw.name.location, "action")
         schema = ActionSchema(raw.name.text, location=raw.name.location)
         fields: dict[str, object] = {}
         given: dict[str, Location] = {}
@@ -202,14 +202,14 @@ class _DomainReader:
                                  f"{', '.join(_ACTION_FIELDS)})", key.location)
             if i + 1 >= len(items):
                 raise ParseError(f"expected a value after '{key.text}'", key.location)
-            _declare(given, key, f"in action '{schema.name}', the field", "given")
+            _declare(given, key.text, key.location, f"in action '{schema.name}', the field", "given")
             fields[key.text] = items[i + 1]
         if ":parameters" in fields:
             plist = _expect_list(fields[":parameters"], "a parameter list", sec)
             raw.params = _typed_list(plist, True)
             named: dict[str, Location] = {}
             for tok, t in raw.params:
-                _declare(named, tok, f"in action '{schema.name}', the parameter")
+                _declare(named, tok.text, tok.location, f"in action '{schema.name}', the parameter")
                 if t not in self.ir.types:
                     raise UnknownNameError(f"unknown type '{t}'", tok.location, schema.name)
         schema.params = tuple(Param(tok.text[1:], t) for tok, t in raw.params)
@@ -387,7 +387,7 @@ class _ProblemReader:
                 for tok, t in _typed_list(SList(sec.items[1:], sec.start, sec.end, sec.source), False):
                     if t not in d.ir.types:
                         raise UnknownNameError(f"unknown type '{t}'", tok.location)
-                    _declare(objects_seen, tok, "object")
+                    _declare(objects_seen, tok.text, tok.location, "object")
                     problem.objects[tok.text] = t
             elif head == ":init":
                 init_items = sec.items[1:]
@@ -429,6 +429,7 @@ class _HpdMath:
     def __init__(self, domain: _DomainReader, problem: ProblemIR, math: dict[str, SList]):
         self.d, self.p, self.math = domain, problem, math
         inits: dict[str, tuple[float, Location]] = {}
+        given: dict[str, Location] = {}
         for item in self._items(":continuous_inits"):
             tree = parse_formula(item.inner_text(), item.start + 1, item.source)
             cmp = tree[1]
@@ -442,9 +443,7 @@ class _HpdMath:
             if value is None or not value.is_constant:
                 raise ParseError("expected 'name == number' in :continuous_inits", item.location)
             name = cmp[0][1][0][1]
-            if name in inits:
-                raise DslError(f"the initial value of '{name}' is given twice (first at {inits[name][1]})",
-                               item.location)
+            _declare(given, name, item.location, "the initial value of", "given")
             inits[name] = (value.const, item.location)
         self.inits = inits
         self.names = _Names(domain, problem.all_objects(), inits)
@@ -564,8 +563,7 @@ class _HpdMath:
         read = {t.text for node in nodes for item in node.items[1:] if isinstance(item, SList)
                 for t in tokenize(item.inner_text(), item.start + 1, item.source) if t.kind == "name"}
         tables = self.names.controls.values()
-        read |= {c + end for table in tables for c, kind in table.items() if kind == "control"
-                 for end in ("min", "max")}  # a control's bounds
+        read |= {b for table in tables for c, kind in table.items() if kind == "control" for b in _bound_names(c)}
         if self.p.separations:
             read.add("bdelta")
         unread = [name for name in self.inits if name not in read and self._state_sym(name, None) is None
@@ -603,7 +601,7 @@ class _HpdMath:
             self.p.notes.append(text)
 
     def _bounds(self, cname: str) -> tuple[float, float]:
-        lo, hi = self.inits.get(cname + "min"), self.inits.get(cname + "max")
+        lo, hi = (self.inits.get(b) for b in _bound_names(cname))
         if lo is not None or hi is not None:
             return (lo[0] if lo else -np.inf), (hi[0] if hi else np.inf)
         if cname in self.inits:
@@ -691,6 +689,11 @@ class _HpdMath:
         if why:
             raise DslError(f"the objective is not convex: {why}", items[0].location)
         self.p.objective = Objective(stage=stage, count_actions=False)
+
+
+def _bound_names(control: str) -> tuple[str, str]:
+    """The constants that bound a control: ``vxmin``, ``vxmax`` for ``vx``."""
+    return control + "min", control + "max"
 
 
 def _unknown(name: str, offset: int, source: Source):
