@@ -407,7 +407,7 @@ class Encoding:
                 if act.cost is not None:
                     self._action_cost(act.cost, zs, (lo, hi), qa)
             if self.hull and self.skeleton is not None and self.skeleton[t][1] and len(qt) > 1:
-                self._hull_guards(t, qt, disjuncts)
+                self._hull_guards(t, qt, disjuncts, x_next, nxt)
         if self.compression is not None:
             m.addCons(quicksum(self.dur) <= self.T)
         for a in self._once:
@@ -434,7 +434,7 @@ class Encoding:
                 f"the graph rules out {names} at level {t}, where the sequence takes it")
         return kept
 
-    def _hull_guards(self, t: int, qt: dict, disjuncts: dict) -> None:
+    def _hull_guards(self, t: int, qt: dict, disjuncts: dict, x_next: list, nxt) -> None:
         """The convex hull of a group level's disjunction (exactly one of its actions is taken): valid cuts.
 
         Big-M switching lets a fractional relaxation take "a tenth of a pick" of every box from
@@ -447,7 +447,9 @@ class Encoding:
         of the box.  At an integer point the chosen disjunct's copy is the state itself, so no plan
         is cut off; at a fractional one the robot must stand in the convex hull of the reach discs
         of the boxes (and of the letter at a place), the constraint issue 5's hand-written model
-        measured.  Disjunctive programming (Balas); norms keep their big-M form only.
+        measured.  Affine effects join the disjuncts (:meth:`_hull_effects`), so the next state is
+        the sum of its setters' copies too.  Disjunctive programming (Balas); norms keep their
+        big-M form only.
         """
         m = self.model
         users: dict[int, tuple] = {}  # id of a column's SCIP variable -> it, and [(weight, copy, lo, hi)]
@@ -476,12 +478,37 @@ class Encoding:
                     slack = m.addVar(lb=0.0, name=f"hull_s_{t}_{a}")
                     m.addCons(slack == -(form.c * w + lin))
                     m.addCons(quicksum(e * e for e in squares) <= w * slack)
+                if self.compression is None:
+                    self._hull_effects(t, a, w, zs, lo, hi, copies, users, x_next, nxt)
         for var, used in users.values():
             mine = {id(w) for w, *_ in used}
             rest = quicksum(w for w in weights if id(w) not in mine)
             e = var - quicksum(y for _, y, _, _ in used)
             m.addCons(e <= max(hi for *_, hi in used) * rest)
             m.addCons(e >= min(lo for *_, lo, _ in used) * rest)
+
+    def _hull_effects(self, t: int, a: int, w, zs: list, lo, hi, copies: dict, users: dict, x_next: list,
+                      nxt) -> None:
+        """A disjunct's affine effects in the hull: the next state's copy ``y = c w + sum n_k y_k``.
+
+        Without them only the guards hold on the copies, and the next state follows from the big-M
+        effect rows, which at a fractional level leave it anywhere in its box: in Digit, where each
+        action walks to its stance, a fractional pick from the table left the robot at the shelf
+        (root bound 0.50 of shelf stocking's 5.65; 5.55 with them).  Not in compressed models: there
+        the warehouse's bounds did not move (three and four boxes: the same times), and two boxes' optimum
+        came out 1.7e-5 below the unit-step model's (a binary at its integrality tolerance lets the
+        next state off by that share of its box)."""
+        for col, eff in self.task.actions[a].effects:
+            b_lo, b_hi = float(nxt.lower[col]), float(nxt.upper[col])
+            if not (eff.is_affine and _is_var(x_next[col]) and np.isfinite(b_lo) and np.isfinite(b_hi)
+                    and all(np.isfinite(lo[k]) and np.isfinite(hi[k]) for k in eff.cols)):
+                continue
+            ys = [self._hull_copy(t, zs, lo, hi, int(k), w, copies, users, a) for k in eff.cols]
+            y = self.model.addVar(lb=None, ub=None, name=f"hull_n_{t}_{col}")
+            self.model.addCons(y == float(eff.const) * w + quicksum(float(c) * v for c, v in zip(eff.lin, ys) if c))
+            self.model.addCons(y <= b_hi * w)
+            self.model.addCons(y >= b_lo * w)
+            users.setdefault(id(x_next[col]), (x_next[col], []))[1].append((w, y, b_lo, b_hi))
 
     def _counted_groups(self, marks: set[int]) -> tuple[set[int], set[int]]:
         """Actions a group skeleton takes exactly once, and actions it never takes, by counting.

@@ -236,28 +236,15 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
     if graph is None:
         return None
     edges, start = graph
-    keys = list(edges)
-    index = {k: i for i, k in enumerate(keys)}
-    atoms = [np.frombuffer(k, dtype=bool) for k in keys]
+    lay = _Layers.of(task, edges, start, max_len)
+    atoms = [np.frombuffer(k, dtype=bool) for k in lay.keys]
     motions = [[int(a) for a in moving if _applicable(task, a, s)] for s in atoms]
     if any(len(ms) > 1 for ms in motions):
         return None
     motion = np.array([ms[0] if ms else -1 for ms in motions], dtype=int)  # each state's one motion, or -1
-    src = np.array([index[k] for k in keys for _ in edges[k]], dtype=int)
-    dst = np.array([index[nxt] for k in keys for _, nxt in edges[k]], dtype=int)
-    act = np.array([a for k in keys for a, _ in edges[k]], dtype=int)
+    act, ahead, behind, goal = lay.act, lay.ahead, lay.behind, lay.goal
     names = sorted({task.actions[a].schema.name for a in act})
     schema = np.array([names.index(task.actions[a].schema.name) for a in act], dtype=int)  # per edge
-    goal = np.array([_meets_goal(task, k) for k in keys])
-    n = len(keys)
-    ahead, behind = [np.zeros(n, dtype=bool)], [goal]  # reachable in exactly i edges; goal in exactly i more
-    ahead[0][index[start]] = True
-    for _ in range(max_len):
-        f, b = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-        f[dst[ahead[-1][src]]] = True
-        b[src[behind[-1][dst]]] = True
-        ahead.append(f)
-        behind.append(b)
     found: dict[int, Skeleton] = {}
     for L in range(max_len + 1):
         if not (ahead[L] & goal).any():
@@ -270,10 +257,75 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
                 levels.append((tuple(int(a) for a in gap if a >= 0), False))
             if i == L:
                 break
-            taken = here[src] & (ahead[i + 1] & behind[L - i - 1])[dst]
+            taken = lay.taken(L, i)
             if len(np.unique(schema[taken])) != 1:
                 return None
             levels.append((tuple(int(a) for a in np.unique(act[taken])), True))
         found[L] = Skeleton(levels, [])
     return found
 
+
+
+def fewest_actions_skeleton(task: GroundTask, order: str, at_least: int, at_most: int) -> Skeleton | None:
+    """For a task without compressed motion: the skeleton of the fewest actions ``L >= at_least`` that
+    a path of the symbolic abstraction takes to the goal, or None (no such path of at most ``at_most``
+    edges, or the abstraction passes ``MAX_STATES``).
+
+    Level i is the group of the actions that lead from depth i to depth i + 1 of such a path, and
+    required: at horizon L, which is then the fewest actions any plan takes, every plan takes
+    exactly L actions (no idle step), so its i-th action is one of them.  Digit's six items: pick,
+    place, pick, ... each level a group of one surface's actions; the model then counts every
+    item's pick once (:meth:`solve.encode.Encoding._counted_groups`) and takes each group's hull,
+    which its full model of 12 levels, with every action possible at every level, did not.
+    """
+    graph = _abstract_graph(task, np.arange(len(task.actions)), order)
+    if graph is None:
+        return None
+    edges, start = graph
+    lay = _Layers.of(task, edges, start, at_most, goal_from=at_least)
+    for L in range(at_least, len(lay.ahead)):
+        if (lay.ahead[L] & lay.goal).any():
+            levels = [(tuple(int(a) for a in np.unique(lay.act[lay.taken(L, i)])), True) for i in range(L)]
+            return Skeleton(levels, [])
+    return None
+
+
+@dataclass
+class _Layers:
+    """The abstraction's edges as arrays (``src -> dst`` by ``act``), the goal states, the states
+    reachable in exactly i edges (``ahead[i]``) and those that reach the goal in exactly i more."""
+
+    keys: list[bytes]
+    src: np.ndarray
+    dst: np.ndarray
+    act: np.ndarray
+    goal: np.ndarray
+    ahead: list[np.ndarray]
+    behind: list[np.ndarray]
+
+    @staticmethod
+    def of(task: GroundTask, edges: dict, start: bytes, max_len: int, goal_from: int | None = None) -> "_Layers":
+        """Depths up to ``max_len``, or (``goal_from``) up to the first from ``goal_from`` on that reaches the goal."""
+        keys = list(edges)
+        index = {k: i for i, k in enumerate(keys)}
+        src = np.array([index[k] for k in keys for _ in edges[k]], dtype=int)
+        dst = np.array([index[nxt] for k in keys for _, nxt in edges[k]], dtype=int)
+        act = np.array([a for k in keys for a, _ in edges[k]], dtype=int)
+        goal = np.array([_meets_goal(task, k) for k in keys])
+        ahead, behind = [np.zeros(len(keys), dtype=bool)], [goal]
+        ahead[0][index[start]] = True
+        while len(ahead) <= max_len and not (goal_from is not None and len(ahead) > goal_from
+                                             and (ahead[-1] & goal).any()):
+            f = np.zeros(len(keys), dtype=bool)
+            f[dst[ahead[-1][src]]] = True
+            ahead.append(f)
+        while len(behind) < len(ahead):
+            b = np.zeros(len(keys), dtype=bool)
+            b[src[behind[-1][dst]]] = True
+            behind.append(b)
+        return _Layers(keys, src, dst, act, goal, ahead, behind)
+
+    def taken(self, L: int, i: int) -> np.ndarray:
+        """The edges (a bool mask) from depth i to depth i + 1 of the goal's paths of exactly L edges."""
+        here = self.ahead[i] & self.behind[L - i]
+        return here[self.src] & (self.ahead[i + 1] & self.behind[L - i - 1])[self.dst]

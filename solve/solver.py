@@ -11,13 +11,21 @@ horizon T contains every plan with at most T actions.  The graph's first goal
 level T0 is a lower bound on the number of actions, so:
 
 1. solve at T0 with the problem's objective; if it is feasible, T0 is the
-   smallest feasible horizon and we are done;
+   smallest feasible horizon and we are done.  Where the symbolic
+   abstraction is small enough to walk (:func:`solve.skeleton.fewest_actions_skeleton`),
+   T0 is first raised to the fewest actions of any path over the task's
+   atoms, and that model is the skeleton of those paths: at a horizon no
+   plan can leave an idle step in, each level takes one of the actions the
+   paths take there (Digit's six items: 84 s to optimal with the full model,
+   18 s on the skeleton, which counts each item's pick once and takes each
+   level's hull);
 2. otherwise grow T geometrically (x1.5) solving *feasibility* models whose
    objective is the number of actions, until one is feasible (or the graph's
    ``max_levels`` is passed).  Its optimum k* is the smallest feasible horizon
    (an idle step can always be dropped), found with one infeasible solve per
    growth step instead of one per horizon;
-3. solve at k* with the problem's objective, starting from the plan of step 2.
+3. solve at k* with the problem's objective, starting from the plan of step 2
+   (on the skeleton of k* actions when step 2 proved k* the fewest).
 
 ``extra_levels=k`` solves the last model at k* + k instead, which can only
 lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
@@ -62,7 +70,7 @@ from .order_bound import order_bound
 from .plan import STOPPED, Plan, build_plan
 from .rounding import rounded_plan
 from .scip_run import Run
-from .skeleton import Skeleton, forced_skeleton, schema_skeletons
+from .skeleton import Skeleton, fewest_actions_skeleton, forced_skeleton, schema_skeletons
 from .starts import better_start, feasible_first, read_start
 from .strips import is_strips
 from .strips import search as strips_search
@@ -129,9 +137,14 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
         return finish(task, run, f"fixed by the caller (horizon={opts.horizon})", timing, t_start, opts, ir)
     T0 = graph.first_goal_level
     T = T0 + opts.extra_levels
-    run = scip_run.run(task, graph, T, main_objective, opts, deadline)
-    reason = f"the graph's first goal level {T0}" + (f" + {opts.extra_levels} extra" if opts.extra_levels else "")
-    if run.status != "infeasible" or run.enc.permanent:
+    tried = f"the graph's first goal level {T0}"
+    sk = _fewest(task, opts, T0, opts.max_levels)
+    if sk is not None and len(sk.levels) > T0:
+        T = len(sk.levels)
+        tried = f"{T} actions (the fewest of any path over the task's atoms; the graph's first goal level is {T0})"
+    reason = tried + (f" + {opts.extra_levels} extra" if opts.extra_levels else "")
+    run = scip_run.run(task, graph, T, main_objective, opts, deadline, skeleton=sk.levels if sk else None)
+    if run.status != "infeasible" or (run.enc.permanent and sk is None):  # a skeleton's entries are not the task's
         return finish(task, run, reason, timing, t_start, opts, ir)
     spent = [run]
     grown, why = _grow(task, graph, T, opts, deadline, spent)
@@ -143,14 +156,14 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
     states, runs = grown.enc.read_runs()
     k = len(runs)
     proven = "the fewest" if grown.status == "optimal" else "at most"
-    reason = (f"the graph's first goal level {T0} is infeasible; feasible at {grown.enc.T}, where {proven} "
-              f"actions is {k}")
+    reason = f"{tried} is infeasible; feasible at {grown.enc.T}, where {proven} actions is {k}"
     if main_objective == "count" and opts.extra_levels == 0:
         return finish(task, grown, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
     order = sorted(runs, key=lambda s: s[0])
     start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
+    sk = _fewest(task, opts, k, k) if grown.status == "optimal" else None  # fewer actions: not proven none
     run = scip_run.run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
-                       start)
+                       start, skeleton=sk.levels if sk else None)
     return finish(task, run, reason, add_runs(timing, spent), t_start, opts, ir)
 
 
@@ -413,6 +426,15 @@ def _answer(task, ir, opts: Options, start: tuple | None, run: Run, T: int, reas
 
 
 START_TOL = 1e-9  # relative: a plan of the model this much dearer than its start is its start's equal
+
+
+def _fewest(task: GroundTask, opts: Options, at_least: int, at_most: int) -> Skeleton | None:
+    """The skeleton of a horizon that only plans of exactly its number of actions fit (the fewest any
+    plan takes, :func:`solve.skeleton.fewest_actions_skeleton`), where the options allow it: none with
+    extra levels (plans may then idle) or with skeletons off."""
+    if not opts.skeleton or opts.extra_levels:
+        return None
+    return fewest_actions_skeleton(task, opts.order, at_least, at_most)
 
 
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):

@@ -92,10 +92,15 @@ def test_compressed_optimum_equals_unit_step_optimum(seed):
 
 
 def test_two_boxes_same_optimum_compressed_and_not():
+    """The same optimum to 1e-6, as cvxpy re-optimises each plan's sequence (the exact value of the plan
+    each encoding found); SCIP's own values differ by its tolerances: the compressed model's 7.49987 meets
+    a guard to SCIP's feasibility tolerance, the unit one (on its skeleton of 8 actions) gives 7.5000006,
+    the exact optimum being 7.4999976."""
     unit = solve(two_boxes(), compress=False)
     runs = solve(two_boxes())
     assert unit.horizon == runs.horizon == 8
-    assert _rel(runs.objective, unit.objective) <= 1e-6
+    assert _rel(runs.checks["polish_objective"], unit.checks["polish_objective"]) <= 1e-6
+    assert _rel(runs.objective, unit.objective) <= 1e-4
 
 
 def test_expand_and_runs_of_are_inverse():

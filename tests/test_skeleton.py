@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import pytest
+from pyscipopt import SCIP_PARAMSETTING
 
 from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
+from hfg.graph import build_graph
 from hfg.ground import ground
 from solve import answer, scip_run, solve
 from solve.compress import analyse
-from solve.skeleton import forced_skeleton, schema_skeletons
+from solve.encode import Encoding
+from solve.skeleton import fewest_actions_skeleton, forced_skeleton, schema_skeletons
 
+from .brute import symbolic_sequences
 from .generators import compressible_seeds, corner, random_hybrid
 
 HYBRID_SEEDS = compressible_seeds(14)
@@ -338,3 +342,48 @@ def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_
     assert not [v.name for v in enc.model.getVars() if v.name.startswith("p_")]
     value = _skeleton_optimum(enc)
     assert abs(value - best) <= 1e-5 * max(1.0, best), (value, best, seq)
+
+
+def _digit_task(name):
+    from examples.digit.tasks import TASKS
+
+    return TASKS[name]().problem
+
+
+@pytest.mark.parametrize("make", [lambda s=s: random_hybrid(s) for s in range(12)] + [
+    lambda: _digit_task("table_serving")])
+@pytest.mark.parametrize("at_least", [0, 3])
+def test_the_fewest_actions_skeleton_holds_every_sequence_of_its_length_and_no_more(make, at_least):
+    """Against every symbolically valid sequence (brute force): the skeleton's length is the fewest
+    actions of any of them from ``at_least`` on, and level i's group is exactly their i-th actions."""
+    task = ground(make().ir)
+    sk = fewest_actions_skeleton(task, "free", at_least, 7)
+    seqs = [seq for seq in symbolic_sequences(task, 7) if len(seq) >= at_least]
+    if not seqs:
+        assert sk is None
+        return
+    fewest = min(len(seq) for seq in seqs)
+    assert sk is not None and len(sk.levels) == fewest
+    shortest = [seq for seq in seqs if len(seq) == fewest]
+    for i, (group, required) in enumerate(sk.levels):
+        assert required and set(group) == {seq[i] for seq in shortest}
+
+
+def test_a_digit_task_is_solved_on_its_fewest_actions_skeleton_with_the_full_model_s_optimum():
+    """The skeleton's model (groups, each item's pick counted once, each group's hull with its
+    effects) has the full model's optimum, and its root bound is most of it: without the effects in
+    the hull the stance after a fractional pick stayed where it was (root bound 0.66 of 5.65)."""
+    problem = _digit_task("shelf_stocking")
+    plan = solve(problem, time_limit=60)
+    full = solve(problem, time_limit=60, skeleton=False)
+    assert plan.status == full.status == "optimal" and plan.valid
+    assert plan.objective == pytest.approx(full.objective, rel=1e-6)
+    assert plan.horizon == full.horizon == 8
+    assert "the fewest of any path over the task's atoms" in plan.horizon_reason
+    task = ground(problem.ir)
+    sk = fewest_actions_skeleton(task, "free", 0, 8)
+    enc = Encoding(task, build_graph(task, max_levels=8, backend="numpy"), 8, skeleton=sk.levels)
+    enc.model.setParam("limits/nodes", 1)
+    enc.model.setHeuristics(SCIP_PARAMSETTING.OFF)
+    enc.model.optimize()
+    assert enc.model.getDualbound() >= 0.9 * plan.objective, enc.model.getDualbound()
