@@ -16,9 +16,9 @@ level T0 is a lower bound on the number of actions, so:
    T0 is first raised to the fewest actions of any path over the task's
    atoms, and that model is the skeleton of those paths: at a horizon no
    plan can leave an idle step in, each level takes one of the actions the
-   paths take there (Digit's six items: 84 s to optimal with the full model,
-   18 s on the skeleton, which counts each item's pick once and takes each
-   level's hull);
+   paths take there (Digit's six items: 67 s to optimal with the full model,
+   17 s on the skeleton, which counts each item's pick once and takes each
+   level's hull; ``benchmarks/digit.py``);
 2. otherwise grow T geometrically (x1.5) solving *feasibility* models whose
    objective is the number of actions, until one is feasible (or the graph's
    ``max_levels`` is passed).  Its optimum k* is the smallest feasible horizon
@@ -144,7 +144,8 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
         tried = f"{T} actions (the fewest of any path over the task's atoms; the graph's first goal level is {T0})"
     reason = tried + (f" + {opts.extra_levels} extra" if opts.extra_levels else "")
     run = scip_run.run(task, graph, T, main_objective, opts, deadline, skeleton=sk.levels if sk else None)
-    if run.status != "infeasible" or (run.enc.permanent and sk is None):  # a skeleton's entries are not the task's
+    # a skeleton's model leaves out actions, so an entry it cannot change may still be changed: not permanent
+    if run.status != "infeasible" or (run.enc.permanent and sk is None):
         return finish(task, run, reason, timing, t_start, opts, ir)
     spent = [run]
     grown, why = _grow(task, graph, T, opts, deadline, spent)

@@ -75,7 +75,8 @@ def table_serving() -> DigitTask:
 
 
 def shelf_stocking_6() -> DigitTask:
-    """Six items, three per board: the same room at a size where the MICP takes about a minute."""
+    """Six items, three per board: the same room at a size where the order matters (720 orders): 17 s to
+    optimal on the skeleton of its 12 actions, 67 s with the full model (``benchmarks/digit.py``)."""
     ys = (-0.50, -0.30, -0.10, 0.10, 0.30, 0.50)
     targets = [("shelf_high", y) for y in (-0.40, 0.0, 0.40)] + [("shelf_low", y) for y in (-0.40, 0.0, 0.40)]
     return transfer_task("shelf_stocking_6", stocking_room(), [
