@@ -20,6 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.scaling import _num  # noqa: E402
 from examples.digit.tasks import TASKS  # noqa: E402
 from solve import solve  # noqa: E402
 
@@ -48,12 +49,8 @@ def main() -> int:
             ratio = f"{total[label] / total['skeleton']:.2f}" if label != "skeleton" else "1"
             print(f"| {name} | {p.horizon} | {label} | {total[label]:.2f} | "
                   f"{statistics.median(q.timing_s.get('solve', 0.0) for q in ps):.2f} | {p.status} | "
-                  f"{_num(p.objective)} | {_num(p.bound)} | {ratio} |")
+                  f"{_num(p.objective, '.6g')} | {_num(p.bound, '.6g')} | {ratio} |")
     return 0
-
-
-def _num(v: float | None) -> str:
-    return "-" if v is None else f"{v:.6g}"
 
 
 if __name__ == "__main__":

@@ -265,7 +265,6 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
     return found
 
 
-
 def fewest_actions_skeleton(task: GroundTask, order: str, at_least: int, at_most: int) -> Skeleton | None:
     """For a task without compressed motion: the skeleton of the fewest actions ``L >= at_least`` that
     a path of the symbolic abstraction takes to the goal, or None (no such path of at most ``at_most``
@@ -283,11 +282,10 @@ def fewest_actions_skeleton(task: GroundTask, order: str, at_least: int, at_most
         return None
     edges, start = graph
     lay = _Layers.of(task, edges, start, at_most, goal_from=at_least)
-    for L in range(at_least, len(lay.ahead)):
-        if (lay.ahead[L] & lay.goal).any():
-            levels = [(tuple(int(a) for a in np.unique(lay.act[lay.taken(L, i)])), True) for i in range(L)]
-            return Skeleton(levels, [])
-    return None
+    L = len(lay.ahead) - 1  # the depths stop at the first from at_least on that reaches the goal, or at at_most
+    if L < at_least or not (lay.ahead[L] & lay.goal).any():
+        return None
+    return Skeleton([(tuple(int(a) for a in np.unique(lay.act[lay.taken(L, i)])), True) for i in range(L)], [])
 
 
 @dataclass

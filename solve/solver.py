@@ -162,7 +162,9 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
         return finish(task, grown, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
     order = sorted(runs, key=lambda s: s[0])
     start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
-    sk = _fewest(task, opts, k, k) if grown.status == "optimal" else None  # fewer actions: not proven none
+    # fewer actions than k are proven none only where the count model is optimal; where the first walk of the
+    # abstraction found no skeleton (too many atom sets, or the options), a second walk finds none either
+    sk = _fewest(task, opts, k, k) if grown.status == "optimal" and sk is not None else None
     run = scip_run.run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
                        start, skeleton=sk.levels if sk else None)
     return finish(task, run, reason, add_runs(timing, spent), t_start, opts, ir)
