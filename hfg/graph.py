@@ -127,6 +127,7 @@ class HybridFunnelGraph:
         self.levels: list[Level] = []
         self.first_goal_level: int | None = None
         self.unsolvable_reason: str | None = None
+        self.at_level_limit = False  # stopped at max_levels: the reason says why, but nothing is proven
         self.leveled_off_at: int | None = None
         self.seconds = 0.0
         t0 = time.perf_counter()
@@ -218,8 +219,10 @@ class HybridFunnelGraph:
             if t >= until:
                 if search:
                     why = self._diagnose(nxt) or "the goal is not met"
+                    self.at_level_limit = True
                     self.unsolvable_reason = (f"no goal level within max_levels={until} (not proven "
-                                              f"unsolvable): at level {t + 1} {why}")
+                                              f"unsolvable): at level {t + 1} {why}; a larger max_levels "
+                                              f"(--max-levels) searches further")
                     log.info("graph: %s", self.unsolvable_reason)
                 return
             host, state = nxt, nxt_state
@@ -353,7 +356,7 @@ class HybridFunnelGraph:
         if self.leveled_off_at is not None:
             out.append(f"levelled off at: {self.leveled_off_at}")
         if self.unsolvable_reason:
-            out.append(f"unsolvable: {self.unsolvable_reason}")
+            out.append(f"{'stopped' if self.at_level_limit else 'unsolvable'}: {self.unsolvable_reason}")
         out.append("")
         out.append("|   t | atoms | funnels | mutex pairs | finite entries | widest entry |")
         out.append("|----:|------:|--------:|------------:|---------------:|-------------:|")

@@ -122,7 +122,7 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
     log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
     base = dict(domain=ir.domain.name, problem=ir.name)
     if opts.horizon is None and graph.first_goal_level is None:
-        return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
+        return Plan(**base, status=_no_plan(graph), objective=None, bound=None, gap=None, horizon=0,
                     timing_s=timing_with_total(timing, t_start), message=f"no plan: {graph.unsolvable_reason}",
                     validation={"valid": False, "errors": []})
     if is_strips(task) and opts.horizon is None and opts.extra_levels == 0:
@@ -150,7 +150,8 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
     spent = [run]
     grown, why = _grow(task, graph, T, opts, deadline, spent)
     if grown is None:
-        status = "infeasible" if why.startswith("infeasible") else "time_limit"
+        status = "error" if why.startswith(AT_LIMIT) else "infeasible" if why.startswith("infeasible") else \
+            "time_limit"
         return Plan(**base, status=status, objective=None, bound=None, gap=None, horizon=T,
                     timing_s=timing_with_total(add_runs(timing, spent), t_start),
                     message=f"no plan: the MICP was {why}", horizon_reason=reason)
@@ -212,7 +213,7 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     K = opts.horizon or opts.max_levels
     cgraph = compressed_graph(task, comp, K, opts, timing)
     if cgraph.first_goal_level is None:
-        return Plan(**base, status="infeasible", objective=None, bound=None, gap=None, horizon=0,
+        return Plan(**base, status=_no_plan(cgraph), objective=None, bound=None, gap=None, horizon=0,
                     timing_s=timing_with_total(timing, t_start), message=f"no plan: {cgraph.unsolvable_reason}")
     sk = forced_skeleton(task, comp, opts.order) if opts.skeleton else None
     if sk is not None:
@@ -273,9 +274,11 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         (states, runs), counted = first, ("{T} unit steps, the goal-by-goal plan's (the count model found none "
                                           "with fewer among plans of at most {S} runs)")
     else:
-        why = run.enc.infeasible_reason or (f"infeasible with up to {opts.max_levels} runs" if run.status ==
+        why = run.enc.infeasible_reason or (f"{AT_LIMIT} {opts.max_levels} runs{LARGER}" if run.status ==
                                             "infeasible" else f"not solved within the time limit at {S} runs")
-        return Plan(**base, status="infeasible" if run.status == "infeasible" else "time_limit", objective=None,
+        status = ("infeasible" if run.enc.infeasible_reason else "error") if run.status == "infeasible" else \
+            "time_limit"
+        return Plan(**base, status=status, objective=None,
                     bound=None, gap=None, horizon=0, timing_s=timing_with_total(add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")
     t_star = length(runs)
@@ -440,11 +443,20 @@ def _fewest(task: GroundTask, opts: Options, at_least: int, at_most: int) -> Ske
     return fewest_actions_skeleton(task, opts.order, at_least, at_most)
 
 
+AT_LIMIT = "infeasible at every horizon up to"  # ... max_levels: not proven unsolvable, so status "error"
+LARGER = " (not proven unsolvable: a larger max_levels, --max-levels, searches further)"
+
+
+def _no_plan(graph) -> str:
+    """A graph without a goal level proves the problem unsolvable, unless it stopped at max_levels."""
+    return "error" if graph.at_level_limit else "infeasible"
+
+
 def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
     """Geometric growth of feasibility (fewest-actions) models until one has a plan."""
     while True:
         if T >= opts.max_levels:
-            return None, f"infeasible at every horizon up to {opts.max_levels}"
+            return None, f"{AT_LIMIT} {opts.max_levels}{LARGER}"
         T = min(max(T + 1, math.ceil(T * 1.5)), opts.max_levels)  # the last try is max_levels itself
         run = scip_run.run(task, graph, T, "count", opts, deadline)
         spent.append(run)

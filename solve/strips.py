@@ -293,7 +293,8 @@ class Search:
     """The outcome of the horizon policy: a plan's actions (or None) and what is proven about them."""
 
     actions: list[int] | None
-    status: str  # "optimal", "time_limit" (a plan not proven optimal, or none), "infeasible"
+    status: str  # "optimal", "time_limit" (a plan not proven optimal, or none), "infeasible", "error" (none
+    # of at most max_levels actions, and none proven impossible)
     lower: int  # every plan has at least this many actions
     reason: str
     tests: list[Trial]
@@ -340,8 +341,9 @@ def search(task: GroundTask, graph, deadline: float | None, max_levels: int, ver
     if greedy is not None:
         return Search(greedy, "feasible", T, f"every horizon from {L} to {max_levels} (max_levels) is "
                       f"infeasible; the plan is the greedy one", tests, g_secs)
-    return Search(None, "infeasible", T, f"no plan of at most {max_levels} actions (every horizon from {L} "
-                  f"is infeasible)", tests, g_secs)
+    return Search(None, "error", T, f"no plan of at most {max_levels} actions (every horizon from {L} is "
+                  f"infeasible; not proven unsolvable: a larger max_levels, --max-levels, searches further)",
+                  tests, g_secs)
 
 
 def _why(L: int, T: int, what: str) -> str:

@@ -55,8 +55,9 @@ def test_symbolic_optimum_equals_breadth_first_search(seed):
     task = ground(problem.ir)
     expected = shortest_symbolic(task, 12)
     plan = solve(problem, max_levels=12, backend="numpy")
-    if expected is None:
-        assert plan.objective is None and plan.status == "infeasible"
+    if expected is None:  # none within 12 levels: proven unsolvable, or the graph stopped at its limit
+        assert plan.objective is None
+        assert plan.status == "infeasible" or (plan.status == "error" and "max_levels=12" in plan.message)
         return
     assert plan.valid and plan.status == "optimal"
     assert len(plan.steps) == expected == plan.objective
@@ -124,6 +125,40 @@ def test_hpdjl_example_is_infeasible_with_a_reason():
     plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
     assert plan.status == "infeasible" and plan.objective is None
     assert "6xr" in plan.message or "6*xr" in plan.message or "xr" in plan.message
+
+
+def _far_box(x: float):
+    """The README's one-box problem with the box x away: the robot needs about x / 1.5 steps."""
+    wh = dsl.Domain("warehouse")
+    Box = wh.type("box")
+    handempty, holding = wh.predicate("handempty"), wh.predicate("holding", Box)
+    robot, pose = wh.variable("robot", shape=2), wh.variable("pose", Box, shape=2)
+
+    @wh.action
+    def move(a):
+        a.requires(handempty)
+        a.sets(robot, robot + a.control("v", shape=2, lower=-1.5, upper=1.5))
+
+    @wh.action
+    def pick(a, b: Box):
+        a.requires(handempty, dsl.sum_squares(robot - pose[b]) <= 0.25)
+        a.causes(holding(b), ~handempty)
+
+    p = wh.problem("far-box")
+    b1, = p.objects(Box, "b1")
+    p.init(handempty, robot == [0, 0], pose[b1] == [x, 1])
+    p.goal(holding(b1))
+    p.minimize(dsl.sum_squares(dsl.delta(robot)))
+    return p
+
+
+def test_a_graph_stopped_at_max_levels_is_no_proof_and_says_how_to_search_further():
+    short = solve(_far_box(30.0), max_levels=8, backend="numpy")
+    assert short.objective is None and short.status == "error"
+    assert "max_levels=8 (not proven unsolvable)" in short.message and "--max-levels" in short.message
+    plan = solve(_far_box(30.0), backend="numpy")
+    D = (30.0 ** 2 + 1) ** 0.5 - 0.5  # to the edge of the reach disc, in 20 equal steps of at most 1.5
+    assert plan.status == "optimal" and plan.horizon == 21 and _rel(plan.objective, D ** 2 / 20) <= 1e-5
 
 
 def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
