@@ -110,6 +110,9 @@ class Expr:
         if isinstance(x, Sym):
             return Expr(0.0, {x: 1.0})
         if _is_number(x):
+            if not np.isfinite(float(x)):  # a NaN or infinity would reach SCIP as a silent wrong bound
+                raise DslError(f"the number {float(x)} is not finite; constraints and values take finite "
+                               f"numbers", caller_location())
             return Expr(float(x))
         if isinstance(x, Vec) and len(x) == 1:
             return x[0]

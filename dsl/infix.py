@@ -138,6 +138,8 @@ class _Parser:
         t = self.peek()
         if t.kind == "num":
             self.take()
+            if float(t.text) == float("inf"):
+                raise ParseError(f"the number {t.text} is too large for a float", self.source.location(t.offset))
             return ("num", float(t.text), t.offset)
         if t.kind == "name":
             self.take()

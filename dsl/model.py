@@ -160,6 +160,7 @@ class Domain:
         if not isinstance(shape, numbers.Integral) or shape < 1:
             raise ShapeError(f"variable '{name}': shape must be a positive integer, not {shape!r}",
                              caller_location())
+        _check_bounds(f"variable '{name}'", np.asarray(float(lower)), np.asarray(float(upper)))
         vdef = VariableDef(name, tuple(self._type_name(t) for t in types), int(shape),
                            float(lower), float(upper))
         self.ir.variables[name] = vdef
@@ -265,8 +266,7 @@ class ActionBuilder:
             raise DslError(f"control '{name}' is declared twice", caller_location())
         lo = np.broadcast_to(np.asarray(lower, dtype=float), (shape,)).copy()
         hi = np.broadcast_to(np.asarray(upper, dtype=float), (shape,)).copy()
-        if np.any(lo > hi):
-            raise DslError(f"control '{name}': lower bound above upper bound", caller_location())
+        _check_bounds(f"control '{name}'", lo, hi)
         self.schema.controls.append(ControlDef(name, int(shape), lo, hi))
         syms = [self.schema.control_sym(name, i) for i in range(shape)]
         return Expr.of(syms[0]) if shape == 1 else Vec(syms)
@@ -352,6 +352,14 @@ class ActionBuilder:
                 if isinstance(a, Param) and a not in self.schema.params:
                     raise ScopeError(f"parameter '{a.name}' of another action is used in '{what}'",
                                      caller_location())
+
+
+def _check_bounds(what: str, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Box bounds a user gave: infinite means unbounded, NaN means nothing and is refused."""
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+        raise DslError(f"{what}: a bound is NaN (an infinite one means unbounded)", caller_location())
+    if np.any(lo > hi):
+        raise DslError(f"{what}: lower bound above upper bound", caller_location())
 
 
 def _flatten(items: Iterable) -> list:

@@ -165,6 +165,31 @@ def test_init_must_be_an_assignment():
         p.init(robot[0] <= 1)  # E-init
 
 
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), -np.inf])
+def test_a_value_that_is_not_finite_is_refused_where_it_is_written(value):
+    """An infinite initial value once ended in an AssertionError inside the encoder, a NaN in
+    'no initial value'."""
+    wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
+    p = wh.problem("p")
+    with _expect(DslError, "# E-init-nan", f"the number {value} is not finite"):
+        p.init(robot == [value, 0.0])  # E-init-nan
+    with _expect(DslError, "# E-goal-nan", "is not finite"):
+        p.goal(robot[0] <= value)  # E-goal-nan
+
+
+def test_nan_bounds_are_refused_and_infinite_ones_mean_unbounded():
+    wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
+    with _expect(DslError, "# E-var-nan", "variable 'z': a bound is NaN"):
+        wh.variable("z", lower=float("nan"))  # E-var-nan
+    with _expect(DslError, "# E-var-order", "variable 'y': lower bound above upper bound"):
+        wh.variable("y", lower=1.0, upper=0.0)  # E-var-order
+    with _expect(DslError, "# E-ctl-nan", "control 'u': a bound is NaN"):
+        @wh.action
+        def push(a):
+            a.control("u", shape=2, lower=[0.0, float("nan")], upper=1.0)  # E-ctl-nan
+    assert wh.variable("x", lower=-np.inf, upper=np.inf) is not None
+
+
 def test_nonconvex_objective():
     wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
     p = wh.problem("p")

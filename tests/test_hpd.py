@@ -169,6 +169,8 @@ MALFORMED = [
     ("problem", "(xr==1.0) (yr==1.0)", "(xr==) (yr==1.0)", ParseError,
      "expected a number, a name, '(' or '|' but found the end of the formula", ") (yr==1.0)", 0),
     ("problem", "(xr==1.0) (yr==1.0)", "(xr=1.0) (yr==1.0)", ParseError, "write '=='", "=1.0) (yr", 0),
+    ("problem", "(xr==0.1) (yr==0.1)", "(xr==1e999) (yr==0.1)", ParseError,
+     "the number 1e999 is too large for a float", "1e999", 0),
     ("domain", "(|xr-xo|**2+|yr-yo|**2<=0.25)", "(xr*yr<=0.25)", NonConvexError,
      "the term 'xr*yr' makes the quadratic form indefinite", "xr*yr", 0),
     ("problem", "(xr==1.0) (yr==1.0)", "(xr==1.0) (zz==1.0)", UnknownNameError, "unknown name 'zz'",
