@@ -77,9 +77,6 @@ class Sym:
 
 # --------------------------------------------------------------------------- expressions
 
-Number = numbers.Real
-
-
 def _is_number(x) -> bool:
     return isinstance(x, numbers.Real) and not isinstance(x, bool)
 

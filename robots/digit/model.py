@@ -81,17 +81,8 @@ MIRROR = np.diag([1.0, -1.0, 1.0])
 R_ROLL_SOLE = np.column_stack([[0, 0, 1], [1, 0, 0], [0, 1, 0]]).astype(float)
 
 
-def rpy_matrix(rpy) -> np.ndarray:
-    """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
-
-
 def matrix_rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """The inverse of :func:`rpy_matrix` (pitch in [-pi/2, pi/2])."""
+    """URDF's fixed-axis roll-pitch-yaw of R = Rz(yaw) Ry(pitch) Rx(roll), pitch in [-pi/2, pi/2]."""
     p = -math.asin(max(-1.0, min(1.0, R[2, 0])))
     if abs(math.cos(p)) < 1e-9:
         return (math.atan2(-R[1, 2], R[1, 1]), p, 0.0)
