@@ -213,8 +213,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     K = opts.horizon or opts.max_levels
     cgraph = compressed_graph(task, comp, K, opts, timing)
     if cgraph.first_goal_level is None:
-        return Plan(**base, status=_no_plan(cgraph), objective=None, bound=None, gap=None, horizon=0,
-                    timing_s=timing_with_total(timing, t_start), message=f"no plan: {cgraph.unsolvable_reason}")
+        # its levels are runs of up to K steps: where it levels off, no plan is within max_levels unit steps
+        capped = opts.horizon is None and (cgraph.at_level_limit or cgraph.leveled_off_at is not None)
+        return Plan(**base, status="error" if capped else "infeasible", objective=None, bound=None, gap=None,
+                    horizon=0, timing_s=timing_with_total(timing, t_start),
+                    message=f"no plan: {cgraph.unsolvable_reason}" + (
+                        f" (the compressed graph, runs of up to {K} steps){LARGER}" if capped else ""))
     sk = forced_skeleton(task, comp, opts.order) if opts.skeleton else None
     if sk is not None:
         return _solve_skeleton(task, comp, sk, objective, opts, deadline, timing, t_start, ir)
@@ -335,7 +339,7 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         if count.objective is None and rounded and rounded[0] is not None:
             return rounded_answer(rounded[0][1], count, reason, timing, t_start)
         if count.objective is None or (objective == "count" and opts.extra_levels == 0):
-            return finish(task, count, reason, timing, t_start, opts, ir)
+            return _within_cap(finish(task, count, reason, timing, t_start, opts, ir), count, opts)
         spent.append(count)
         timing.setdefault("first_plan", time.perf_counter() - t_start)  # the count model's plan
         start = count.enc.read_runs()
@@ -445,6 +449,15 @@ def _fewest(task: GroundTask, opts: Options, at_least: int, at_most: int) -> Ske
 
 AT_LIMIT = "infeasible at every horizon up to"  # ... max_levels: not proven unsolvable, so status "error"
 LARGER = " (not proven unsolvable: a larger max_levels, --max-levels, searches further)"
+
+
+def _within_cap(plan: Plan, run, opts: Options) -> Plan:
+    """A model at the max_levels horizon that has no plan proves none within it, not none at all
+    (unless its infeasibility is permanent): status "error", not "infeasible"."""
+    if plan.status == "infeasible" and not run.enc.permanent and opts.horizon is None:
+        plan.status = "error"
+        plan.message = f"no plan: {AT_LIMIT} {opts.max_levels} unit steps{LARGER}"
+    return plan
 
 
 def _no_plan(graph) -> str:

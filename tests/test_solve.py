@@ -127,8 +127,9 @@ def test_hpdjl_example_is_infeasible_with_a_reason():
     assert "6xr" in plan.message or "6*xr" in plan.message or "xr" in plan.message
 
 
-def _far_box(x: float):
-    """The README's one-box problem with the box x away: the robot needs about x / 1.5 steps."""
+def _far_box(x: float, y: float = 1.0, speed: float | None = None):
+    """The README's one-box problem with the box at (x, y): the robot needs about x / 1.5 steps, or
+    |(x, y)| / speed where its speed is bounded too."""
     wh = dsl.Domain("warehouse")
     Box = wh.type("box")
     handempty, holding = wh.predicate("handempty"), wh.predicate("holding", Box)
@@ -136,8 +137,9 @@ def _far_box(x: float):
 
     @wh.action
     def move(a):
-        a.requires(handempty)
-        a.sets(robot, robot + a.control("v", shape=2, lower=-1.5, upper=1.5))
+        v = a.control("v", shape=2, lower=-1.5, upper=1.5)
+        a.requires(handempty, *([] if speed is None else [dsl.sum_squares(v) <= speed ** 2]))
+        a.sets(robot, robot + v)
 
     @wh.action
     def pick(a, b: Box):
@@ -146,7 +148,7 @@ def _far_box(x: float):
 
     p = wh.problem("far-box")
     b1, = p.objects(Box, "b1")
-    p.init(handempty, robot == [0, 0], pose[b1] == [x, 1])
+    p.init(handempty, robot == [0, 0], pose[b1] == [x, y])
     p.goal(holding(b1))
     p.minimize(dsl.sum_squares(dsl.delta(robot)))
     return p
@@ -159,6 +161,18 @@ def test_a_graph_stopped_at_max_levels_is_no_proof_and_says_how_to_search_furthe
     plan = solve(_far_box(30.0), backend="numpy")
     D = (30.0 ** 2 + 1) ** 0.5 - 0.5  # to the edge of the reach disc, in 20 equal steps of at most 1.5
     assert plan.status == "optimal" and plan.horizon == 21 and _rel(plan.objective, D ** 2 / 20) <= 1e-5
+
+
+def test_no_plan_within_max_levels_steps_is_no_proof_where_the_graph_reached_the_goal_sooner():
+    """The graph's boxes let the robot move 1.5 per axis, its speed is 1: the graph reaches the box at
+    (30, 30) at level 20, a plan needs 42 steps.  With max_levels=35 the sequence's model at 35 steps
+    has no plan, which was reported "infeasible"."""
+    short = solve(_far_box(30.0, 30.0, speed=1.0), max_levels=35, backend="numpy")
+    assert short.objective is None and short.status == "error"
+    assert "up to 35 unit steps (not proven unsolvable" in short.message
+    plan = solve(_far_box(30.0, 30.0, speed=1.0), backend="numpy")
+    D = 30.0 * 2 ** 0.5 - 0.5
+    assert plan.status == "optimal" and plan.horizon == 43 and _rel(plan.objective, D ** 2 / 42) <= 1e-5
 
 
 def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
