@@ -25,7 +25,7 @@ from .plan import Plan
 from .scip_run import complete_start
 from .skeleton import skeleton_along
 from .stderr_filter import quiet
-from .validate import read_steps
+from .validate import read_steps, validate_task
 
 log = logging.getLogger("gtpmip")
 
@@ -157,10 +157,20 @@ def feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, 
     return run.enc.read_runs()
 
 
+START_ERRORS = 5  # of an invalid start plan's errors, those shown
+
+
 def read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
-    """A start plan (Plan or dict) as level states and runs, and its horizon."""
+    """A start plan (Plan or dict) as level states and runs, and its horizon.  It must be a valid plan of
+    this problem: a plan of another one was read from its own initial state, and its horizon taken."""
     d = plan.to_dict() if isinstance(plan, Plan) else plan
     read, errors = read_steps(task, d)
     if read is None:
         raise GtpmipError("the start plan cannot be read:\n  " + "\n  ".join(errors))
+    check = validate_task(task, d)
+    if not check.valid:
+        shown = check.errors[:START_ERRORS] + ([f"... {len(check.errors) - START_ERRORS} more"]
+                                               if len(check.errors) > START_ERRORS else [])
+        raise GtpmipError(f"the start plan is not a valid plan of problem '{task.problem.name}':\n  "
+                          + "\n  ".join(shown))
     return runs_of(task, comp, read.initial, [(s.t, s.action.index, s.u) for s in read.steps]), read.horizon

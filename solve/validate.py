@@ -288,8 +288,8 @@ class _Checker:
         task = self.task
         known = ~np.isnan(task.init_state)
         for i in np.flatnonzero(known & ~np.isclose(read.initial, task.init_state, rtol=self.tol, atol=self.tol)):
-            self.error("initial state", "initial", f"'{task.state_names[i]}' is {read.initial[i]:.6g}, "
-                       f"the problem gives {task.init_state[i]:.6g}")
+            self.error("initial state", "initial", f"'{task.state_names[i]}' is {read.initial[i] + 0.0:.6g}, "
+                       f"the problem gives {task.init_state[i] + 0.0:.6g}")  # + 0.0: -0 reads as 0
         x0 = np.where(known, task.init_state, read.initial)
         steps = [(s.t, s.action, s.u) for s in read.steps]
         states = simulate(x0, read.horizon, steps)

@@ -8,6 +8,7 @@ import json
 import pytest
 
 import dsl
+from dsl.errors import GtpmipError
 from examples.warehouse.tasks import serve, two_boxes
 from hfg.ground import ground
 from solve import graphs, options, scip_run, solve, starts
@@ -173,6 +174,19 @@ def test_no_plan_within_max_levels_steps_is_no_proof_where_the_graph_reached_the
     plan = solve(_far_box(30.0, 30.0, speed=1.0), backend="numpy")
     D = 30.0 * 2 ** 0.5 - 0.5
     assert plan.status == "optimal" and plan.horizon == 43 and _rel(plan.objective, D ** 2 / 42) <= 1e-5
+
+
+def test_a_start_that_is_not_a_plan_of_the_problem_is_refused_with_its_errors():
+    """A plan of another problem (task 3's first two boxes) given as two_boxes' start was read from its
+    own initial state, and two_boxes was solved at its horizon without a word."""
+    problem = two_boxes()
+    plan = solve(problem, order="fixed", time_limit=30)
+    other = plan.to_dict()
+    other["initial_state"]["pose(b1)"] = [-1.0, -7.0]
+    with pytest.raises(GtpmipError, match=r"not a valid plan of problem 'two_boxes':\n  initial state: "
+                                          r"initial 'pose\(b1\)\[0\]' is -1, the problem gives 1"):
+        solve(problem, start=other, time_limit=30)
+    assert solve(problem, start=plan, time_limit=30).objective <= plan.objective * (1 + 1e-6)
 
 
 def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
