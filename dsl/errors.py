@@ -55,6 +55,10 @@ class DslError(GtpmipError):
         return self
 
 
+class OptionError(GtpmipError, ValueError):
+    """A solve option out of its range (``time_limit=0``, ``order="random"``), named with its value."""
+
+
 class ParseError(DslError):
     """HPD/PDDL text that does not follow the grammar."""
 

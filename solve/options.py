@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import threading
 from dataclasses import dataclass
 from typing import Any
+
+from dsl.errors import OptionError
 
 
 # "optimal" means proven within this relative gap (the cvxpy cross-check's tolerance too): with cone
@@ -46,3 +50,34 @@ class Options:
     # set when the user's Ctrl-C stops a model: the solve then starts no other and returns its best plan
     stop: threading.Event = dataclasses.field(default_factory=threading.Event, init=False, repr=False,
                                               compare=False)
+
+    def __post_init__(self):
+        """Refuse a value that would otherwise be read as another (``time_limit=0`` as no limit) or fail
+        deep inside (``gap=-1`` in SCIP, ``horizon=-1`` as a bound on the initial state)."""
+        _count("horizon", self.horizon, 0, none=True)
+        _count("extra_levels", self.extra_levels, 0)
+        _count("extra_slots", self.extra_slots, 0)
+        _count("threads", self.threads, 1)
+        _count("max_levels", self.max_levels, 1)
+        _count("jobs", self.jobs, 1, none=True, why="at least one model must be solved at a time")
+        _count("disc_sides", self.disc_sides, 3, none=True, why="an inscribed polygon needs at least 3 sides")
+        if self.time_limit is not None and not (_real(self.time_limit) and self.time_limit > 0):
+            raise OptionError(f"time_limit={self.time_limit!r}: seconds, a number above 0 (None: no limit)")
+        if self.gap is not None and not (_real(self.gap) and self.gap >= 0):
+            raise OptionError(f"gap={self.gap!r}: a relative gap, a number of at least 0 (None: SCIP's own)")
+        for name, allowed in (("order", ("free", "fixed")), ("backend", ("auto", "jax", "numpy"))):
+            if getattr(self, name) not in allowed:
+                raise OptionError(f"{name}={getattr(self, name)!r}: one of {', '.join(map(repr, allowed))}")
+
+
+def _real(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _count(name: str, value, least: int, none: bool = False, why: str | None = None) -> None:
+    """An integer option of at least ``least`` (or None where ``none``)."""
+    if value is None and none:
+        return
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < least:
+        raise OptionError(f"{name}={value!r}: " + (why or f"an integer of at least {least}")
+                         + (" (or None)" if none else ""))

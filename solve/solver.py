@@ -100,10 +100,6 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
     opts = Options(**options)
-    if opts.disc_sides is not None and opts.disc_sides < 3:
-        raise ValueError(f"disc_sides={opts.disc_sides}: an inscribed polygon needs at least 3 sides")
-    if opts.jobs is not None and opts.jobs < 1:
-        raise ValueError(f"jobs={opts.jobs}: at least one model must be solved at a time")
     t_start = time.perf_counter() if started is None else started
     task = ground(ir)
     with stop_on_ctrl_c(opts.stop):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import pytest
 
 import dsl
-from dsl.errors import GtpmipError
+from dsl.errors import GtpmipError, OptionError
 from examples.warehouse.tasks import serve, two_boxes
 from hfg.ground import ground
 from solve import graphs, options, scip_run, solve, starts
@@ -211,10 +212,26 @@ def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs(
     # polygons inside the discs: their optimum is dearer; the exact re-optimisation of its sequence
     # lies between the two
     assert exact.objective <= inner.objective + 1e-6 and inner.objective <= polygon + 1e-6
-    with pytest.raises(ValueError, match="at least 3 sides"):
-        two_boxes().solve(disc_sides=2)
-    with pytest.raises(ValueError, match="jobs=0: at least one model"):
-        two_boxes().solve(jobs=0)
+
+
+@pytest.mark.parametrize("option, value, fragment", [
+    ("disc_sides", 2, "at least 3 sides"), ("jobs", 0, "at least one model"),
+    ("time_limit", 0, "a number above 0 (None: no limit)"),  # was read as no limit
+    ("time_limit", -5.0, "a number above 0"), ("horizon", -1, "an integer of at least 0"),
+    ("horizon", 2.5, "an integer of at least 0"), ("extra_levels", -2, "an integer of at least 0"),
+    ("threads", 0, "an integer of at least 1"), ("max_levels", 0, "an integer of at least 1"),
+    ("gap", -1, "a number of at least 0"),  # was SCIP's own error, printed on stderr
+    ("order", "random", "one of 'free', 'fixed'"),  # was solved as a free order
+    ("backend", "torch", "one of 'auto', 'jax', 'numpy'")])
+def test_an_option_out_of_range_is_refused_by_name_before_anything_is_solved(option, value, fragment):
+    with pytest.raises(OptionError, match=f"^{option}={value!r}: .*" + re.escape(fragment)):
+        two_boxes().solve(**{option: value})
+
+
+def test_the_cli_prints_an_option_error_without_a_traceback(capsys):
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    assert main(["solve", str(d), str(d).replace("domain", "problem"), "--time-limit", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "error: time_limit=-1.0: seconds, a number above 0 (None: no limit)"
 
 
 def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
