@@ -172,6 +172,8 @@ class Domain:
 
     def action(self, fn: Callable) -> "ActionHandle":
         """Decorator: ``fn(a, *params)`` declares the action against the builder ``a``."""
+        if not inspect.isfunction(fn):
+            raise DslError(f"action() decorates a function of the action builder, not {fn!r}", caller_location())
         name = fn.__name__
         if any(a.name == name for a in self.ir.actions):
             raise DslError(f"action '{name}' is declared twice", caller_location())
@@ -264,6 +266,9 @@ class ActionBuilder:
         """A decision variable of this action (velocity, placement point) with box bounds."""
         if any(c.name == name for c in self.schema.controls):
             raise DslError(f"control '{name}' is declared twice", caller_location())
+        if not isinstance(shape, numbers.Integral) or isinstance(shape, bool) or shape < 1:
+            raise ShapeError(f"control '{name}': shape must be a positive integer, not {shape!r}",
+                             caller_location())
         lo = np.broadcast_to(np.asarray(lower, dtype=float), (shape,)).copy()
         hi = np.broadcast_to(np.asarray(upper, dtype=float), (shape,)).copy()
         _check_bounds(f"control '{name}'", lo, hi)
@@ -383,11 +388,13 @@ class Problem:
     def __init__(self, domain: Domain, name: str):
         self.domain = domain
         self.ir = ProblemIR(name, domain.ir, location=caller_location())
-        self._stage: Expr | None = None
+        self._minimized_at: Location | None = None  # where minimize() was called: once per problem
 
     def objects(self, type: TypeHandle, *names: str) -> list[str]:
         tname = self.domain._type_name(type)
         for n in names:
+            if not isinstance(n, str) or not n:
+                raise DslError(f"objects(): a name is a non-empty string, not {n!r}", caller_location())
             if n in self.ir.all_objects():
                 raise DslError(f"object '{n}' is declared twice", caller_location())
             self.ir.objects[n] = tname
@@ -453,6 +460,9 @@ class Problem:
 
     def minimize(self, expr) -> None:
         """The stage cost summed over steps: convex in ``delta(...)`` and state values."""
+        if self._minimized_at is not None:
+            raise DslError(f"minimize() is called twice (first at {self._minimized_at}): one objective, "
+                           f"the sum of its terms", caller_location())
         e = Expr.of(expr)
         why = convexity_violation(e)
         if why:
@@ -463,6 +473,7 @@ class Problem:
                                  caller_location())
             self._check_ground_sym(s)
         self.ir.objective = Objective(stage=e, count_actions=False)
+        self._minimized_at = caller_location()
 
     # ---- helpers
     def _task(self, when: str, action: str | None, items) -> None:

@@ -190,6 +190,28 @@ def test_nan_bounds_are_refused_and_infinite_ones_mean_unbounded():
     assert wh.variable("x", lower=-np.inf, upper=np.inf) is not None
 
 
+def test_a_control_of_no_entries_or_a_negative_shape_is_refused():
+    """shape=0 was accepted silently, shape=-1 ended in numpy's own ValueError."""
+    wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
+    for shape in (0, -1):
+        with _expect(ShapeError, "# E-ctl-shape", f"control 'u': shape must be a positive integer, not {shape}"):
+            @wh.action
+            def push(a):
+                a.control("u", shape=shape)  # E-ctl-shape
+
+
+def test_a_second_objective_an_unnamed_object_and_a_decorated_non_function_are_refused():
+    wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
+    p = wh.problem("p")
+    p.minimize(sum_squares(delta(robot)))
+    with _expect(DslError, "# E-min-twice", "minimize() is called twice (first at "):
+        p.minimize(sum_squares(delta(robot)) + 1.0)  # E-min-twice
+    with _expect(DslError, "# E-obj-name", "objects(): a name is a non-empty string, not 5"):
+        p.objects(Box, "b1", 5)  # E-obj-name
+    with _expect(DslError, "# E-act-fn", "action() decorates a function of the action builder, not 5"):
+        wh.action(5)  # E-act-fn
+
+
 def test_nonconvex_objective():
     wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
     p = wh.problem("p")
