@@ -388,7 +388,6 @@ class Problem:
     def __init__(self, domain: Domain, name: str):
         self.domain = domain
         self.ir = ProblemIR(name, domain.ir, location=caller_location())
-        self._minimized_at: Location | None = None  # where minimize() was called: once per problem
 
     def objects(self, type: TypeHandle, *names: str) -> list[str]:
         tname = self.domain._type_name(type)
@@ -459,10 +458,8 @@ class Problem:
                                               caller_location()))
 
     def minimize(self, expr) -> None:
-        """The stage cost summed over steps: convex in ``delta(...)`` and state values."""
-        if self._minimized_at is not None:
-            raise DslError(f"minimize() is called twice (first at {self._minimized_at}): one objective, "
-                           f"the sum of its terms", caller_location())
+        """The stage cost summed over steps: convex in ``delta(...)`` and state values.  A second call
+        replaces the objective, as JuMP's ``@objective`` does."""
         e = Expr.of(expr)
         why = convexity_violation(e)
         if why:
@@ -473,7 +470,6 @@ class Problem:
                                  caller_location())
             self._check_ground_sym(s)
         self.ir.objective = Objective(stage=e, count_actions=False)
-        self._minimized_at = caller_location()
 
     # ---- helpers
     def _task(self, when: str, action: str | None, items) -> None:

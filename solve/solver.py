@@ -274,10 +274,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         (states, runs), counted = first, ("{T} unit steps, the goal-by-goal plan's (the count model found none "
                                           "with fewer among plans of at most {S} runs)")
     else:
-        why = run.enc.infeasible_reason or (f"{AT_LIMIT} {opts.max_levels} runs{LARGER}" if run.status ==
-                                            "infeasible" else f"not solved within the time limit at {S} runs")
-        status = ("infeasible" if run.enc.infeasible_reason else "error") if run.status == "infeasible" else \
-            "time_limit"
+        if run.status != "infeasible":
+            status, why = "time_limit", f"not solved within the time limit at {S} runs"
+        elif run.enc.permanent:  # on values no action changes: at every horizon
+            status, why = "infeasible", run.enc.infeasible_reason
+        else:  # the runs grew to max_levels (a reason the encoder gives here is about this horizon)
+            status, why = "error", f"{AT_LIMIT} {opts.max_levels} runs{LARGER}"
         return Plan(**base, status=status, objective=None,
                     bound=None, gap=None, horizon=0, timing_s=timing_with_total(add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")

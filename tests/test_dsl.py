@@ -200,12 +200,9 @@ def test_a_control_of_no_entries_or_a_negative_shape_is_refused():
                 a.control("u", shape=shape)  # E-ctl-shape
 
 
-def test_a_second_objective_an_unnamed_object_and_a_decorated_non_function_are_refused():
+def test_an_unnamed_object_and_a_decorated_non_function_are_refused():
     wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
     p = wh.problem("p")
-    p.minimize(sum_squares(delta(robot)))
-    with _expect(DslError, "# E-min-twice", "minimize() is called twice (first at "):
-        p.minimize(sum_squares(delta(robot)) + 1.0)  # E-min-twice
     with _expect(DslError, "# E-obj-name", "objects(): a name is a non-empty string, not 5"):
         p.objects(Box, "b1", 5)  # E-obj-name
     with _expect(DslError, "# E-act-fn", "action() decorates a function of the action builder, not 5"):
