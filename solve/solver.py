@@ -88,13 +88,15 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, from the call), ``gap``,
     ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
-    ``start`` (a plan), ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
+    ``start`` (a valid plan of this problem: its horizon and a MIP start; one that is not is refused),
+    ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
     ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
     ``jobs`` (models solved at once in threads; default two on two cores or more), ``order_search``
     (with a free order, a local search over the order of objects gives the models their start:
     :mod:`solve.order_search`; default on), ``order_bound`` (with a free order, a bound over the
     orders of the objects with their placements apart: :mod:`solve.order_bound`; default on).
-    Returns a validated :class:`Plan`.  A Ctrl-C ends the solve (:mod:`solve.interrupt`): no other
+    Each option is checked first (:class:`solve.options.Options`: an ``OptionError`` names one out of
+    range).  Returns a validated :class:`Plan`.  A Ctrl-C ends the solve (:mod:`solve.interrupt`): no other
     model starts, and the best plan found by then comes back with status ``time_limit`` and a message
     that says so (:attr:`Plan.stopped`); a second one outside SCIP raises ``KeyboardInterrupt``.
     """
