@@ -22,7 +22,9 @@ longer run can do what a shorter one did:
 
 The plan is validated before it is used, so a task where rounding breaks a
 constraint (a control box that excludes zero) only loses this plan: the
-count model is then the first, as before.
+goal-by-goal plan is then the first.  So does a sequence that leaves a
+disjunction free (where on the letter a box goes, with slots free): its
+relaxation is a MIP still, given ``ROUNDED_NODES`` nodes.
 
 *A start re-timed* (:func:`retimed`): a start's own actions and choices, at
 its horizon, with the timing that suits them.  The cheapest-next plan of 30
@@ -68,6 +70,9 @@ log = logging.getLogger("gtpmip")
 
 # SCIP's own integrality tolerance: a length within it of an integer is that integer, not the next one
 INTEGRAL = 1e-6
+# branch-and-bound nodes of the rounded plan's relaxation at most: the forced sequences of the tests'
+# random tasks need up to 10 (1 left five of ten without a plan); 30 boxes with slots free end in 2.6 s
+ROUNDED_NODES = 100
 # relaxed solves of a re-timing at most: after each whose rounding does not fit, the runs whose
 # controls need more steps than their relaxed length are held to that many, and it is solved again
 RETIME_ROUNDS = 4
@@ -93,6 +98,12 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     # SCIP's default tolerances, the validator's 1e-6 having the last word: at the 1e-8 of the solver's
     # models its LP failed on 30 boxes while the graph's bounds were not yet capped (big-M near 5e9)
     m.setHeuristics(SCIP_PARAMSETTING.FAST)
+    # Where the sequence leaves choices free (which point of the letter a box goes to) the relaxation is a
+    # MIP still, and slow: 9 boxes of task 2 with slots free spent 58.7 s of a 60 s limit here and no
+    # plan was left for the count model.  A few nodes without cuts settle the other cases (paper mode
+    # at the root: 0.4 s at 30 boxes); past them the goal-by-goal plan comes first (:mod:`solve.solver`)
+    m.setParam("limits/nodes", ROUNDED_NODES)
+    m.setSeparating(SCIP_PARAMSETTING.OFF)
     if not _solved(m, deadline, stop, "rounded run lengths"):
         return None
     best = m.getBestSol()

@@ -379,8 +379,13 @@ def complete_start(enc: Encoding | None, task, graph, T, objective, opts: Option
     is cheaper than the start: 30 boxes of task 2 from the cheapest-next plan, 600.34 in 8 s,
     where SCIP's branching on the run lengths reached it in some runs and 738.50 in another.
     """
+    # A count is the run lengths, fixed with the rest: the start's own choices lose nothing, and left free
+    # they keep the twin a MIP (where on the letter each box goes: 30 boxes of task 2 in their listed
+    # order, slots free, found none in the twin's share from the goal-by-goal plan)
+    choices = start if around is None and objective == "count" else around
+
     def twin() -> Encoding | None:
-        return _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, around)
+        return _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, choices)
 
     if around is not None and comp is not None and objective != "count":
         share = None if deadline is None else time.perf_counter() + TWIN_SHARE * (deadline - time.perf_counter())

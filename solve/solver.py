@@ -310,8 +310,13 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
     count model, its run lengths relaxed and rounded up give the first plan (:mod:`solve.rounding`),
     the answer where the count model finds none in time.  (As a MIP start it cost more than it saved:
     in one 30-box run the solve then went to its 300 s limit, ending at 828.58, where without it the
-    count model takes about 4 s and the optimum 816.57 is proven.)  ``horizon=T`` (or a ``start``
-    plan's horizon) skips both; the start itself is not needed as a MIP start.
+    count model takes about 4 s and the optimum 816.57 is proven.)  Where the relaxation gives no plan
+    in its few nodes (where the sequence leaves choices free, e.g. which point of the letter a box
+    goes to), the goal-by-goal plan is the first plan, and the count model is built again with it as
+    its start and ``COUNT_SHARE`` of the time: without it, 30 boxes of task 2 in their listed order
+    and slots free had no plan at ``time_limit=60``, the relaxation and the count model both still
+    branching.  ``horizon=T`` (or a ``start`` plan's horizon) skips both; the start itself is not
+    needed as a MIP start.
     """
     S, why, spent = len(sk.levels), sk.describe(task), []
     log.info("forced skeleton: %s (%d levels)", why, S)
@@ -321,40 +326,53 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
         reason = f"{why}; horizon {T} " + ("fixed by the caller" if opts.horizon else "of the start plan")
     else:
         K = opts.max_levels
-        rounded = []
+        rounded, greedy = [], []
 
         def first_plan(enc: Encoding) -> bool:
-            """The rounded plan; True (the count model is not solved) where the time limit has passed."""
+            """The rounded plan, else the goal-by-goal one on the sequence's levels; True (the count model
+            is not solved here) where the time limit has passed, or where the second is held."""
             t0 = time.perf_counter()
             rounded.append(rounded_plan(task, ir, enc, deadline, opts.stop))
             timing["rounded"] = time.perf_counter() - t0
             if rounded[0] is None:
+                plan = starts.goal_by_goal(task, comp, objective, opts, deadline, timing)
+                placed = None if plan is None else sk.place(*plan)
+                if placed is not None:
+                    greedy.append(placed)
+            if rounded[0] is None and not greedy:
                 return False
             timing["first_plan"] = time.perf_counter() - t_start  # validated: neither the shortest nor cheap
-            return deadline is not None and time.perf_counter() >= deadline
+            return bool(greedy) or (deadline is not None and time.perf_counter() >= deadline)
 
-        count = scip_run.run(task, compressed_graph(task, comp, K, opts, timing), K, "count", opts, deadline,
-                             comp=comp, slots=S, skeleton=sk.levels, before=first_plan)
+        cgraph = compressed_graph(task, comp, K, opts, timing)
+        count = scip_run.run(task, cgraph, K, "count", opts, deadline, comp=comp, slots=S, skeleton=sk.levels,
+                             before=first_plan)
         reason = f"{why}; the fewest unit steps"
+        if greedy:
+            count = scip_run.run(task, cgraph, K, "count", opts, deadline_share(deadline, COUNT_SHARE, False),
+                                 greedy[0], comp=comp, slots=S, skeleton=sk.levels)
         if count.objective is None and rounded and rounded[0] is not None:
             return rounded_answer(rounded[0][1], count, reason, timing, t_start)
-        if count.objective is None or (objective == "count" and opts.extra_levels == 0):
+        if count.objective is None and not greedy or (
+                objective == "count" and opts.extra_levels == 0 and count.objective is not None):
             return _within_cap(finish(task, count, reason, timing, t_start, opts, ir), count, opts)
         spent.append(count)
         timing.setdefault("first_plan", time.perf_counter() - t_start)  # the count model's plan
-        start = count.enc.read_runs()
+        start = count.enc.read_runs() if count.objective is not None else greedy[0]
         T = length(start[1]) + opts.extra_levels
         counted = (f"the fewest unit steps is {length(start[1])}" if count.status == "optimal" else
                    f"{length(start[1])} unit steps, the fewest the count model found before its limit, not proven "
-                   f"the fewest")
+                   f"the fewest" if count.objective is not None else
+                   f"{length(start[1])} unit steps, the goal-by-goal plan's (the count model found none in time)")
         reason = f"{why}; {counted}" + (
             f", + {opts.extra_levels} extra" if opts.extra_levels else "")
         if deadline is not None and deadline - time.perf_counter() < count.encode_seconds:
             # the objective's model is as large as the count model: too little time is left to even build
             # it (30 boxes at time_limit=10: it took the solve to 18.5 s and still returned this plan)
             return plan_of_start(task, ir, start, "time_limit", None, reason, timing, t_start, spent,
-                                 "time limit reached before the objective could be optimised: the plan of the "
-                                 "fewest unit steps is returned", count.size)
+                                 "time limit reached before the objective could be optimised: the "
+                                 f"{'count model' if count.objective is not None else 'goal-by-goal'} plan is "
+                                 "returned", count.size)
     # The graph of runs of at most T steps first (its bounds are tighter; on task 1 SCIP proves the
     # optimum in 0.4 s with it and not in 120 s with the count model's); then the count model's graph:
     # with the first, SCIP declared task 5's objective model infeasible although the count model's

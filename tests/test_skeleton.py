@@ -200,7 +200,8 @@ def test_free_order_start_goes_through_the_schema_skeleton():
 def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_objective(monkeypatch):
     """Past the deadline after the count model, the objective's model (as large) is not even built:
     30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway.
-    (Without the rounded plan, which would otherwise be the answer before the count model is solved.)"""
+    (Without the rounded plan or the goal-by-goal one, either of which would otherwise be the answer
+    before the count model is solved.)"""
     import solve.solver as solver
 
     objectives = []
@@ -212,6 +213,7 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
     run = scip_run.run
     monkeypatch.setattr(scip_run, "run", spy)
     monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
+    monkeypatch.setattr(solver.starts, "goal_by_goal", lambda *args: None)
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
     plan = solve(problem, order="fixed", time_limit=0.01)  # SCIP still gets its one second: a plan
     assert objectives == ["count"]
@@ -220,6 +222,33 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
     full = solve(problem, order="fixed", time_limit=60)
     assert full.status == "optimal" and full.horizon == plan.horizon
     assert full.objective <= plan.objective
+
+
+@pytest.mark.parametrize("fixed_slots", [False, True])
+def test_without_a_rounded_plan_the_goal_by_goal_plan_starts_the_count_model(fixed_slots, monkeypatch):
+    """Where the relaxed run lengths give no plan (slots free: which point of the letter each box goes
+    to is still a choice there), the goal-by-goal plan is the first plan, and the count model is built
+    again with it as its start; the answer is the same optimum as without that start, at the same
+    horizon (30 boxes of task 2, slots free, had no plan at all at ``time_limit=60``)."""
+    import solve.solver as solver
+
+    problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=fixed_slots)
+    plain = solve(problem, order="fixed", time_limit=60)
+    calls = []
+
+    def spy(*args, **kwargs):
+        if not kwargs.get("small"):  # not a goal-by-goal stage
+            start = args[6] if len(args) > 6 else kwargs.get("start")
+            calls.append((args[3], start is not None))
+        return run(*args, **kwargs)
+
+    run = scip_run.run
+    monkeypatch.setattr(scip_run, "run", spy)
+    monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
+    plan = solve(problem, order="fixed", time_limit=60)
+    assert calls[:2] == [("count", False), ("count", True)] and calls[2][1], calls
+    assert plan.valid and plan.status == "optimal" == plain.status and plan.horizon == plain.horizon
+    assert plan.objective == pytest.approx(plain.objective, rel=1e-6)
 
 
 def _rounded_plans(monkeypatch):
