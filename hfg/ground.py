@@ -249,7 +249,8 @@ def ground(problem: ProblemIR) -> GroundTask:
                 vdef = dom.variables[vname]
                 row.extend(state_col(vdef.sym((o,), i)) for i in range(vdef.shape))
             cols.append(row)
-        separations.append((np.asarray(cols, dtype=np.int64), sep.min_distance))
+        dims = sum(dom.variables[vname].shape for vname in sep.variables)  # (0, dims) with no objects: no pairs
+        separations.append((np.asarray(cols, dtype=np.int64).reshape(len(cols), dims), sep.min_distance))
     stage = problem.objective.stage.lower(state_col) if problem.objective.stage is not None else None
 
     A, m = len(actions), len(atoms)

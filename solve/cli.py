@@ -14,10 +14,34 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
+import os
 import sys
 import time
 
 from dsl.errors import GtpmipError
+
+
+def output_path(path: str) -> str:
+    """An argparse type for a file to write: refused at once where it cannot be, not after a solve
+    of minutes (a missing folder ended ``--json`` in a traceback there)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise argparse.ArgumentTypeError(f"{path} is a folder, not a file")
+    if not os.path.isdir(folder):
+        raise argparse.ArgumentTypeError(f"no folder {folder} to write {os.path.basename(path)} in")
+    return path
+
+
+def seconds(text: str) -> float:
+    """An argparse type for a time limit: a positive, finite number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"{text}: a time limit is a positive number of seconds")
+    return value
 
 
 def _check(args: argparse.Namespace) -> int:
@@ -165,8 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
     sol = sub.add_parser("solve", help="plan a domain/problem pair with one MICP (SCIP)")
     sol.add_argument("domain")
     sol.add_argument("problem")
-    sol.add_argument("--json", help="write the plan JSON here")
-    sol.add_argument("--time-limit", type=float, default=None, help="seconds for the whole solve")
+    sol.add_argument("--json", type=output_path, help="write the plan JSON here")
+    sol.add_argument("--time-limit", type=seconds, default=None, help="seconds for the whole solve")
     sol.add_argument("--gap", type=float, default=None, help="stop at this relative gap")
     sol.add_argument("--horizon", type=int, default=None, help="fix the horizon instead of searching it")
     sol.add_argument("--extra-levels", type=int, default=0, help="also allow this many more steps")
@@ -186,8 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--verbose", action="store_true", help="show SCIP's log")
     sol.add_argument("--quiet", action="store_true", help="no progress lines")
     sol.add_argument("--execute", action="store_true", help="run the plan in the pymunk warehouse simulator")
-    sol.add_argument("--gif", help="with --execute: write an animation of the run here")
-    sol.add_argument("--png", help="with --execute: write the final scene with the robot's path here")
+    sol.add_argument("--gif", type=output_path, help="with --execute: write an animation of the run here")
+    sol.add_argument("--png", type=output_path,
+                     help="with --execute: write the final scene with the robot's path here")
     sol.set_defaults(run=_solve)
     from robots.digit.view import add_subcommand as add_view  # `gtpmip view PLAN.json`: Digit replay
 

@@ -10,7 +10,7 @@ import pytest
 
 import dsl
 from dsl.errors import GtpmipError, OptionError
-from examples.warehouse.tasks import serve, two_boxes
+from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, serve, two_boxes
 from hfg.ground import ground
 from solve import graphs, options, scip_run, solve, starts
 from solve.cli import main
@@ -129,6 +129,17 @@ def test_hpdjl_example_is_infeasible_with_a_reason():
     assert "6xr" in plan.message or "6*xr" in plan.message or "xr" in plan.message
 
 
+@pytest.mark.parametrize("boxes", [0, 1])
+def test_a_separation_over_fewer_than_two_objects_holds_no_pairs(boxes):
+    """``--boxes 0`` ended in an IndexError in the cvxpy cross-check (a separation of no objects had no
+    columns).  With no box the robot only goes from (0.1, 0.1) to (1, 6): 4 steps at 1.5 per axis,
+    least cost |(0.9, 5.9)|^2 / 4."""
+    plan = letter_task(f"i{boxes}", paper_boxes(boxes), LETTER_I).solve(time_limit=60)
+    assert plan.valid and plan.status == "optimal"
+    if boxes == 0:
+        assert plan.horizon == 4 and plan.objective == pytest.approx((0.9 ** 2 + 5.9 ** 2) / 4, rel=1e-6)
+
+
 def _far_box(x: float, y: float = 1.0, speed: float | None = None):
     """The README's one-box problem with the box at (x, y): the robot needs about x / 1.5 steps, or
     |(x, y)| / speed where its speed is bounded too."""
@@ -230,8 +241,37 @@ def test_an_option_out_of_range_is_refused_by_name_before_anything_is_solved(opt
 
 def test_the_cli_prints_an_option_error_without_a_traceback(capsys):
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
-    assert main(["solve", str(d), str(d).replace("domain", "problem"), "--time-limit", "-1"]) == 2
-    assert capsys.readouterr().err.strip() == "error: time_limit=-1.0: seconds, a number above 0 (None: no limit)"
+    assert main(["solve", str(d), str(d).replace("domain", "problem"), "--gap", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == "error: gap=-1.0: a relative gap, a number of at least 0 (None: SCIP's own)"
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--time-limit", "0"], "argument --time-limit: 0: a time limit is a positive number of seconds"),
+    (["--time-limit", "inf"], "argument --time-limit: inf: a time limit is a positive number of seconds"),
+    (["--json", "{missing}/plan.json"], "argument --json: no folder {missing} to write plan.json in"),
+    (["--png", "{tmp}"], "argument --png: {tmp} is a folder, not a file")])
+def test_the_cli_refuses_a_time_limit_or_an_output_path_before_reading_anything(args, fragment, tmp_path, capsys):
+    """Before the files are read or a solve of minutes runs (a missing folder for --json ended in a
+    traceback after the solve)."""
+    fill = dict(missing=tmp_path / "missing", tmp=tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        main(["solve", "nowhere.hpd", "nowhere.hpd", *[a.format(**fill) for a in args]])
+    assert stop.value.code == 2 and fragment.format(**fill) in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--task", "3", "--boxes", "0"], "--boxes 0: task 3 has 9 boxes; give 1 to 9"),
+    (["--task", "2", "--boxes", "31"], "--boxes 31: task 2 has 30 boxes; give 1 to 30"),
+    (["--task", "serve", "--boxes", "2"], "--boxes and --mode are for tasks 1-5, not serve"),
+    (["--task", "two_boxes", "--mode", "paper"], "--boxes and --mode are for tasks 1-5, not two_boxes"),
+    (["--time-limit", "-3"], "argument --time-limit: -3: a time limit is a positive number of seconds"),
+    (["--gif", "{missing}/run.gif"], "argument --gif: no folder {missing} to write run.gif in")])
+def test_the_warehouse_example_refuses_its_arguments_before_it_solves(args, fragment, tmp_path, capsys):
+    from examples.warehouse.run import main as run_example
+
+    with pytest.raises(SystemExit) as stop:
+        run_example([a.format(missing=tmp_path / "missing") for a in args])
+    assert stop.value.code == 2 and fragment.format(missing=tmp_path / "missing") in capsys.readouterr().err
 
 
 def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):

@@ -24,6 +24,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 import solve  # noqa: E402,F401  (adds problem.solve())
 from examples.digit.tasks import TASKS  # noqa: E402
 from robots.digit.check import check_plan  # noqa: E402
+from solve.cli import output_path, seconds  # noqa: E402
 
 
 def plan_task(name: str, time_limit: float = 120.0):
@@ -40,9 +41,9 @@ def plan_task(name: str, time_limit: float = 120.0):
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="shelf_stocking", choices=sorted(TASKS))
-    parser.add_argument("--time-limit", type=float, default=120.0)
-    parser.add_argument("--json", default=None, help="write the plan JSON here")
-    parser.add_argument("--html", default=None, help="write the self-contained replay page here")
+    parser.add_argument("--time-limit", type=seconds, default=120.0)
+    parser.add_argument("--json", type=output_path, default=None, help="write the plan JSON here")
+    parser.add_argument("--html", type=output_path, default=None, help="write the self-contained replay page here")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("jax").setLevel(logging.WARNING)

@@ -27,7 +27,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspa
 
 import solve  # noqa: E402,F401  (adds problem.solve())
 from examples.warehouse.tasks import PAPER_TASKS, paper_task, serve, two_boxes  # noqa: E402
-from solve.cli import execute_and_draw  # noqa: E402
+from solve.cli import execute_and_draw, output_path, seconds  # noqa: E402
 
 OTHER_TASKS = {"two_boxes": two_boxes, "serve": serve}
 
@@ -43,13 +43,21 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="3", choices=sorted(OTHER_TASKS) + [str(k) for k in PAPER_TASKS])
     parser.add_argument("--boxes", type=int, default=None, help="tasks 1-5: only the first N boxes")
-    parser.add_argument("--mode", default="both", choices=["both", "paper", "free"])
-    parser.add_argument("--time-limit", type=float, default=120.0, help="seconds for the whole run")
-    parser.add_argument("--json", default=None, help="write the plan JSON here")
+    parser.add_argument("--mode", default=None, choices=["both", "paper", "free"], help="tasks 1-5 (default both)")
+    parser.add_argument("--time-limit", type=seconds, default=120.0, help="seconds for the whole run")
+    parser.add_argument("--json", type=output_path, default=None, help="write the plan JSON here")
     parser.add_argument("--execute", action="store_true", help="run the plan in the pymunk simulator")
-    parser.add_argument("--gif", default=None, help="write an animation of the simulated run here")
-    parser.add_argument("--png", default=None, help="write the final scene with the robot's path here")
+    parser.add_argument("--gif", type=output_path, default=None, help="write an animation of the simulated run here")
+    parser.add_argument("--png", type=output_path, default=None,
+                        help="write the final scene with the robot's path here")
     args = parser.parse_args(argv)
+    if args.task in OTHER_TASKS and (args.boxes is not None or args.mode is not None):
+        parser.error(f"--boxes and --mode are for tasks 1-5, not {args.task} (solved with a free order)")
+    if args.task not in OTHER_TASKS:
+        most = PAPER_TASKS[int(args.task)][2]
+        if args.boxes is not None and not 1 <= args.boxes <= most:
+            parser.error(f"--boxes {args.boxes}: task {args.task} has {most} boxes; give 1 to {most}")
+    mode = args.mode or "both"
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     logging.getLogger("jax").setLevel(logging.WARNING)
     t0 = time.perf_counter()
@@ -62,11 +70,11 @@ def main(argv: list[str] | None = None) -> int:
         number = int(args.task)
         letter = PAPER_TASKS[number][1]
         paper = None
-        if args.mode in ("both", "paper"):
+        if mode in ("both", "paper"):
             paper = paper_task(number, args.boxes, fixed_slots=True).solve(order="fixed", time_limit=left())
             _report("paper mode", paper)
         plan = paper
-        if args.mode == "free" or (args.mode == "both" and paper is not None and paper.objective is not None
+        if mode == "free" or (mode == "both" and paper is not None and paper.objective is not None
                                    and not paper.stopped):  # the user's Ctrl-C stops the whole run
             plan = paper_task(number, args.boxes).solve(start=paper, time_limit=left())
             _report("free order", plan)

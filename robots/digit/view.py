@@ -16,10 +16,13 @@ from dsl.errors import GtpmipError
 
 def add_subcommand(sub) -> None:
     """Add ``view`` to the ``gtpmip`` subcommands."""
+    from solve.cli import output_path, seconds
+
     view = sub.add_parser("view", help="replay a Digit plan JSON in meshcat (live, or --html for a page)")
     view.add_argument("plan", help="a plan JSON written by examples/digit/run.py --json")
-    view.add_argument("--html", help="write the self-contained replay page here instead of serving it")
-    view.add_argument("--seconds", type=float, default=None,
+    view.add_argument("--html", type=output_path,
+                      help="write the self-contained replay page here instead of serving it")
+    view.add_argument("--seconds", type=seconds, default=None,
                       help="keep the live server this long (default: until Ctrl-C)")
     view.set_defaults(run=run)
 
