@@ -305,6 +305,43 @@ def test_view_cli_writes_the_page_and_reports_bad_input(plans, tmp_path, capsys)
     assert "no checks.scene" in capsys.readouterr().err
 
 
+def _set(d: dict, path: tuple, value) -> None:
+    for key in path[:-1]:
+        d = d[key]
+    if value is DELETE:
+        del d[path[-1]]
+    else:
+        d[path[-1]] = value
+
+
+DELETE = object()
+MALFORMED = [  # (field, value, what the error says): each ended in a traceback inside the replay
+    (("checks", "scene", "blocks", 0, "color"), DELETE, "checks.scene.blocks[0]: has no 'color'"),
+    (("checks", "scene", "blocks", 0, "size"), -1, "checks.scene.blocks[0].size: -1, not 3 numbers"),
+    (("checks", "scene", "start", 1), None, "checks.scene.start: None, not a finite number"),
+    (("steps", 0, "action"), 3, "steps[0].action: an int, not a name"),
+    (("steps", 0, "t"), "x", "steps[0].t: 'x', not a step number"),
+    (("steps", 0, "after", "robot", 1), 1e308, "steps[0].after.robot: 1e+308, more than 1000 from zero"),
+    (("steps", 0, "before", "pose(jam)", 2), "x", "steps[0].before.pose(jam): 'x', not a finite number"),
+    (("initial_state", "pose(juice)"), None, "initial_state.pose(juice): None, not 3 numbers"),
+    (("steps",), [], "steps: the plan has no steps to replay"),
+    ((), [1, 2], "the plan JSON is a list, not an object")]
+
+
+@pytest.mark.parametrize("field, value, message", MALFORMED, ids=[m[2].split(":")[0] for m in MALFORMED])
+def test_the_replay_names_the_field_a_malformed_plan_breaks(plans, field, value, message, tmp_path, capsys):
+    from solve.cli import main
+
+    d = _short(plans["table_serving"][0])
+    d = value if field == () else d
+    if field:
+        _set(d, field, value)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(d))
+    assert main(["view", str(path), "--html", str(tmp_path / "replay.html")]) == 2
+    assert message in capsys.readouterr().err
+
+
 def _screen(point, target, offset, size=(800, 600), fov=75.0):
     """Pixel of a world point for meshcat's default camera at target + offset looking at target."""
     eye = target + offset

@@ -33,11 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dsl.errors import GtpmipError
-
 from .check import grasp_steps
 from .ik import REST_HANDS, Grasp, Stance, WholeBodyIK, _se2, feet_frames, support_polygon
 from .model import HAND_RADIUS
+from .plan_format import ReplayError, check_replay_plan
 from .regions import ITEM_WIDTH
 
 STEP_LENGTH = 0.25      # m between successive footsteps
@@ -59,10 +58,6 @@ def camera_pose(scene: dict) -> tuple[np.ndarray, np.ndarray]:
     """(view centre, camera offset from it): the camera looks at the robot's start, 0.8 m up."""
     x, y = scene["start"]
     return np.array([x, y, 0.8]), np.array(CAMERA_OFFSET)
-
-
-class ReplayError(GtpmipError):
-    """A plan the replay cannot read (no scene, no steps)."""
 
 
 @dataclass
@@ -239,13 +234,6 @@ def _geometry(go):
     return geom, material, fix
 
 
-def _scene(plan: dict) -> dict:
-    scene = plan.get("checks", {}).get("scene")
-    if not scene:
-        raise ReplayError("the plan has no checks.scene (write it with examples/digit/run.py --json)")
-    return scene
-
-
 class _Drawing:
     """Puts the room, the items and Digit into a meshcat visualizer and animates them."""
 
@@ -269,7 +257,7 @@ class _Drawing:
 
         vis = self.vis
         vis.delete()
-        scene = _scene(self.plan)
+        scene = self.plan["checks"]["scene"]
         for i, block in enumerate(scene["blocks"]):
             T = np.eye(4)
             T[:3, 3] = block["center"]
@@ -380,10 +368,8 @@ document.body.setAttribute("data-scene-ready", "1");
 
 
 def build_timeline(plan: dict, ik: WholeBodyIK | None = None) -> tuple[Timeline, WholeBodyIK]:
+    check_replay_plan(plan)
     ik = ik or WholeBodyIK()
-    _scene(plan)
-    if not plan.get("steps"):
-        raise ReplayError("the plan has no steps to replay")
     return Replayer(plan, ik).run(), ik
 
 
@@ -397,6 +383,8 @@ def export_html(plan: dict, path: str | os.PathLike, play: bool = True, ik: Whol
 
     if timeline is None or ik is None:
         timeline, ik = build_timeline(plan, ik)
+    else:
+        check_replay_plan(plan)
     recorder = _Recorder()
     vis = meshcat.Visualizer(window=recorder)
     _Drawing(vis, plan, timeline, ik).draw(play=play)

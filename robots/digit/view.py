@@ -30,11 +30,14 @@ def add_subcommand(sub) -> None:
 def load_plan(path: str) -> dict:
     try:
         with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
+            plan = json.load(fh)
     except OSError as err:
         raise GtpmipError(f"{path}: cannot read the plan: {err.strerror}") from err
     except json.JSONDecodeError as err:
         raise GtpmipError(f"{path}:{err.lineno}:{err.colno}: the plan is not JSON: {err.msg}") from err
+    if not isinstance(plan, dict):
+        raise GtpmipError(f"{path}: the plan JSON is a {type(plan).__name__}, not an object")
+    return plan
 
 
 def run(args: argparse.Namespace) -> int:
