@@ -342,6 +342,16 @@ def test_the_replay_names_the_field_a_malformed_plan_breaks(plans, field, value,
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("name", ["shelf_stocking", "table_serving"])
+def test_the_replay_reads_a_plan_as_the_example_hands_it_over_and_as_json(plans, name):
+    """``examples/digit/run.py --html`` passes ``Plan.to_dict()``, whose scene holds tuples (a first
+    version of the format check refused them); ``gtpmip view`` reads the JSON, all lists."""
+    from robots.digit.plan_format import check_replay_plan
+
+    check_replay_plan(plans[name][0].to_dict())
+    check_replay_plan(json.loads(plans[name][0].to_json()))
+
+
 def _screen(point, target, offset, size=(800, 600), fov=75.0):
     """Pixel of a world point for meshcat's default camera at target + offset looking at target."""
     eye = target + offset

@@ -9,7 +9,10 @@ that is missing or malformed, as ``steps[1].after.pose(bread)``, in a :class:`Re
 from __future__ import annotations
 
 import math
+from numbers import Integral, Real
 from typing import Any
+
+import numpy as np
 
 from dsl.errors import GtpmipError
 
@@ -30,7 +33,7 @@ def check_replay_plan(plan: dict) -> None:
     scene = _object(checks["scene"], "checks.scene")
     _vector(_field(scene, "start", "checks.scene"), 2, "checks.scene.start")
     blocks = _field(scene, "blocks", "checks.scene")
-    if not isinstance(blocks, list):
+    if not isinstance(_listed(blocks), list):
         raise ReplayError(f"checks.scene.blocks: {_kind(blocks)}, not a list")
     for i, block in enumerate(blocks):
         where = f"checks.scene.blocks[{i}]"
@@ -39,22 +42,22 @@ def check_replay_plan(plan: dict) -> None:
         if min(_vector(_field(block, "size", where), 3, f"{where}.size")) <= 0:
             raise ReplayError(f"{where}.size: every side must be above 0")
         color = _field(block, "color", where)
-        if not (isinstance(color, int) and not isinstance(color, bool) and 0 <= color <= 0xFFFFFF):
+        if not (_integer(color) and 0 <= color <= 0xFFFFFF):
             raise ReplayError(f"{where}.color: {color!r}, not an RGB integer (0 to 0xFFFFFF)")
     _state(plan.get("initial_state"), "initial_state")
     steps = plan.get("steps")
-    if not isinstance(steps, list) or not steps:
+    if not isinstance(_listed(steps), list) or not steps:
         raise ReplayError("steps: the plan has no steps to replay")
     for n, step in enumerate(steps):
         where = f"steps[{n}]"
         step = _object(step, where)
         t = _field(step, "t", where)
-        if not (isinstance(t, int) and not isinstance(t, bool) and t >= 0):
+        if not (_integer(t) and t >= 0):
             raise ReplayError(f"{where}.t: {t!r}, not a step number")
         if not isinstance(_field(step, "action", where), str):
             raise ReplayError(f"{where}.action: {_kind(step['action'])}, not a name")
         args = _field(step, "args", where)
-        if not (isinstance(args, list) and all(isinstance(a, str) for a in args)):
+        if not (isinstance(_listed(args), list) and all(isinstance(a, str) for a in args)):
             raise ReplayError(f"{where}.args: not a list of names")
         for name, value in _object(_field(step, "params", where), f"{where}.params").items():
             _numbers(value, f"{where}.params.{name}")
@@ -86,6 +89,7 @@ def _object(value: Any, where: str) -> dict:
 
 
 def _vector(value: Any, n: int, where: str) -> list[float]:
+    value = _listed(value)
     if not isinstance(value, list) or len(value) != n:
         raise ReplayError(f"{where}: {value!r}, not {n} numbers")
     return _numbers(value, where)
@@ -93,13 +97,23 @@ def _vector(value: Any, n: int, where: str) -> list[float]:
 
 def _numbers(value: Any, where: str) -> list[float]:
     """A finite number or a list of them, within :data:`FARTHEST` of zero."""
+    value = _listed(value)
     items = value if isinstance(value, list) else [value]
     for v in items:
-        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
+        if not (isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v)):
             raise ReplayError(f"{where}: {v!r}, not a finite number")
         if abs(v) > FARTHEST:
             raise ReplayError(f"{where}: {v!r}, more than {FARTHEST:g} from zero (too far to replay)")
     return [float(v) for v in items]
+
+
+def _listed(value: Any) -> Any:
+    """A tuple or an array as a list: a plan from ``Plan.to_dict()`` holds them, one read back from JSON lists."""
+    return value.tolist() if isinstance(value, np.ndarray) else list(value) if isinstance(value, tuple) else value
+
+
+def _integer(value: Any) -> bool:
+    return isinstance(value, Integral) and not isinstance(value, bool)
 
 
 def _kind(value: Any) -> str:
