@@ -1,8 +1,9 @@
 """The ``gtpmip`` command line.
 
 ``gtpmip check DOMAIN PROBLEM`` parses and grounds a domain/problem pair and
-prints what it holds.  ``gtpmip solve DOMAIN PROBLEM [--json F] [--execute
-[--gif F] [--png F]]`` plans it; ``--execute`` then runs the plan in the
+prints what it holds.  ``gtpmip solve DOMAIN PROBLEM [--json F] [--start F]
+[--execute [--gif F] [--png F]]`` plans it (from a plan JSON of the same
+problem with ``--start``); ``--execute`` then runs the plan in the
 pymunk warehouse (``robots.warehouse``) and draws it over the placement
 regions the problem gives (the letter).  ``gtpmip validate DOMAIN PROBLEM PLAN.json``
 re-executes a plan against the problem and prints VALID or its errors (exit
@@ -75,7 +76,8 @@ def _solve(args: argparse.Namespace) -> int:
     parse_s = time.perf_counter() - t0
     if not args.quiet:
         _print_notes(problem)
-    plan = solve(problem, horizon=args.horizon, extra_levels=args.extra_levels, time_limit=args.time_limit,
+    plan = solve(problem, start=args.start, horizon=args.horizon, extra_levels=args.extra_levels,
+                 time_limit=args.time_limit,
                  gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels,
                  disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search,
                  order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
@@ -148,22 +150,11 @@ def placement_regions(task) -> list:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    import json
-
     import dsl
-    from dsl.errors import Location
-    from solve.validate import PlanFormatError, validate
+    from solve.validate import read_plan_file, validate
 
     problem = dsl.load(args.domain, args.problem)
-    try:
-        with open(args.plan, encoding="utf-8") as fh:
-            plan = json.load(fh)
-    except OSError as err:
-        raise PlanFormatError(f"{args.plan}: cannot read the plan: {err.strerror}") from err
-    except json.JSONDecodeError as err:
-        where = Location(args.plan, err.lineno, err.colno)
-        raise PlanFormatError(f"the plan is not JSON: {err.msg}", where) from err
-    result = validate(problem, plan)
+    result = validate(problem, read_plan_file(args.plan))
     if result.valid:
         print(f"VALID (objective {result.objective:.9g})")
         return 0
@@ -192,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--json", type=output_path, help="write the plan JSON here")
     sol.add_argument("--time-limit", type=seconds, default=None, help="seconds for the whole solve")
     sol.add_argument("--gap", type=float, default=None, help="stop at this relative gap")
+    sol.add_argument("--start", default=None, metavar="PLAN.json",
+                     help="a valid plan of this problem: its horizon, and the solve starts from it")
     sol.add_argument("--horizon", type=int, default=None, help="fix the horizon instead of searching it")
     sol.add_argument("--extra-levels", type=int, default=0, help="also allow this many more steps")
     sol.add_argument("--threads", type=int, default=1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import os
 import threading
 from dataclasses import dataclass
 from typing import Any
@@ -35,7 +36,7 @@ class Options:
     extra_slots: int = 0
     order: str = "free"
     greedy_free: bool = True  # with a free order, also build the cheapest-next goal-by-goal plan
-    start: Any = None  # a valid plan (Plan or its dict) of this problem: its horizon and a MIP start
+    start: Any = None  # a valid plan of this problem (Plan, its dict, or its JSON file): its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
     skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
     # with a free order (and skeleton on), search the order of objects first (solve.order_search)
@@ -68,6 +69,10 @@ class Options:
         for name, allowed in (("order", ("free", "fixed")), ("backend", ("auto", "jax", "numpy"))):
             if getattr(self, name) not in allowed:
                 raise OptionError(f"{name}={getattr(self, name)!r}: one of {', '.join(map(repr, allowed))}")
+        if isinstance(self.start, (str, os.PathLike)):  # read once, before anything is built
+            from .validate import read_plan_file
+
+            self.start = read_plan_file(self.start)
 
 
 def _real(v) -> bool:

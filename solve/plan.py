@@ -74,8 +74,9 @@ class Plan:
 
     @staticmethod
     def from_json(path: str) -> "Plan":
-        with open(path, encoding="utf-8") as fh:
-            return Plan.from_dict(json.load(fh))
+        from .validate import read_plan_file  # validate reads plans with this module
+
+        return Plan.from_dict(read_plan_file(path))
 
     @property
     def valid(self) -> bool:

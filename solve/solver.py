@@ -88,7 +88,7 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     Options: ``horizon``, ``extra_levels``, ``time_limit`` (s, from the call), ``gap``,
     ``threads``, ``verbose`` (SCIP's log), ``max_levels``, ``backend`` ("auto"/"jax"/"numpy"),
     ``polish`` (cvxpy cross-check of the continuous part), ``compress``, ``order`` ("free"/"fixed"),
-    ``start`` (a valid plan of this problem: its horizon and a MIP start; one that is not is refused),
+    ``start`` (a valid plan of this problem, or its JSON file: its horizon and a MIP start; one that is not is refused),
     ``disc_sides`` (disc guards as inscribed polygons: fast, not certified),
     ``skeleton`` (solve a forced action sequence's model alone, :mod:`solve.skeleton`; default on),
     ``jobs`` (models solved at once in threads; default two on two cores or more), ``order_search``

@@ -20,13 +20,15 @@ trajectories the same way.
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from dsl.errors import DslError
+from dsl.errors import DslError, Location
 from dsl.expr import Lowered
 from dsl.ir import ProblemIR
 from hfg.ground import GroundAction, GroundConstraint, GroundTask, UnionOfRegions, ground
@@ -44,6 +46,23 @@ OBJECTIVE_RTOL = 1e-6
 
 class PlanFormatError(DslError):
     """A plan that cannot be read: missing fields, wrong types, an unknown action."""
+
+
+def read_plan_file(path: str | os.PathLike) -> dict:
+    """A plan JSON file as its dictionary, for ``gtpmip validate`` and ``start=``: a clear error (the file,
+    line and column) where it cannot be read, is not JSON, or is not a JSON object."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            plan = json.load(fh)
+    except OSError as err:
+        raise PlanFormatError(f"{path}: cannot read the plan: {err.strerror}") from err
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        where = Location(str(path), err.lineno, err.colno) if isinstance(err, json.JSONDecodeError) else None
+        raise PlanFormatError(f"the plan is not JSON: {getattr(err, 'msg', err)}" + ("" if where else f" ({path})"),
+                              where) from err
+    if not isinstance(plan, dict):
+        raise PlanFormatError(f"{path}: the plan JSON is a {type(plan).__name__}, not an object")
+    return plan
 
 
 @dataclass

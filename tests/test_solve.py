@@ -213,6 +213,26 @@ def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
     assert main(["validate", str(d), p, str(out)]) == 0
 
 
+def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_path, capsys):
+    """``gtpmip solve --start PLAN.json`` and ``solve(start=path)``: the plan's horizon, never a dearer plan;
+    a file that cannot be read is refused by name before anything is solved."""
+    from solve.validate import PlanFormatError
+
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    p = str(d).replace("domain", "problem")
+    first, again, missing = tmp_path / "plan.json", tmp_path / "again.json", tmp_path / "missing.json"
+    assert main(["solve", str(d), p, "--json", str(first), "--quiet", "--time-limit", "30"]) == 0
+    assert main(["solve", str(d), p, "--start", str(first), "--json", str(again), "--quiet"]) == 0
+    a, b = json.loads(first.read_text()), json.loads(again.read_text())
+    assert b["horizon"] == a["horizon"] and b["objective"] <= a["objective"] * (1 + 1e-9)
+    assert solve(dsl.load(str(d), p), start=first).horizon == a["horizon"]
+    with pytest.raises(PlanFormatError, match="missing.json: cannot read the plan"):
+        solve(dsl.load(str(d), p), start=missing)
+    capsys.readouterr()
+    assert main(["solve", str(d), p, "--start", str(missing), "--quiet"]) == 2
+    assert "missing.json: cannot read the plan" in capsys.readouterr().err
+
+
 def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs():
     exact = two_boxes().solve(horizon=11)
     inner = two_boxes().solve(horizon=11, disc_sides=16)
