@@ -77,9 +77,9 @@ def _solve(args: argparse.Namespace) -> int:
     if not args.quiet:
         _print_notes(problem)
     plan = solve(problem, start=args.start, horizon=args.horizon, extra_levels=args.extra_levels,
-                 time_limit=args.time_limit,
-                 gap=args.gap, threads=args.threads, verbose=args.verbose, max_levels=args.max_levels,
-                 disc_sides=args.disc_sides, jobs=args.jobs, order_search=not args.no_order_search,
+                 time_limit=args.time_limit, gap=args.gap, threads=args.threads, verbose=args.verbose,
+                 max_levels=args.max_levels, disc_sides=args.disc_sides, jobs=args.jobs,
+                 order_search=not args.no_order_search,
                  order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)
     plan.timing_s = {"parse": round(parse_s, 4), **plan.timing_s}
     plan.timing_s["total"] = round(time.perf_counter() - t0, 4)

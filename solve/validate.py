@@ -49,17 +49,17 @@ class PlanFormatError(DslError):
 
 
 def read_plan_file(path: str | os.PathLike) -> dict:
-    """A plan JSON file as its dictionary, for ``gtpmip validate`` and ``start=``: a clear error (the file,
+    """A plan JSON file as its dictionary, for ``gtpmip validate``, ``view`` and ``start=``: a clear error (the file,
     line and column) where it cannot be read, is not JSON, or is not a JSON object."""
     try:
         with open(path, encoding="utf-8") as fh:
             plan = json.load(fh)
     except OSError as err:
         raise PlanFormatError(f"{path}: cannot read the plan: {err.strerror}") from err
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        where = Location(str(path), err.lineno, err.colno) if isinstance(err, json.JSONDecodeError) else None
-        raise PlanFormatError(f"the plan is not JSON: {getattr(err, 'msg', err)}" + ("" if where else f" ({path})"),
-                              where) from err
+    except json.JSONDecodeError as err:
+        raise PlanFormatError(f"the plan is not JSON: {err.msg}", Location(str(path), err.lineno, err.colno)) from err
+    except UnicodeDecodeError as err:
+        raise PlanFormatError(f"{path}: the plan is not JSON: not UTF-8 text ({err.reason})") from err
     if not isinstance(plan, dict):
         raise PlanFormatError(f"{path}: the plan JSON is a {type(plan).__name__}, not an object")
     return plan

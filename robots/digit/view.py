@@ -8,10 +8,7 @@ subcommands stay quick.
 from __future__ import annotations
 
 import argparse
-import json
 import time
-
-from dsl.errors import GtpmipError
 
 
 def add_subcommand(sub) -> None:
@@ -27,23 +24,12 @@ def add_subcommand(sub) -> None:
     view.set_defaults(run=run)
 
 
-def load_plan(path: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            plan = json.load(fh)
-    except OSError as err:
-        raise GtpmipError(f"{path}: cannot read the plan: {err.strerror}") from err
-    except json.JSONDecodeError as err:
-        raise GtpmipError(f"{path}:{err.lineno}:{err.colno}: the plan is not JSON: {err.msg}") from err
-    if not isinstance(plan, dict):
-        raise GtpmipError(f"{path}: the plan JSON is a {type(plan).__name__}, not an object")
-    return plan
-
-
 def run(args: argparse.Namespace) -> int:
+    from solve.validate import read_plan_file
+
     from .replay import export_html, view_live
 
-    plan = load_plan(args.plan)
+    plan = read_plan_file(args.plan)
     if args.html:
         print(f"replay written to {export_html(plan, args.html)}")
         return 0
