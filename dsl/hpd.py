@@ -52,10 +52,16 @@ TIME = "t"
 
 def _read(path: str) -> Source:
     try:
-        with open(path, encoding="utf-8") as fh:
-            return Source(path, fh.read())
+        with open(path, "rb") as fh:
+            data = fh.read()
     except OSError as err:
         raise DslError(f"cannot read '{path}': {err.strerror}") from None
+    try:
+        return Source(path, data.decode("utf-8"))
+    except UnicodeDecodeError as err:
+        line_start = data.rfind(b"\n", 0, err.start) + 1
+        where = Location(path, data.count(b"\n", 0, err.start) + 1, err.start - line_start + 1)
+        raise ParseError(f"the file is not UTF-8 text (byte 0x{data[err.start]:02x})", where) from None
 
 
 def _expect_list(node, what: str, parent) -> SList:

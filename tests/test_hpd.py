@@ -297,6 +297,15 @@ def test_cli_prints_one_line_errors_without_traceback(tmp_path, capsys):
     assert f"{d}:5:" in err and "unknown predicate 'handy'" in err
 
 
+@pytest.mark.parametrize("suffix", ["hpd", "pddl"])
+def test_a_file_that_is_not_utf8_is_refused_at_its_byte(tmp_path, suffix, capsys):
+    """A Latin-1 comment ended in a UnicodeDecodeError traceback."""
+    path = tmp_path / f"domain.{suffix}"
+    path.write_bytes(b"(define (domain x)\n  ; caf\xe9\n  (:requirements :strips))\n")
+    assert main(["check", str(path), str(path)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {path}:2:8: the file is not UTF-8 text (byte 0xe9)"
+
+
 def test_missing_file_is_a_clear_error(tmp_path, capsys):
     assert main(["check", str(tmp_path / "nope.hpd"), str(tmp_path / "nope2.hpd")]) == 2
     assert "cannot read" in capsys.readouterr().err

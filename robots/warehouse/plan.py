@@ -153,6 +153,8 @@ def read_json(path: str | Path, what: str, error: type[Exception]) -> Any:
         raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
     except json.JSONDecodeError as e:
         raise error(f"{path}:{e.lineno}:{e.colno}: not valid JSON ({e.msg})") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not valid JSON (not UTF-8 text: {e.reason})") from None
 
 
 def load_plan_dict(source: str | Path | Mapping[str, Any]) -> Mapping[str, Any]:
