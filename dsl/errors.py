@@ -97,6 +97,19 @@ class DegreeError(DslError):
 
 _LIBRARY_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _LIBRARY_PACKAGES = tuple(os.path.join(_LIBRARY_DIR, p) + os.sep for p in ("dsl", "hfg", "solve", "robots"))
+_EXPR_FILE = os.path.join(_LIBRARY_DIR, "dsl", "expr.py")
+
+
+def operand_location() -> Location | None:
+    """Where user code applied an operator to an expression (``1 / x``, ``x * y * z``): the first frame
+    outside ``dsl/expr.py`` where it is the user's; None where the library built the expression (the
+    HPD reader, which adds the file's own line and column)."""
+    frame = sys._getframe(1)
+    while frame is not None and os.path.abspath(frame.f_code.co_filename) == _EXPR_FILE:
+        frame = frame.f_back
+    if frame is None or os.path.abspath(frame.f_code.co_filename).startswith(_LIBRARY_PACKAGES):
+        return None
+    return Location(frame.f_code.co_filename, frame.f_lineno)
 
 
 def caller_location() -> Location | None:

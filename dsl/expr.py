@@ -20,7 +20,7 @@ from typing import Callable, Iterable, Sequence, Union
 
 import numpy as np
 
-from .errors import DegreeError, DslError, Location, NonConvexError, ShapeError, caller_location
+from .errors import DegreeError, DslError, Location, NonConvexError, ShapeError, caller_location, operand_location
 
 # --------------------------------------------------------------------------- leaves
 
@@ -175,7 +175,7 @@ class Expr:
             return o._scale(self.const)
         for e in (self, o):
             if not e.is_affine:
-                raise DegreeError(f"the product ({self})*({o}) has degree above two")
+                raise DegreeError(f"the product ({self})*({o}) has degree above two", operand_location())
         quad: dict[tuple[Sym, Sym], float] = {}
         for s, c in self.lin.items():
             for t, d in o.lin.items():
@@ -198,14 +198,20 @@ class Expr:
     def __truediv__(self, other):
         o = Expr.of(other)
         if not o.is_constant:
-            raise DegreeError(f"division by the non-constant expression {o}")
+            raise DegreeError(f"division by the non-constant expression {o}", operand_location())
         if o.const == 0.0:
-            raise DslError(f"division of {self} by zero")
+            raise DslError(f"division of {self} by zero", operand_location())
         return self._scale(1.0 / o.const)
+
+    def __rtruediv__(self, other):  # 1 / x: refused by name, not Python's "unsupported operand" TypeError
+        return Expr.of(other) / self
+
+    def __rpow__(self, base):
+        raise DegreeError(f"{base}**({self}): an exponent must be a number (0, 1 or 2)", operand_location())
 
     def __pow__(self, p):
         if not _is_number(p) or float(p) not in (0.0, 1.0, 2.0):
-            raise DegreeError(f"({self})**{p}: only the exponents 0, 1 and 2 are supported")
+            raise DegreeError(f"({self})**{p}: only the exponents 0, 1 and 2 are supported", operand_location())
         if p == 0:
             return Expr(1.0)
         if p == 1:
@@ -217,7 +223,7 @@ class Expr:
 
     def __abs__(self):
         if not self.is_affine:
-            raise DegreeError(f"|{self}|: the absolute value of a non-affine expression")
+            raise DegreeError(f"|{self}|: the absolute value of a non-affine expression", operand_location())
         return Expr(0.0, norms=((1.0, (self,)),))
 
     # ---- comparisons build constraints
@@ -423,6 +429,9 @@ class Vec:
 
     def __truediv__(self, other):
         return Vec(a / b for a, b in self._zip(other, "/"))
+
+    def __rtruediv__(self, other):
+        return Vec(b / a for a, b in self._zip(other, "/"))
 
     def __neg__(self):
         return Vec(-a for a in self.items)

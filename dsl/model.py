@@ -388,6 +388,7 @@ class Problem:
     def __init__(self, domain: Domain, name: str):
         self.domain = domain
         self.ir = ProblemIR(name, domain.ir, location=caller_location())
+        self._init_at: dict = {}  # Sym -> where init() gave its value, to name a second, different one
 
     def objects(self, type: TypeHandle, *names: str) -> list[str]:
         tname = self.domain._type_name(type)
@@ -411,7 +412,13 @@ class Problem:
                 self.ir.init_atoms.add(self._ground_atom(it.atom))
             elif isinstance(it, Constraint):
                 s, value = self._assignment(it)
+                if s in self.ir.init_values and self.ir.init_values[s] != value:
+                    # the last one silently won: robot == [0, 0] and then robot == [3, 3] started at (3, 3)
+                    before = self.ir.init_values[s] + 0.0  # + 0.0: -0 reads as 0
+                    raise DslError(f"init: {s} is given {value + 0.0:g} here and {before:g} before (at "
+                                   f"{self._init_at[s]}); a variable has one initial value", caller_location())
                 self.ir.init_values[s] = value
+                self._init_at.setdefault(s, caller_location())
             else:
                 raise DslError(f"init() takes literals and 'variable == value', not {it!r}", caller_location())
 

@@ -165,6 +165,16 @@ def test_init_must_be_an_assignment():
         p.init(robot[0] <= 1)  # E-init
 
 
+def test_a_variable_given_two_initial_values_is_refused_where_the_second_is():
+    """The last one silently won; the same value twice is harmless and kept."""
+    wh, Box, Robot, handempty, holding, robot, pose, move = _domain()
+    p = wh.problem("p")
+    p.init(handempty, robot == [0, 0], robot[1] == 0)  # the same value again
+    with _expect(DslError, "# E-init2", "init: robot[0] is given 3 here and 0 before (at "):
+        p.init(robot == [3, 3])  # E-init2
+    assert p.ir.init_values == {s: 0.0 for s in p.ir.init_values} and len(p.ir.init_values) == 2
+
+
 @pytest.mark.parametrize("value", [float("nan"), float("inf"), -np.inf])
 def test_a_value_that_is_not_finite_is_refused_where_it_is_written(value):
     """An infinite initial value once ended in an AssertionError inside the encoder, a NaN in

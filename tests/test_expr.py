@@ -79,6 +79,20 @@ def test_degree_above_two_is_refused():
         X ** 3  # noqa: B018
 
 
+def test_an_operator_the_dsl_refuses_names_the_user_s_line():
+    """``1 / x`` was Python's own "unsupported operand" TypeError; these are raised at the line that
+    applies the operator (the HPD reader adds its file's line and column instead)."""
+    cases = [(lambda: 1 / X, "division by the non-constant expression", "op-1"),  # op-1
+             (lambda: [1, 2] / Vec([X, Y]), "division by the non-constant", "op-2"),  # op-2
+             (lambda: 2 ** X, "an exponent must be a number", "op-3"),  # op-3
+             (lambda: (X * X) * Y, "degree above two", "op-4")]  # op-4
+    for make, fragment, marker in cases:
+        with pytest.raises(DegreeError, match=fragment) as err:
+            make()
+        assert err.value.location.file == __file__
+        assert err.value.location.line == line_of(__file__, f"# {marker}")
+
+
 def test_norm_of_a_nonaffine_argument_is_refused():
     with pytest.raises(NonConvexError, match="not affine"):
         norm(Vec([X * X, Y]))
