@@ -382,10 +382,10 @@ def complete_start(enc: Encoding | None, task, graph, T, objective, opts: Option
     # A count is the run lengths, fixed with the rest: the start's own choices lose nothing, and left free
     # they keep the twin a MIP (where on the letter each box goes: 30 boxes of task 2 in their listed
     # order, slots free, found none in the twin's share from the goal-by-goal plan)
-    choices = start if around is None and objective == "count" else around
+    def twin_fixing(choices: tuple | None):
+        return lambda: _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, choices)
 
-    def twin() -> Encoding | None:
-        return _twin(enc, task, graph, T, objective, opts, comp, slots, skeleton, choices)
+    twin = twin_fixing(start if around is None and objective == "count" else around)
 
     if around is not None and comp is not None and objective != "count":
         share = None if deadline is None else time.perf_counter() + TWIN_SHARE * (deadline - time.perf_counter())
@@ -397,7 +397,15 @@ def complete_start(enc: Encoding | None, task, graph, T, objective, opts: Option
             if after < before:
                 log.info("the start re-timed: %.6g -> %.6g (relaxed %.6g)", before, after, got[1])
                 return completed, False
-    return _completed(enc, twin, objective, comp, skeleton, deadline, opts, start)
+    completed, out_of_time = _completed(enc, twin, objective, comp, skeleton, deadline, opts, start)
+    if completed is None and out_of_time and around is None and skeleton is not None:
+        # A sequence's twin with its choices free is a MIP still (where on the letter each box goes, slots
+        # free: 30 boxes of task 2 in their listed order found none in its share, and SCIP then found no
+        # plan in 40 s); with the start's own choices it is convex.  Only a sequence's model: its size is
+        # a sequence's, where a full model whose twin runs out of time is not solved at all (below)
+        log.info("completing the start again with its own choices fixed")
+        return _completed(enc, twin_fixing(start), objective, comp, skeleton, deadline, opts, start)
+    return completed, out_of_time
 
 
 def _twin(enc: Encoding | None, task, graph, T, objective, opts: Options, comp, slots, skeleton,
