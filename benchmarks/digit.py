@@ -23,16 +23,20 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.scaling import _num  # noqa: E402
 from examples.digit.tasks import TASKS  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import count, seconds  # noqa: E402
 
 SETTINGS = {"skeleton": {}, "full model": {"skeleton": False}}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
+    parser.add_argument("--runs", type=count, default=3)
+    parser.add_argument("--limit", type=seconds, default=300.0, help="seconds per solve")
     parser.add_argument("--tasks", default=",".join(TASKS))
     args = parser.parse_args()
+    unknown = [name for name in args.tasks.split(",") if name not in TASKS]
+    if unknown:
+        parser.error(f"--tasks: {unknown[0]!r} is not one of {', '.join(TASKS)}")
     logging.getLogger("jax").setLevel(logging.WARNING)
     print("| task | horizon | model | total s | solve s | status | objective | bound | full / skeleton total |")
     print("|---|---:|---|---:|---:|---|---:|---:|---:|")

@@ -34,6 +34,7 @@ sys.path.insert(0, str(ROOT))
 
 import dsl  # noqa: E402
 from examples.warehouse.tasks import letter_task  # noqa: E402
+from solve.cli import choices_of, count  # noqa: E402
 from hfg import build_graph  # noqa: E402
 from hfg.ground import ground  # noqa: E402
 
@@ -139,14 +140,14 @@ def print_tables(paper: list[dict], scale: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--sizes", default="10,50,200,1000")
+    ap.add_argument("--repeat", type=count, default=5)
+    ap.add_argument("--sizes", type=choices_of(range(1, 10 ** 6)), default="10,50,200,1000")
     ap.add_argument("--json", default=None, help="also write the rows to this JSON file")
     args = ap.parse_args()
     if not (SHARED / "hpd" / "paper").exists():
         sys.exit(f"needs the shared data folder {SHARED} beside the checkout")
     paper = paper_table(args.repeat)
-    scale = scaling_table([int(s) for s in args.sizes.split(",")], args.repeat)
+    scale = scaling_table(args.sizes, args.repeat)
     print_tables(paper, scale)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(paper=paper, scaling=scale), indent=2))

@@ -24,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 import dsl  # noqa: E402
 from examples.warehouse.tasks import two_boxes  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import count  # noqa: E402
 
 SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
 
@@ -45,7 +46,7 @@ def cases():
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
+    parser.add_argument("--runs", type=count, default=3)
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     if not SHARED.exists():

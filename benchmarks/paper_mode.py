@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.warehouse import LETTERS, PAPER_MICP_S  # noqa: E402
 from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import choices_of, count, seconds  # noqa: E402
 
 
 def timed(k: int, limit: float, skeleton: bool):
@@ -51,10 +52,10 @@ def _f(v, fmt=".5g") -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--baseline-runs", type=int, default=1)
-    parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
-    parser.add_argument("--tasks", default="1,2,3,4,5")
+    parser.add_argument("--runs", type=count, default=3)
+    parser.add_argument("--baseline-runs", type=count, default=1)
+    parser.add_argument("--limit", type=seconds, default=300.0, help="seconds per solve")
+    parser.add_argument("--tasks", type=choices_of(sorted(PAPER_TASKS)), default="1,2,3,4,5")
     args = parser.parse_args()
     logging.getLogger("jax").setLevel(logging.WARNING)
     logging.getLogger("gtpmip").setLevel(logging.ERROR)
@@ -62,7 +63,7 @@ def main() -> int:
     print("| task | boxes | horizon | objective | status | gap | SCIP s (paper's MICP s) | total s | cvxpy diff "
           "| full model: status | objective | total s | total s / full |")
     print("|---|---:|---:|---:|---|---:|---:|---:|---:|---|---:|---:|---:|")
-    for k in (int(s) for s in args.tasks.split(",")):
+    for k in args.tasks:
         runs = [timed(k, args.limit, True) for _ in range(args.runs)]
         full = [timed(k, args.limit, False) for _ in range(args.baseline_runs)]
         plan, ref = runs[0][0], full[0][0] if full else None

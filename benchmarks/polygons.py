@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from examples.warehouse.tasks import paper_task, two_boxes  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import choices_of, count, seconds  # noqa: E402
 
 
 def _timed(build, limit: float, runs: int, **options):
@@ -37,13 +38,13 @@ def _timed(build, limit: float, runs: int, **options):
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=1)
-    parser.add_argument("--limit", type=float, default=60.0)
-    parser.add_argument("--sides", default="8,16,32")
-    parser.add_argument("--boxes", default="2,3,4")
+    parser.add_argument("--runs", type=count, default=1)
+    parser.add_argument("--limit", type=seconds, default=60.0)
+    parser.add_argument("--sides", type=choices_of(range(3, 1000)), default="8,16,32")
+    parser.add_argument("--boxes", type=choices_of(range(1, 31)), default="2,3,4")
     args = parser.parse_args()
     cases = [("two_boxes", two_boxes, 3)] + [
-        (f"first {n} boxes of task 2", lambda n=n: paper_task(2, boxes=n), 2) for n in map(int, args.boxes.split(","))]
+        (f"first {n} boxes of task 2", lambda n=n: paper_task(2, boxes=n), 2) for n in args.boxes]
     print(f"time limit {args.limit:g} s per solve, median of {args.runs} runs, wall clock")
     print()
     print("| problem | horizon | guards | status | objective | SCIP's polygon objective | s | s / exact s |")
@@ -52,7 +53,7 @@ def main() -> int:
         smallest = solve(build(), time_limit=args.limit)
         H = smallest.horizon + extra
         exact_s = None
-        for sides in [None] + [int(s) for s in args.sides.split(",")]:
+        for sides in [None] + args.sides:
             plan, secs = _timed(build, args.limit, args.runs, horizon=H, disc_sides=sides)
             exact_s = secs if sides is None else exact_s
             inner = plan.checks.get("polygon", {}).get("objective")

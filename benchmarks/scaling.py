@@ -55,8 +55,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from examples.warehouse.tasks import paper_task  # noqa: E402
+from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import choices_of, count, seconds  # noqa: E402
 importlib.import_module("solve.solver")  # imported on first use otherwise: 5 s of cvxpy and JAX in the first row
 
 
@@ -124,10 +125,11 @@ def _searched(rows: list[dict]) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
-    parser.add_argument("--sizes", default="2,3,4,6,9,19,30")
-    parser.add_argument("--task", type=int, default=2, help="the paper task whose boxes and letter are used")
+    parser.add_argument("--runs", type=count, default=3)
+    parser.add_argument("--limit", type=seconds, default=300.0, help="seconds per solve")
+    parser.add_argument("--sizes", type=choices_of(range(1, 1000)), default="2,3,4,6,9,19,30")
+    parser.add_argument("--task", type=int, default=2, choices=sorted(PAPER_TASKS),
+                        help="the paper task whose boxes and letter are used")
     parser.add_argument("--jobs", type=int, default=None,
                         help="models solved at once by the free solve (default: the solver's, two on two cores)")
     parser.add_argument("--no-order-search", action="store_true",
@@ -142,6 +144,11 @@ def main() -> int:
     parser.add_argument("--no-first-orders", action="store_true",
                         help="the free solve's models over every order of first times (the restriction's baseline)")
     args = parser.parse_args()
+    for n in args.sizes:  # paper mode puts box i on the letter's slot i: the letter must have room
+        try:
+            paper_task(args.task, boxes=n, fixed_slots=True)
+        except ValueError as err:
+            parser.error(f"--sizes {n}: {err}")
     logging.getLogger("jax").setLevel(logging.WARNING)
     jobs = "" if args.jobs is None else f"; free solve with jobs={args.jobs}"
     jobs += "; free solve without the order search" if args.no_order_search else ""
@@ -154,7 +161,7 @@ def main() -> int:
           "| free objective | free / paper | path bound | path and order bounds | root bound | final bound | gap | by lengths "
           "| schema status | schema objective | schema bound | schema root | order search |")
     print("|---:|---:|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|")
-    for n in (int(s) for s in args.sizes.split(",")):
+    for n in args.sizes:
         rows = [measure(n, args.limit, args.task, args.jobs, not args.paper_only, not args.no_start,
                         order_search=not args.no_order_search,
                         order_bound=not args.no_order_bound, first_orders=not args.no_first_orders)

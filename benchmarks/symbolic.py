@@ -24,7 +24,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
+
+from solve.cli import count, seconds  # noqa: E402
 
 
 def _timed(cmd: list[str], limit: float, cwd: str) -> tuple[float | None, str]:
@@ -70,8 +73,8 @@ def fast_downward(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--limit", type=float, default=120.0)
+    parser.add_argument("--runs", type=count, default=3)
+    parser.add_argument("--limit", type=seconds, default=120.0)
     parser.add_argument("--only", default="", help="instance name prefixes, comma-separated, e.g. "
                         "blocks/probBLOCKS-7,gripper")
     args = parser.parse_args()

@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 import dsl  # noqa: E402
 from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
 from solve import solve  # noqa: E402
+from solve.cli import choices_of, count, seconds  # noqa: E402
 
 SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
 # The paper's Table III: graph and MICP seconds per task.
@@ -63,9 +64,9 @@ def _f(v, fmt=".5g") -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--runs", type=int, default=3)
-    parser.add_argument("--limit", type=float, default=300.0, help="seconds per solve")
-    parser.add_argument("--tasks", default="1,2,3,4,5")
+    parser.add_argument("--runs", type=count, default=3)
+    parser.add_argument("--limit", type=seconds, default=300.0, help="seconds per solve")
+    parser.add_argument("--tasks", type=choices_of(sorted(PAPER_TASKS)), default="1,2,3,4,5")
     parser.add_argument("--no-hpd", action="store_true", help="skip the HPD files")
     parser.add_argument("--out", default=None, help="write each free plan's JSON, GIF and PNG here")
     args = parser.parse_args()
@@ -78,7 +79,7 @@ def main() -> int:
           "free: s | MICP s (paper's) | objective | bound | gap | free / paper | pymunk | HPD: horizon | objective | "
           "status |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|")
-    for k in (int(s) for s in args.tasks.split(",")):
+    for k in args.tasks:
         rows = [run_task(k, args.limit, not args.no_hpd) for _ in range(args.runs)]
         r = rows[0]
         paper, free, hpd = r["paper"], r.get("free"), r.get("hpd")

@@ -19,6 +19,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable, Iterable
 
 from dsl.errors import GtpmipError
 
@@ -43,6 +44,38 @@ def seconds(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"{text}: a time limit is a positive number of seconds")
     return value
+
+
+def count(text: str) -> int:
+    """An argparse type for a number of runs or repeats: an integer of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text}: at least 1")
+    return value
+
+
+def choices_of(allowed: Iterable[int]) -> Callable[[str], list[int]]:
+    """An argparse type for a comma-separated list of integers from ``allowed`` (``--tasks 1,3``,
+    ``--sizes 2,4``): a bad item is named at once, not a traceback after the earlier items' runs."""
+    allowed = list(allowed)
+
+    def parse(text: str) -> list[int]:
+        items = []
+        for item in text.split(","):
+            try:
+                value = int(item)
+            except ValueError:
+                raise argparse.ArgumentTypeError(f"{item!r} is not an integer") from None
+            if value not in allowed:
+                shown = (f"{allowed[0]} to {allowed[-1]}" if allowed == list(range(allowed[0], allowed[-1] + 1))
+                         else ", ".join(map(str, allowed)))
+                raise argparse.ArgumentTypeError(f"{value} is not one of {shown}")
+            items.append(value)
+        return items
+    return parse
 
 
 def _check(args: argparse.Namespace) -> int:

@@ -279,6 +279,21 @@ def test_the_cli_refuses_a_time_limit_or_an_output_path_before_reading_anything(
     assert stop.value.code == 2 and fragment.format(**fill) in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("text, parsed, refused", [("2,3,9", [2, 3, 9], None), ("2,x", None, "'x' is not an integer"),
+                                                   ("1,7", None, "7 is not one of 1 to 5")])
+def test_a_list_of_choices_is_read_whole_or_refused_by_its_item(text, parsed, refused):
+    """``--tasks``, ``--sizes`` of the benchmarks: a bad item named before the first run, not a traceback after it."""
+    import argparse
+
+    from solve.cli import choices_of
+
+    if refused is None:
+        assert choices_of(range(1, 10))(text) == parsed
+    else:
+        with pytest.raises(argparse.ArgumentTypeError, match=refused):
+            choices_of(range(1, 6))(text)
+
+
 @pytest.mark.parametrize("args, fragment", [
     (["--task", "3", "--boxes", "0"], "--boxes 0: task 3 has 9 boxes; give 1 to 9"),
     (["--task", "2", "--boxes", "31"], "--boxes 31: task 2 has 30 boxes; give 1 to 30"),
