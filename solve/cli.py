@@ -37,23 +37,22 @@ def output_path(path: str) -> str:
 
 def seconds(text: str) -> float:
     """An argparse type for a time limit: a positive, finite number of seconds."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (value > 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"{text}: a time limit is a positive number of seconds")
-    return value
+    return _number(text, float, "a number of seconds", lambda v: v > 0 and math.isfinite(v),
+                   "a time limit is a positive number of seconds")
 
 
 def count(text: str) -> int:
     """An argparse type for a number of runs or repeats: an integer of at least 1."""
+    return _number(text, int, "an integer", lambda v: v >= 1, "at least 1")
+
+
+def _number(text: str, kind: type, what: str, ok: Callable, why: str):
     try:
-        value = int(text)
+        value = kind(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text}: at least 1")
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if not ok(value):
+        raise argparse.ArgumentTypeError(f"{text}: {why}")
     return value
 
 
