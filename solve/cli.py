@@ -108,7 +108,7 @@ def _solve(args: argparse.Namespace) -> int:
     parse_s = time.perf_counter() - t0
     if not args.quiet:
         _print_notes(problem)
-    plan = solve(problem, start=args.start, horizon=args.horizon, extra_levels=args.extra_levels,
+    plan = solve(problem, order=args.order, start=args.start, horizon=args.horizon, extra_levels=args.extra_levels,
                  time_limit=args.time_limit, gap=args.gap, threads=args.threads, verbose=args.verbose,
                  max_levels=args.max_levels, disc_sides=args.disc_sides, jobs=args.jobs,
                  order_search=not args.no_order_search,
@@ -215,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--json", type=output_path, help="write the plan JSON here")
     sol.add_argument("--time-limit", type=seconds, default=None, help="seconds for the whole solve")
     sol.add_argument("--gap", type=float, default=None, help="stop at this relative gap")
+    sol.add_argument("--order", default="free", choices=["free", "fixed"],
+                     help="fixed: objects handled in their declared order (the paper's setting)")
     sol.add_argument("--start", default=None, metavar="PLAN.json",
                      help="a valid plan of this problem: its horizon, and the solve starts from it")
     sol.add_argument("--horizon", type=int, default=None, help="fix the horizon instead of searching it")

@@ -233,6 +233,17 @@ def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_pat
     assert "missing.json: cannot read the plan" in capsys.readouterr().err
 
 
+def test_the_cli_solves_in_the_declared_order_with_order_fixed(tmp_path, capsys):
+    d = shared_path("hpd", "paper", "serve", "domain.hpd")
+    out = tmp_path / "plan.json"
+    assert main(["solve", str(d), str(d).replace("domain", "problem"), "--order", "fixed", "--json", str(out),
+                 "--quiet"]) == 0
+    plan = json.loads(out.read_text())
+    assert "in one order (pick(b1), place(b1), pick(b2), place(b2))" in plan["horizon_reason"]
+    handled = [(s["action"], s["args"]) for s in plan["steps"] if s["action"] in ("pick", "place")]
+    assert handled == [("pick", ["b1"]), ("place", ["b1"]), ("pick", ["b2"]), ("place", ["b2"])], handled
+
+
 def test_inscribed_polygons_give_valid_plans_never_cheaper_than_the_exact_discs():
     exact = two_boxes().solve(horizon=11)
     inner = two_boxes().solve(horizon=11, disc_sides=16)
