@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from dsl.errors import GtpmipError
 from dsl.ir import ProblemIR
 from hfg.graph import build_graph
 from hfg.ground import GroundTask, ground
@@ -101,6 +102,9 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     that says so (:attr:`Plan.stopped`); a second one outside SCIP raises ``KeyboardInterrupt``.
     """
     ir: ProblemIR = getattr(problem, "ir", problem)
+    if not isinstance(ir, ProblemIR):
+        raise GtpmipError(f"solve() takes a DSL Problem or a ProblemIR (dsl.load(domain, problem) for files), "
+                          f"not {problem!r}")
     opts = Options(**options)
     t_start = time.perf_counter() if started is None else started
     task = ground(ir)

@@ -233,6 +233,13 @@ def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_pat
     assert "missing.json: cannot read the plan" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("problem", ["domain.hpd", None, 3])
+def test_solve_names_what_it_takes_when_given_something_else(problem):
+    """A file name was an AttributeError ('str' object has no attribute 'domain') from inside grounding."""
+    with pytest.raises(GtpmipError, match=r"solve\(\) takes a DSL Problem or a ProblemIR \(dsl.load"):
+        solve(problem)
+
+
 def test_the_cli_solves_in_the_declared_order_with_order_fixed(tmp_path, capsys):
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
     out = tmp_path / "plan.json"
