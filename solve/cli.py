@@ -23,6 +23,8 @@ from collections.abc import Callable, Iterable
 
 from dsl.errors import GtpmipError
 
+from .options import ORDERS
+
 
 def output_path(path: str) -> str:
     """An argparse type for a file to write: refused at once where it cannot be, not after a solve
@@ -215,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     sol.add_argument("--json", type=output_path, help="write the plan JSON here")
     sol.add_argument("--time-limit", type=seconds, default=None, help="seconds for the whole solve")
     sol.add_argument("--gap", type=float, default=None, help="stop at this relative gap")
-    sol.add_argument("--order", default="free", choices=["free", "fixed"],
+    sol.add_argument("--order", default="free", choices=ORDERS,
                      help="fixed: objects handled in their declared order (the paper's setting)")
     sol.add_argument("--start", default=None, metavar="PLAN.json",
                      help="a valid plan of this problem: its horizon, and the solve starts from it")

@@ -17,6 +17,7 @@ from dsl.errors import OptionError
 # constraints SCIP's incumbents sit about 1e-6 above the optimum (feasibility tolerance), and closing
 # the rest took 8 of 11 s on two boxes of the letter M.
 OPTIMALITY_GAP = 1e-5
+ORDERS = ("free", "fixed")  # ``order``: the MICP chooses it, or objects are handled as declared (paper mode)
 
 
 @dataclass
@@ -66,7 +67,7 @@ class Options:
             raise OptionError(f"time_limit={self.time_limit!r}: seconds, a number above 0 (None: no limit)")
         if self.gap is not None and not (_real(self.gap) and self.gap >= 0):
             raise OptionError(f"gap={self.gap!r}: a relative gap, a number of at least 0 (None: SCIP's own)")
-        for name, allowed in (("order", ("free", "fixed")), ("backend", ("auto", "jax", "numpy"))):
+        for name, allowed in (("order", ORDERS), ("backend", ("auto", "jax", "numpy"))):
             if getattr(self, name) not in allowed:
                 raise OptionError(f"{name}={getattr(self, name)!r}: one of {', '.join(map(repr, allowed))}")
         if isinstance(self.start, (str, os.PathLike)):  # read once, before anything is built

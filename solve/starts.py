@@ -25,7 +25,7 @@ from .plan import Plan
 from .scip_run import complete_start
 from .skeleton import skeleton_along
 from .stderr_filter import quiet
-from .validate import read_steps, validate_task
+from .validate import read_steps, validate_read
 
 log = logging.getLogger("gtpmip")
 
@@ -167,7 +167,7 @@ def read_start(task, comp: Compression, plan) -> tuple[tuple, int]:
     read, errors = read_steps(task, d)
     if read is None:
         raise GtpmipError("the start plan cannot be read:\n  " + "\n  ".join(errors))
-    check = validate_task(task, d)
+    check = validate_read(task, read)
     if not check.valid:
         shown = check.errors[:START_ERRORS] + ([f"... {len(check.errors) - START_ERRORS} more"]
                                                if len(check.errors) > START_ERRORS else [])

@@ -282,6 +282,11 @@ def validate_task(task: GroundTask, plan: Plan | dict, tol: float = 1e-6) -> Val
     read, errors = read_steps(task, plan)
     if read is None:
         return Validation(False, errors, None, ["format"] * len(errors))
+    return validate_read(task, read, tol)
+
+
+def validate_read(task: GroundTask, read: ReadPlan, tol: float = 1e-6) -> Validation:
+    """:func:`validate_task` on a plan already read (:func:`read_steps`), for a caller that uses the reading too."""
     check = _Checker(task, tol)
     states, objective = check.run(read)
     log.debug("validated %s: %d error(s)", task.problem.name, len(check.errors))

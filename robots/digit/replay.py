@@ -84,19 +84,16 @@ def _interp_stance(a: Stance, b: Stance, s: float) -> Stance:
 
 
 class Replayer:
-    """Builds the :class:`Timeline` of a plan dictionary (see :mod:`robots.digit.check` for its conventions)."""
+    """Builds the :class:`Timeline` of a plan dictionary that :func:`check_replay_plan` accepted (see
+    :mod:`robots.digit.check` for its conventions)."""
 
     def __init__(self, plan: dict, ik: WholeBodyIK | None = None, width: float = ITEM_WIDTH):
         self.ik = ik or WholeBodyIK()
         self.plan, self.width = plan, width
-        state = plan.get("initial_state", {})
-        try:
-            x, y = state["robot"]
-            self.stance = Stance(float(x), float(y), float(state.get("heading", 0.0)))
-        except (KeyError, TypeError, ValueError) as err:
-            raise ReplayError(f"the plan's initial_state needs 'robot' (x, y): {err!r}") from err
-        self.items = {name[5:-1]: _se2(v[0], v[1], 0.0, v[2]) for name, v in state.items()
-                      if name.startswith("pose(") and len(v) == 3}
+        state = plan["initial_state"]  # its fields checked by check_replay_plan
+        x, y = state["robot"]
+        self.stance = Stance(float(x), float(y), float(state.get("heading", 0.0)))
+        self.items = {name[5:-1]: _se2(v[0], v[1], 0.0, v[2]) for name, v in state.items() if name.startswith("pose(")}
         self.carrying: str | None = None
         self.timeline = Timeline()
         self.ik.place_standing(self.stance)
