@@ -8,6 +8,7 @@ mistake) and, where it applies, the action it happened in.  The CLI prints
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from dataclasses import dataclass
@@ -93,6 +94,24 @@ class NonConvexError(DslError):
 
 class DegreeError(DslError):
     """A term of degree above two, or a division by a non-constant."""
+
+
+def read_json_file(path: str | os.PathLike, what: str, error: type[GtpmipError], *, object_only: bool = False):
+    """The parsed JSON file at ``path``, for every reader of a user's JSON (plans, letters): ``error`` naming
+    the file, and the line and column where the text is not JSON, so that no reader shows a traceback of its
+    own; with ``object_only`` anything but a JSON object is refused too."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json.load(fh)
+    except OSError as err:
+        raise error(f"{path}: cannot read the {what}: {err.strerror or err}") from None
+    except json.JSONDecodeError as err:
+        raise error(f"{Location(str(path), err.lineno, err.colno)}: the {what} is not JSON: {err.msg}") from None
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: the {what} is not JSON: not UTF-8 text ({err.reason})") from None
+    if object_only and not isinstance(data, dict):
+        raise error(f"{path}: the {what} JSON is a {type(data).__name__}, not an object")
+    return data
 
 
 _LIBRARY_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

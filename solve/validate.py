@@ -20,7 +20,6 @@ trajectories the same way.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from dataclasses import dataclass, field
@@ -28,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from dsl.errors import DslError, Location
+from dsl.errors import DslError, read_json_file
 from dsl.expr import Lowered
 from dsl.ir import ProblemIR
 from hfg.ground import GroundAction, GroundConstraint, GroundTask, UnionOfRegions, ground
@@ -51,18 +50,7 @@ class PlanFormatError(DslError):
 def read_plan_file(path: str | os.PathLike) -> dict:
     """A plan JSON file as its dictionary, for ``gtpmip validate``, ``view`` and ``start=``: a clear error (the file,
     line and column) where it cannot be read, is not JSON, or is not a JSON object."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            plan = json.load(fh)
-    except OSError as err:
-        raise PlanFormatError(f"{path}: cannot read the plan: {err.strerror}") from err
-    except json.JSONDecodeError as err:
-        raise PlanFormatError(f"the plan is not JSON: {err.msg}", Location(str(path), err.lineno, err.colno)) from err
-    except UnicodeDecodeError as err:
-        raise PlanFormatError(f"{path}: the plan is not JSON: not UTF-8 text ({err.reason})") from err
-    if not isinstance(plan, dict):
-        raise PlanFormatError(f"{path}: the plan JSON is a {type(plan).__name__}, not an object")
-    return plan
+    return read_json_file(path, "plan", PlanFormatError, object_only=True)
 
 
 @dataclass

@@ -17,9 +17,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dsl.errors import GtpmipError
+from dsl.errors import GtpmipError, read_json_file
 
-from .plan import read_json
 
 Row = tuple[float, tuple[float, float], float]
 Letter = list[list[Row]]
@@ -103,4 +102,4 @@ def parse_letter(raw: Any, where: str = "letter") -> Letter:
 
 def load_letter(path: str | Path) -> Letter:
     """A letter from a JSON file of nested lists (see the module docstring)."""
-    return parse_letter(read_json(path, "letter", LetterFormatError), str(path))
+    return parse_letter(read_json_file(path, "letter", LetterFormatError), str(path))

@@ -13,7 +13,6 @@ A plan that lacks a key, or carries a value of the wrong shape, raises
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from dsl.errors import GtpmipError
+from dsl.errors import GtpmipError, read_json_file
 
 ACTIONS = ("move", "move_holding", "pick", "place")
 STEP_KEYS = ("t", "action", "args", "params", "before", "after")
@@ -144,27 +143,11 @@ def _style(initial: Mapping[str, Any]) -> str:
     raise PlanFormatError("initial_state has neither 'robot' (DSL names) nor 'xr' and 'yr' (HPD names)")
 
 
-def read_json(path: str | Path, what: str, error: type[Exception]) -> Any:
-    """The parsed JSON file at ``path``; ``error`` (naming the file, and line:column) when it is unreadable."""
-    path = Path(path)
-    try:
-        return json.loads(path.read_text())
-    except OSError as e:
-        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
-    except json.JSONDecodeError as e:
-        raise error(f"{path}:{e.lineno}:{e.colno}: not valid JSON ({e.msg})") from None
-    except UnicodeDecodeError as e:
-        raise error(f"{path}: not valid JSON (not UTF-8 text: {e.reason})") from None
-
-
 def load_plan_dict(source: str | Path | Mapping[str, Any]) -> Mapping[str, Any]:
     """The plan dictionary from a dict, or from a JSON file path (a clear error when unreadable)."""
     if isinstance(source, Mapping):
         return source
-    data = read_json(source, "plan", PlanFormatError)
-    if not isinstance(data, Mapping):
-        raise PlanFormatError(f"{source}: the plan JSON is a {type(data).__name__}, not an object")
-    return data
+    return read_json_file(source, "plan", PlanFormatError, object_only=True)
 
 
 def _step(raw: Any, index: int, names: _Names, boxes: tuple[str, ...]) -> Step:
