@@ -63,7 +63,7 @@ from .answer import (add_runs, cross_check, exact_guards, finish, plan_of_runs, 
 from .compress import Compression, analyse, length
 from .encode import Encoding
 from .free_order import (ORDER_BOUND_SHARE, by_lengths, deadline_share, path_floor, skeletons_solved,
-                         with_floor, with_proofs)
+                         with_proofs)
 from .graphs import backend_for, compressed_graph
 from .interrupt import stop_on_ctrl_c
 from .options import OPTIMALITY_GAP, Options
@@ -208,7 +208,12 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     over plans of at most S runs (or, in its time share, the fewest it finds); the problem's
     objective is then minimised at horizon T* (plus ``extra_levels``) with S runs, starting from that
     plan, over the compressed graph rebuilt for runs of at most T* steps (tighter bounds).
-    ``horizon=T`` skips the count model; ``start=plan`` uses that plan's horizon and starts from it.
+    ``horizon=T`` is the same policy at that horizon: the goal-by-goal plan, where it fits T, is the
+    start and is re-timed there, as a ``start`` plan is, and the order search and proof by lengths run
+    as usual; the count model, held to T, looks for a plan that fits only where it does not.  (With a
+    lone model at T, four boxes of task 2 at horizon 50 had no plan at ``time_limit=60``, where the
+    policy's own horizon 46 gives the optimum in 12 s.)  ``start=plan`` uses that plan's horizon and
+    starts from it.
     """
     base = dict(domain=ir.domain.name, problem=ir.name)
     spent: list = []
@@ -233,19 +238,22 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                   f"fixed by the caller (horizon={opts.horizon})")
         return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T,
                          max(S, len(start[1]) + opts.extra_slots), start, reason, spent)
-    if opts.horizon is not None:
-        floor = path_floor(task, comp, objective, opts, opts.horizon)
-        run = scip_run.run(task, cgraph, opts.horizon, objective, opts, deadline, comp=comp, slots=S)
-        plan = finish(task, run, f"fixed by the caller (horizon={opts.horizon}), at most {S} runs "
-                      f"(the compressed graph's first goal level)", timing, t_start, opts, ir)
-        return with_floor(plan, floor)
+    fixed = opts.horizon  # the caller's horizon, or None: the fewest unit steps (+ extra_levels)
     first = starts.goal_by_goal(task, comp, objective, opts, deadline, timing)
     if first is not None:
         timing["first_plan"] = time.perf_counter() - t_start  # when a valid plan was first known
-    first, _ = better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
-    if first is not None and length(first[1]) > opts.max_levels:
-        log.info("feasible first: the goal-by-goal plan is longer than max_levels=%d", opts.max_levels)
+    if fixed is None:  # with a fixed horizon _optimise does this, re-timing the cheapest-next plan at it
+        first, _ = better_start(task, comp, objective, opts, deadline, timing, first, opts.max_levels)
+    cap = opts.max_levels if fixed is None else min(fixed, opts.max_levels)
+    if first is not None and length(first[1]) > (fixed or opts.max_levels):
+        log.info("feasible first: the goal-by-goal plan is longer than %s", f"the horizon {fixed}" if fixed else
+                 f"max_levels={opts.max_levels}")
         first = None
+        timing.pop("first_plan", None)  # not a plan of this horizon
+    if fixed is not None and first is not None:
+        return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, fixed,
+                         max(S, len(first[1]) + opts.extra_slots), first, f"fixed by the caller (horizon={fixed})",
+                         spent, retime=True)
     if first is None and deadline is not None and time.perf_counter() >= deadline:
         # no model started past the limit could help: 30 boxes of task 2 with a free order at time_limit=60
         # spent 44 s more encoding two count models of 330k rows, and ended at 132 s with no plan anyway
@@ -259,8 +267,9 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         K = length(first[1])  # the fewest unit steps are at most the goal-by-goal plan's
         cgraph = compressed_graph(task, comp, K, opts, timing)
     count_deadline = None
-    if deadline is not None:
-        count_deadline = time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())
+    if deadline is not None:  # with a fixed horizon and no plan that fits, finding one is all that is left
+        count_deadline = deadline if fixed is not None else \
+            time.perf_counter() + COUNT_SHARE * (deadline - time.perf_counter())
     while True:
         start = first if first is not None else feasible_first(task, cgraph, K, opts, count_deadline, comp, S,
                                                                spent)
@@ -268,9 +277,9 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
         spent.append(run)
         if run.objective is not None or run.enc.permanent or run.status != "infeasible":
             break
-        if S >= opts.max_levels:
+        if S >= cap:
             break
-        S = min(max(S + 1, math.ceil(S * 1.5)), opts.max_levels)
+        S = min(max(S + 1, math.ceil(S * 1.5)), cap)
     if run.objective is not None:
         states, runs = run.enc.read_runs()
         counted = ("the fewest unit steps over plans of at most {S} runs is {T}" if run.status == "optimal" else
@@ -284,6 +293,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
             status, why = "time_limit", f"not solved within the time limit at {S} runs"
         elif run.enc.permanent:  # on values no action changes: at every horizon
             status, why = "infeasible", run.enc.infeasible_reason
+        elif fixed is not None and S >= fixed:  # a plan of T unit steps has at most T runs
+            status, why = "infeasible", f"none within the horizon {fixed} fixed by the caller (horizon={fixed})"
         else:  # the runs grew to max_levels (a reason the encoder gives here is about this horizon)
             status, why = "error", f"{AT_LIMIT} {opts.max_levels} runs{LARGER}"
         return Plan(**base, status=status, objective=None,
@@ -292,14 +303,17 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     t_star = length(runs)
     reason = (counted.format(S=S, T=t_star) + f" (the unit graph's first goal level is {graph.first_goal_level}, "
               f"the compressed graph's {cgraph.first_goal_level} runs)")
-    if objective == "count" and opts.extra_levels == 0 and run.objective is not None:
+    if fixed is not None:
+        reason = f"fixed by the caller (horizon={fixed}); the goal-by-goal plan did not fit, the count model's does"
+    if objective == "count" and (fixed is not None or opts.extra_levels == 0) and run.objective is not None:
         return finish(task, run, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
-    T = t_star + opts.extra_levels
+    T = fixed or t_star + opts.extra_levels
     start = (states, runs)
     if first is not None and first is not start and length(first[1]) <= T \
             and start_cost(task, first) < start_cost(task, start):
         start = first  # the goal-by-goal plan fits the horizon and costs less than the count model's plan
-    return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T, S, start, reason, spent)
+    return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T, S, start, reason, spent,
+                     retime=fixed is not None)
 
 
 COUNT_SHARE = 0.3  # of the time left, for finding the fewest unit steps before optimising the objective
@@ -394,10 +408,11 @@ def _solve_skeleton(task, comp: Compression, sk: Skeleton, objective: str, opts:
 
 
 def _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, T: int, S: int, start: tuple,
-              reason: str, spent: list) -> Plan:
-    """The problem's objective at horizon T with at most S runs, from a start (level states, runs)."""
+              reason: str, spent: list, retime: bool = False) -> Plan:
+    """The problem's objective at horizon T with at most S runs, from a start (level states, runs);
+    ``retime`` where T is not the start's own (a fixed horizon): the cheapest-next plan is re-timed there."""
     runner_up = None  # the order search's second start (:func:`solve.starts.better_start`)
-    if opts.start is not None:
+    if opts.start is not None or retime:
         start, runner_up = better_start(task, comp, objective, opts, deadline, timing, start, T, retime=True)
         S = max(S, len(start[1]) + opts.extra_slots)
     record, proof, searched = None, None, None

@@ -122,6 +122,21 @@ def test_fixed_horizon_and_infeasible_status():
     assert longer.objective <= best.objective + 1e-6
 
 
+@pytest.mark.parametrize("T", [8, 11])
+def test_a_fixed_horizon_is_solved_from_the_first_plan_with_the_order_search(T):
+    """horizon=T gets the policy's first plan, order search and proof at T (it was one lone model:
+    four boxes of task 2 at horizon 50 had no plan at time_limit=60); the optimum is the
+    uncompressed model's at T, and one step below the fewest there is none."""
+    plan = two_boxes().solve(horizon=T)
+    ref = two_boxes().solve(horizon=T, compress=False)
+    assert plan.status == "optimal" and plan.horizon == T and "first_plan" in plan.timing_s
+    assert "order_search" in plan.checks and validate(two_boxes().ir, plan).valid
+    # the unit-step model's optimum at horizon 11 lies 6e-5 above (SCIP's tolerances on 11 steps of cones)
+    assert plan.objective == pytest.approx(ref.objective, rel=1e-4)
+    below = two_boxes().solve(horizon=7)
+    assert below.status == "infeasible" and "none within the horizon 7" in below.message
+
+
 def test_hpdjl_example_is_infeasible_with_a_reason():
     d = shared_path("hpd", "hpdjl-example", "domain.hpd")
     plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
