@@ -301,10 +301,10 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
                     bound=None, gap=None, horizon=0, timing_s=timing_with_total(add_runs(timing, spent), t_start),
                     message=f"no plan: {why}")
     t_star = length(runs)
-    reason = (counted.format(S=S, T=t_star) + f" (the unit graph's first goal level is {graph.first_goal_level}, "
+    reason = (f"fixed by the caller (horizon={fixed}); the goal-by-goal plan did not fit, the count model's does"
+              if fixed is not None else
+              counted.format(S=S, T=t_star) + f" (the unit graph's first goal level is {graph.first_goal_level}, "
               f"the compressed graph's {cgraph.first_goal_level} runs)")
-    if fixed is not None:
-        reason = f"fixed by the caller (horizon={fixed}); the goal-by-goal plan did not fit, the count model's does"
     if objective == "count" and (fixed is not None or opts.extra_levels == 0) and run.objective is not None:
         return finish(task, run, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
     T = fixed or t_star + opts.extra_levels
