@@ -210,7 +210,8 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     plan, over the compressed graph rebuilt for runs of at most T* steps (tighter bounds).
     ``horizon=T`` is the same policy at that horizon: the goal-by-goal plan, where it fits T, is the
     start and is re-timed there, as a ``start`` plan is, and the order search and proof by lengths run
-    as usual; the count model, held to T, looks for a plan that fits only where it does not.  (With a
+    as usual; where it does not fit, the plan with the goal's order fixed (:func:`feasible_first`) is the
+    start, and the count model, held to T, looks for one only where that finds none.  (With a
     lone model at T, four boxes of task 2 at horizon 50 had no plan at ``time_limit=60``, where the
     policy's own horizon 46 gives the optimum in 12 s.)  ``start=plan`` uses that plan's horizon and
     starts from it.
@@ -273,6 +274,14 @@ def _solve_runs(task, graph, comp: Compression, objective: str, opts: Options, d
     while True:
         start = first if first is not None else feasible_first(task, cgraph, K, opts, count_deadline, comp, S,
                                                                spent)
+        if fixed is not None and start is not None and objective != "count":
+            # a plan within the caller's horizon is all the count model is for: proving its steps the
+            # fewest took four boxes of task 2 at horizon 46 the whole 60 s, and the answer was 100.05
+            timing["first_plan"] = time.perf_counter() - t_start
+            return _optimise(task, comp, objective, opts, deadline, timing, t_start, ir, fixed,
+                             max(S, len(start[1]) + opts.extra_slots), start,
+                             f"fixed by the caller (horizon={fixed}); the goal-by-goal plan did not fit, the plan "
+                             "with the goal's order fixed does", spent, retime=True)
         run = scip_run.run(task, cgraph, K, "count", opts, count_deadline, start, comp=comp, slots=S)
         spent.append(run)
         if run.objective is not None or run.enc.permanent or run.status != "infeasible":

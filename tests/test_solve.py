@@ -10,7 +10,7 @@ import pytest
 
 import dsl
 from dsl.errors import GtpmipError, OptionError
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, serve, two_boxes
+from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, serve, two_boxes
 from hfg.ground import ground
 from solve import graphs, options, scip_run, solve, starts
 from solve.cli import main
@@ -135,6 +135,17 @@ def test_a_fixed_horizon_is_solved_from_the_first_plan_with_the_order_search(T):
     assert plan.objective == pytest.approx(ref.objective, rel=1e-4)
     below = two_boxes().solve(horizon=7)
     assert below.status == "infeasible" and "none within the horizon 7" in below.message
+
+
+def test_a_fixed_horizon_the_goal_by_goal_plan_misses_starts_from_the_plan_in_the_goals_order():
+    """Two boxes of task 2 at their fewest 22 steps: the goal-by-goal plan takes more, so the plan with
+    the goal's order fixed is the start, without the count model proving its steps the fewest (four
+    boxes at 46 spent the whole 60 s there)."""
+    plan = solve(paper_task(2, boxes=2), horizon=22, time_limit=120)
+    assert plan.status == "optimal" and plan.horizon == 22 and "the goal's order fixed does" in plan.horizon_reason
+    assert "first_plan" in plan.timing_s and validate(paper_task(2, boxes=2).ir, plan).valid
+    # the unit-step model (compress=False) at horizon 22 gives 45.71588 in 59 s: too slow to run here
+    assert plan.objective == pytest.approx(45.71588, rel=1e-4)
 
 
 def test_hpdjl_example_is_infeasible_with_a_reason():
