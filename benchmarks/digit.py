@@ -3,7 +3,7 @@
     python benchmarks/digit.py [--runs 3] [--limit 300] [--tasks shelf_stocking,table_serving,shelf_stocking_6]
 
 Per task, the default solve (the model on the skeleton of the fewest actions over the task's atoms,
-:func:`solve.skeleton.fewest_actions_skeleton`) and the baseline ``skeleton=False`` (the full model
+:func:`gtpmip.solve.model.skeleton.fewest_actions_skeleton`) and the baseline ``skeleton=False`` (the full model
 at every horizon the policy tries), each the median of the runs, alternating, in one process:
 total and SCIP seconds, the objective, status and bound of the first run, and the ratio of the
 totals.  The tasks need no shared data (they are the DSL examples in ``examples/digit``).
@@ -15,15 +15,12 @@ import argparse
 import logging
 import statistics
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import number
 
-from benchmarks.scaling import _num  # noqa: E402
-from examples.digit.tasks import TASKS  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import count, seconds  # noqa: E402
+from gtpmip.cli.args import count, seconds
+from gtpmip.examples.digit.tasks import TASKS
+from gtpmip.solve import solve
 
 SETTINGS = {"skeleton": {}, "full model": {"skeleton": False}}
 
@@ -53,7 +50,7 @@ def main() -> int:
             ratio = f"{total[label] / total['skeleton']:.2f}" if label != "skeleton" else "1"
             print(f"| {name} | {p.horizon} | {label} | {total[label]:.2f} | "
                   f"{statistics.median(q.timing_s.get('solve', 0.0) for q in ps):.2f} | {p.status} | "
-                  f"{_num(p.objective, '.6g')} | {_num(p.bound, '.6g')} | {ratio} |")
+                  f"{number(p.objective, '.6g')} | {number(p.bound, '.6g')} | {ratio} |")
     return 0
 
 

@@ -7,19 +7,16 @@ Needs the project's ../shared data folder beside the checkout.
 
 from __future__ import annotations
 
-import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import SHARED
 
-import dsl  # noqa: E402
-from hfg.ground import ground  # noqa: E402
+import gtpmip
+from gtpmip.hfg.ground import ground
 
-SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
 CASES = [
     ("task2 (M, 30 boxes, largest HPD)", "hpd/paper/task2/domain.hpd", "hpd/paper/task2/problem.hpd"),
     ("task3 (I, 9 boxes)", "hpd/paper/task3/domain.hpd", "hpd/paper/task3/problem.hpd"),
@@ -34,7 +31,7 @@ def measure(domain: Path, problem: Path, runs: int = 5) -> tuple[float, float, d
     parse, grounding = [], []
     for _ in range(runs):
         t0 = time.perf_counter()
-        ir = dsl.load(str(domain), str(problem))
+        ir = gtpmip.load(str(domain), str(problem))
         t1 = time.perf_counter()
         task = ground(ir)
         t2 = time.perf_counter()

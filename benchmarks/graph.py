@@ -28,17 +28,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_common import SHARED
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+import gtpmip
+from gtpmip.cli.args import choices_of, count
+from gtpmip.examples.warehouse.tasks import letter_task
+from gtpmip.hfg import build_graph
+from gtpmip.hfg.ground import ground
 
-import dsl  # noqa: E402
-from examples.warehouse.tasks import letter_task  # noqa: E402
-from solve.cli import choices_of, count  # noqa: E402
-from hfg import build_graph  # noqa: E402
-from hfg.ground import ground  # noqa: E402
-
-SHARED = ROOT.parent / "shared"
 PAPER_TABLE_III = {"task1": 21.12, "task2": 87.41, "task3": 5.20, "task4": 29.92, "task5": 32.06}
 LETTER_M = [  # the paper's task 2 placement segments, as rows lo <= a . g <= hi
     [(0.0, (1.0, 0.0), 0.0), (0.0, (0.0, 1.0), 5.0)],
@@ -70,7 +67,7 @@ def paper_table(repeat: int) -> list[dict]:
     rows = []
     for name in ["task1", "task2", "task3", "task4", "task5"]:
         d = SHARED / "hpd" / "paper" / name
-        task = ground(dsl.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
+        task = ground(gtpmip.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
         _clear_jax()
         t0 = time.perf_counter()
         first = build_graph(task, backend="jax")

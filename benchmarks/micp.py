@@ -13,24 +13,19 @@ from __future__ import annotations
 import argparse
 import csv
 import logging
-import os
 import statistics
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import SHARED
 
-import dsl  # noqa: E402
-from examples.warehouse.tasks import two_boxes  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import count  # noqa: E402
-
-SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
+import gtpmip
+from gtpmip.cli.args import count
+from gtpmip.examples.warehouse.tasks import two_boxes
+from gtpmip.solve import solve
 
 
 def cases():
-    yield "serve (HPD)", lambda: dsl.load(str(SHARED / "hpd/paper/serve/domain.hpd"),
+    yield "serve (HPD)", lambda: gtpmip.load(str(SHARED / "hpd/paper/serve/domain.hpd"),
                                          str(SHARED / "hpd/paper/serve/problem.hpd")), None
     yield "two boxes (DSL)", lambda: two_boxes().ir, None
     with open(SHARED / "benchmarks" / "optimal.csv") as fh:
@@ -39,7 +34,7 @@ def cases():
         for k in (0, 1, 2):
             inst = f"blocks/probBLOCKS-{n}-{k}.pddl"
             yield (f"blocks {n}-{k}",
-                   lambda inst=inst: dsl.load(str(SHARED / "benchmarks/pddl/blocks/domain.pddl"),
+                   lambda inst=inst: gtpmip.load(str(SHARED / "benchmarks/pddl/blocks/domain.pddl"),
                                               str(SHARED / "benchmarks/pddl" / inst)),
                    optimal[inst])
 

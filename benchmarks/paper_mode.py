@@ -28,15 +28,12 @@ import logging
 import statistics
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import LETTERS, PAPER_MICP_S
 
-from benchmarks.warehouse import LETTERS, PAPER_MICP_S  # noqa: E402
-from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import choices_of, count, seconds  # noqa: E402
+from gtpmip.cli.args import choices_of, count, seconds
+from gtpmip.examples.warehouse.tasks import PAPER_TASKS, paper_task
+from gtpmip.solve import solve
 
 
 def timed(k: int, limit: float, skeleton: bool):

@@ -18,13 +18,10 @@ import argparse
 import statistics
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from examples.warehouse.tasks import paper_task, two_boxes  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import choices_of, count, seconds  # noqa: E402
+from gtpmip.cli.args import choices_of, count, seconds
+from gtpmip.examples.warehouse.tasks import paper_task, two_boxes
+from gtpmip.solve import solve
 
 
 def _timed(build, limit: float, runs: int, **options):

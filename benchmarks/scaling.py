@@ -8,7 +8,7 @@ Problems: the first n boxes of the paper's task 2 (initial positions of its
 HPD file) onto its letter M.  Per size:
 
 - *paper mode*: ``order="fixed"`` and box i on slot i of the letter
-  (``examples.warehouse.tasks.slots``), the authors' setting; its horizon is
+  (``gtpmip.examples.warehouse.tasks.slots``), the authors' setting; its horizon is
   the fewest unit steps under that order (the count model), then the
   squared-step objective is minimised;
 - *free*: the MICP chooses which box next and where on the letter it goes,
@@ -26,7 +26,7 @@ the two, the least over them: ``PathBound.floor``) and the order bound's median 
 ``MAX_OBJECTS`` boxes the order bound is its legs apart alone, with no search), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
 and order bounds and the bound by lengths) and the gap, the bound
-by lengths (:func:`solve.free_order.by_lengths`: for each number of non-motion actions, its skeleton's model or
+by lengths (:func:`gtpmip.solve.policy.free_order.by_lengths`: for each number of non-motion actions, its skeleton's model or
 the path and order bounds; "over k orders": its model took only the k orders of first times the
 order bound leaves below the incumbent), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
@@ -50,15 +50,14 @@ import math
 import statistics
 import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import number
 
-from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import choices_of, count, seconds  # noqa: E402
-importlib.import_module("solve.solver")  # imported on first use otherwise: 5 s of cvxpy and JAX in the first row
+from gtpmip.cli.args import choices_of, count, seconds
+from gtpmip.examples.warehouse.tasks import PAPER_TASKS, paper_task
+from gtpmip.solve import solve
+
+importlib.import_module("gtpmip.solve.policy.horizon")  # imported on first use otherwise: 5 s of cvxpy and JAX in the first row
 
 
 def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: bool = True,
@@ -80,15 +79,12 @@ def measure(n: int, limit: float, task: int = 2, jobs: int | None = None, free: 
                  **free_options)
     row.update(free=free, free_s=time.perf_counter() - t1)
     # where each run's time went, on stderr beside the table: a run past its limit shows what overran
-    print(f"{n} boxes, free solve: {row['free_s']:.1f} s, {free.status} {_num(free.objective)}, timing_s "
+    print(f"{n} boxes, free solve: {row['free_s']:.1f} s, {free.status} {number(free.objective)}, timing_s "
           f"{ {k: round(v, 1) for k, v in free.timing_s.items()} }", file=sys.stderr, flush=True)
     if not from_paper:
         row["first_s"] = free.timing_s.get("first_plan", math.nan)
     return row
 
-
-def _num(v, fmt=".5g") -> str:
-    return "-" if v is None else format(v, fmt)
 
 
 def _lengths(proof: dict | None) -> str:
@@ -115,7 +111,7 @@ def _ordered(rows: list[dict]) -> str:
 
 def _searched(rows: list[dict]) -> str:
     """The order search's plan and its median seconds, those from every start it searched from
-    (:func:`solve.order_search.search_from_each`): ``111.66 (45 s)``; "-" where it did not run."""
+    (:func:`gtpmip.solve.policy.order_search.search_from_each`): ``111.66 (45 s)``; "-" where it did not run."""
     found = [r["free"].checks.get("order_search") for r in rows if r.get("free") is not None]
     if not found or found[0] is None:
         return "-"
@@ -187,11 +183,11 @@ def main() -> int:
         schema = free.checks.get("schema_skeleton") or {}
         floor = (free.checks.get("path_bound") or {}).get("path_floor")
         print(f"| {n} | {free.horizon} | {paper.objective:.5g} | {paper_s:.2f} | {paper.status} | {first_s:.2f} | "
-              f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {_num(floor)} | {_ordered(rows)} | "
-              f"{_num(free.checks.get('root_bound'))} | {_num(free.bound)} | {_num(free.gap, '.3g')} | "
+              f"{free_s:.1f} | {free.status} | {free.objective:.5g} | {ratio:.4f} | {number(floor)} | {_ordered(rows)} | "
+              f"{number(free.checks.get('root_bound'))} | {number(free.bound)} | {number(free.gap, '.3g')} | "
               f"{_lengths(free.checks.get('by_lengths'))} | "
-              f"{schema.get('status', '-')} | {_num(schema.get('objective'))} | {_num(schema.get('bound'))} | "
-              f"{_num(schema.get('root_bound'))} | "
+              f"{schema.get('status', '-')} | {number(schema.get('objective'))} | {number(schema.get('bound'))} | "
+              f"{number(schema.get('root_bound'))} | "
               f"{_searched(rows)} |", flush=True)
     return 0
 

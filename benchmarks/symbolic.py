@@ -23,11 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
+from bench_common import SHARED
 
-from solve.cli import count, seconds  # noqa: E402
+from gtpmip.cli.args import count, seconds
 
 
 def _timed(cmd: list[str], limit: float, cwd: str) -> tuple[float | None, str]:
@@ -42,8 +40,8 @@ def _timed(cmd: list[str], limit: float, cwd: str) -> tuple[float | None, str]:
 def ours(domain: Path, problem: Path, limit: float, cwd: str) -> tuple[float | None, int | None]:
     """Seconds and plan length when the plan is proven optimal within the limit, else (None, None)."""
     plan = os.path.join(cwd, "plan.json")
-    secs, _ = _timed([sys.executable, "-m", "solve.cli", "solve", str(domain), str(problem), "--quiet",
-                      "--time-limit", str(limit), "--json", plan], limit + 30, str(ROOT))
+    secs, _ = _timed([sys.executable, "-m", "gtpmip", "solve", str(domain), str(problem), "--quiet",
+                      "--time-limit", str(limit), "--json", plan], limit + 30, cwd)
     if secs is None or not os.path.exists(plan):
         return None, None
     with open(plan) as fh:

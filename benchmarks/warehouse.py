@@ -9,11 +9,11 @@ Per task (letters U, M, I, C, H with 19, 30, 9, 19, 19 boxes):
   fewest unit steps found under that order;
 - *free* (DSL): the MICP chooses order and placements, at paper mode's
   horizon, started from its plan (never worse);
-- *HPD*: the authors' own files read by ``dsl.hpd``, solved free with the
+- *HPD*: the authors' own files read by ``gtpmip.dsl.hpd``, solved free with the
   default policy (its own horizon: the goal-by-goal plan's, improved).
 
 Every plan is validated by the solver; the free DSL plan is also executed in
-the pymunk simulator (``robots.warehouse``), and with ``--out`` its GIF and
+the pymunk simulator (``gtpmip.robots.warehouse``), and with ``--out`` its GIF and
 PNG are written there.  Times are medians of ``--runs``; objectives, bounds
 and model sizes are the first run's.  The paper's Table III times (Julia +
 Gurobi on the authors' machine) are printed beside ours.
@@ -24,25 +24,17 @@ from __future__ import annotations
 import argparse
 import gc
 import logging
-import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+from bench_common import LETTERS, PAPER_GRAPH_S, PAPER_MICP_S, SHARED
 
-import dsl  # noqa: E402
-from examples.warehouse.tasks import PAPER_TASKS, paper_task  # noqa: E402
-from solve import solve  # noqa: E402
-from solve.cli import choices_of, count, seconds  # noqa: E402
-
-SHARED = Path(os.environ.get("GTPMIP_SHARED", ROOT.parent / "shared"))
-# The paper's Table III: graph and MICP seconds per task.
-PAPER_GRAPH_S = {1: 21.12, 2: 87.41, 3: 5.20, 4: 29.92, 5: 32.06}
-PAPER_MICP_S = {1: 0.26, 2: 0.60, 3: 0.12, 4: 0.31, 5: 0.30}
-LETTERS = {1: "U", 2: "M", 3: "I", 4: "C", 5: "H"}
+import gtpmip
+from gtpmip.cli.args import choices_of, count, seconds
+from gtpmip.examples.warehouse.tasks import PAPER_TASKS, paper_task
+from gtpmip.solve import solve
 
 
 def run_task(k: int, limit: float, hpd: bool) -> dict:
@@ -54,7 +46,7 @@ def run_task(k: int, limit: float, hpd: bool) -> dict:
         out["free"] = solve(paper_task(k), start=paper, time_limit=limit)
     if hpd and SHARED.exists():
         folder = SHARED / "hpd" / "paper" / f"task{k}"
-        out["hpd"] = solve(dsl.load(str(folder / "domain.hpd"), str(folder / "problem.hpd")), time_limit=limit)
+        out["hpd"] = solve(gtpmip.load(str(folder / "domain.hpd"), str(folder / "problem.hpd")), time_limit=limit)
     return out
 
 
@@ -108,8 +100,8 @@ def main() -> int:
 
 def _execute(plan, k: int, out_dir: Path | None) -> str:
     """Run the plan in pymunk; write its JSON, GIF and PNG when asked."""
-    from robots.warehouse import execute
-    from robots.warehouse.render import render_gif, render_png
+    from gtpmip.robots.warehouse import execute
+    from gtpmip.robots.warehouse.render import render_gif, render_png
 
     report = execute(plan.to_dict())
     if out_dir is not None:

@@ -1,4 +1,4 @@
-"""Front ends: the Python modelling DSL and the HPD/PDDL reader, both producing the IR of :mod:`dsl.ir`."""
+"""Front ends: the Python modelling DSL and the HPD/PDDL reader, both producing the IR of :mod:`gtpmip.dsl.ir`."""
 
 from . import errors
 from .expr import Constraint, Expr, Vec, between, norm, sum_squares
@@ -9,7 +9,7 @@ __all__ = ["errors", "Constraint", "Expr", "Vec", "between", "norm", "sum_square
 
 
 def load(domain_path: str, problem_path: str):
-    """Read an HPD or STRIPS PDDL domain/problem pair into a :class:`dsl.ir.ProblemIR`."""
+    """Read an HPD or STRIPS PDDL domain/problem pair into a :class:`gtpmip.dsl.ir.ProblemIR`."""
     from .hpd import load as _load
 
     return _load(domain_path, problem_path)

@@ -26,14 +26,24 @@ import os
 
 import numpy as np
 
-from .errors import (ArityError, DslError, Location, ParseError, TypeMismatchError, UnknownNameError,
-                     UnsupportedError)
+from .errors import ArityError, DslError, Location, ParseError, TypeMismatchError, UnknownNameError, UnsupportedError
 from .expr import Constraint, Expr, Param, Sym
+from .infix import _Parser, evaluate, names_in, parse_formula, tokenize
 from .infix import constraints as formula_constraints
-from .infix import evaluate, names_in, parse_formula, _Parser, tokenize
-from .ir import (EQUALITY, ActionSchema, Atom, ControlDef, DomainIR, Objective, PredicateDef,
-                 ProblemIR, Separation, TaskConstraint, VariableDef)
-from .sexpr import Source, SList, Token, parse
+from .ir import (
+    EQUALITY,
+    ActionSchema,
+    Atom,
+    ControlDef,
+    DomainIR,
+    Objective,
+    PredicateDef,
+    ProblemIR,
+    Separation,
+    TaskConstraint,
+    VariableDef,
+)
+from .sexpr import SList, Source, Token, parse
 
 SUPPORTED_REQUIREMENTS = {":strips", ":typing", ":negative-preconditions", ":equality"}
 _UNSUPPORTED_FORMULAS = {"or": "disjunctive preconditions ('or')", "imply": "implications ('imply')",
@@ -710,7 +720,7 @@ def _unknown(name: str, offset: int, source: Source):
 
 
 def load(domain_path: str, problem_path: str) -> ProblemIR:
-    """Read a domain/problem pair (HPD or STRIPS PDDL) into a :class:`~dsl.ir.ProblemIR`."""
+    """Read a domain/problem pair (HPD or STRIPS PDDL) into a :class:`~gtpmip.dsl.ir.ProblemIR`."""
     dreader = _DomainReader(_read(domain_path))
     dreader.read()
     problem = _ProblemReader(dreader, _read(problem_path)).read()

@@ -11,7 +11,7 @@ Grammar (lowest precedence first)::
     primary := number | name | '(' sum ')' | '|' sum '|'
 
 The parser returns small tuples with source offsets; :func:`evaluate` turns
-them into :class:`~dsl.expr.Expr` through a caller-supplied name resolver, so
+them into :class:`~gtpmip.dsl.expr.Expr` through a caller-supplied name resolver, so
 the HPD reader decides what each name means.
 """
 

@@ -2,8 +2,8 @@
 
 Everything downstream (grounding, the graph, the MICP, the validator) reads
 only these records, never DSL objects or HPD text.  They are lifted: action
-schemas refer to their object parameters through :class:`~dsl.expr.Param`
-leaves, and grounding (``hfg.ground``) substitutes objects into them.
+schemas refer to their object parameters through :class:`~gtpmip.dsl.expr.Param`
+leaves, and grounding (``gtpmip.hfg.ground``) substitutes objects into them.
 """
 
 from __future__ import annotations

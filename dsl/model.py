@@ -3,7 +3,7 @@
 A domain is built by calling methods on :class:`Domain`; each ``@domain.action``
 function runs once, at decoration time, against an :class:`ActionBuilder`, so
 a mistake (an unknown predicate, a wrong arity or type, a shape mismatch, a
-control of another action) raises a :mod:`dsl.errors` exception right there,
+control of another action) raises a :mod:`gtpmip.dsl.errors` exception right there,
 naming the action and the line of the offending call.
 
     wh = Domain("warehouse")
@@ -27,12 +27,30 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from .errors import (ArityError, DslError, Location, NonConvexError, ScopeError, ShapeError,
-                     TypeMismatchError, UnknownNameError, caller_location)
-from .expr import (Arg, Conjunction, Constraint, Expr, Param, Sym, Vec, constraints_of,
-                   convexity_violation)
-from .ir import (ActionSchema, Atom, ControlDef, DomainIR, Objective, PredicateDef, ProblemIR,
-                 Separation, TaskConstraint, VariableDef)
+from .errors import (
+    ArityError,
+    DslError,
+    Location,
+    NonConvexError,
+    ScopeError,
+    ShapeError,
+    TypeMismatchError,
+    UnknownNameError,
+    caller_location,
+)
+from .expr import Arg, Conjunction, Constraint, Expr, Param, Sym, Vec, constraints_of, convexity_violation
+from .ir import (
+    ActionSchema,
+    Atom,
+    ControlDef,
+    DomainIR,
+    Objective,
+    PredicateDef,
+    ProblemIR,
+    Separation,
+    TaskConstraint,
+    VariableDef,
+)
 
 # --------------------------------------------------------------------------- handles
 
@@ -389,6 +407,12 @@ class Problem:
         self.domain = domain
         self.ir = ProblemIR(name, domain.ir, location=caller_location())
         self._init_at: dict = {}  # Sym -> where init() gave its value, to name a second, different one
+
+    def solve(self, **options):
+        """Plan this problem and return a validated :class:`gtpmip.Plan` (see :func:`gtpmip.solve`)."""
+        from gtpmip.solve import solve  # the solver (SCIP, JAX, cvxpy) loads only when a problem is solved
+
+        return solve(self, **options)
 
     def objects(self, type: TypeHandle, *names: str) -> list[str]:
         tname = self.domain._type_name(type)

@@ -2,7 +2,7 @@
 
 
 def build_graph(task, max_levels: int = 200, backend: str = "jax"):
-    """See :func:`hfg.graph.build_graph` (imported lazily: JAX loads only when a graph is built)."""
+    """See :func:`gtpmip.hfg.graph.build_graph` (imported lazily: JAX loads only when a graph is built)."""
     from .graph import build_graph as _build
 
     return _build(task, max_levels=max_levels, backend=backend)

@@ -2,8 +2,8 @@
 
 ``build_graph(task)`` expands levels from the initial state until the goal
 can first hold (the MICP's first horizon), the graph levels off, or
-``max_levels``.  Each level is one call of :func:`hfg.kernels.step` (numpy
-or one ``jax.jit`` call, see :mod:`hfg.levels_jax`), which does for all
+``max_levels``.  Each level is one call of :func:`gtpmip.hfg.kernels.step` (numpy
+or one ``jax.jit`` call, see :mod:`gtpmip.hfg.levels_jax`), which does for all
 funnels at once: symbolic applicability (bit-mask words), continuous
 applicability with tightened input and control boxes (bound propagation
 through the guards and action-conditioned unions), the output images, the
@@ -22,7 +22,6 @@ plan has together at ``t`` are not in ``atom_mutex``.
 from __future__ import annotations
 
 import copy
-import logging
 import threading
 import time
 from dataclasses import dataclass, field
@@ -30,12 +29,14 @@ from functools import cached_property
 
 import numpy as np
 
+from gtpmip.logs import logger
+
 from .ground import GroundTask
 from .intervals import IntervalForm
 from .kernels import STATE
 from .pack import TOL, Packed, pack
 
-log = logging.getLogger(__name__)
+log = logger(__name__)
 
 PROBE_ITERATIONS = 64  # widening steps before the unsolvability probe gives up
 

@@ -6,7 +6,7 @@ false in the initial state is pruned while its parameters are being bound, so
 a four-parameter schema never enumerates the full cross product.
 
 Each ground action's guards, continuous effects, cost and action-conditioned
-task constraints are lowered (:class:`~dsl.expr.Lowered`) over the vector
+task constraints are lowered (:class:`~gtpmip.dsl.expr.Lowered`) over the vector
 ``z = [x, u]``: the whole state ``x`` (``n`` entries) followed by that
 action's own control components ``u``.  Goal and ``always``/``final`` task
 constraints are lowered over ``x``; the objective's stage cost over
@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dsl.errors import DslError, UnknownNameError
-from dsl.expr import Constraint, Lowered, Param, Sym
-from dsl.ir import EQUALITY, ActionSchema, Atom, ProblemIR
+from gtpmip.dsl.errors import DslError, UnknownNameError
+from gtpmip.dsl.expr import Constraint, Lowered, Param, Sym
+from gtpmip.dsl.ir import EQUALITY, ActionSchema, Atom, ProblemIR
 
 
 @dataclass

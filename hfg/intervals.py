@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsl.expr import Lowered
+from gtpmip.dsl.expr import Lowered
 
 
 @dataclass

@@ -4,15 +4,15 @@ Every function takes the array module ``xp`` (``numpy`` or ``jax.numpy``)
 and a small ``ops`` object with the operations whose spelling differs
 between the two (``scatter_min/max/add/set``, ``or_reduce``, and ``loop``:
 a Python loop for numpy, ``lax.fori_loop`` for JAX so that the propagation
-sweeps are compiled once, not unrolled).  :mod:`hfg.levels_numpy` calls
-them directly; :mod:`hfg.levels_jax` traces them under ``jax.jit``.
+sweeps are compiled once, not unrolled).  :mod:`gtpmip.hfg.levels_numpy` calls
+them directly; :mod:`gtpmip.hfg.levels_jax` traces them under ``jax.jit``.
 Writing the arithmetic once is what makes the two paths agree *exactly*:
 both perform the same IEEE operations in the same order (integer
 scatter-adds, min, max, boolean and bit operations are exact in any order).  Floating-point sums over a padded axis
 are spelled out term by term (:func:`usum`) instead of ``xp.sum``, whose
 reduction order differs between numpy (pairwise) and XLA.
 
-The arrays are those of :mod:`hfg.pack`.  A level's *state* is ``P`` (atoms
+The arrays are those of :mod:`gtpmip.hfg.pack`.  A level's *state* is ``P`` (atoms
 that may hold), ``N`` (atoms that may be false), ``M`` (atom mutex matrix),
 the box ``lo, hi`` over the state entries, and the atom-conditioned boxes
 ``Blo, Bhi``: for each relevant pair (atom q, entry j), bounds on ``x_j``
@@ -197,7 +197,7 @@ def _halving(xp, op, x):
 
 
 def pack_words(xp, mask):
-    """Bool (..., m_pad) to uint32 words, bit i of word w = atom 32 w + i (as :func:`hfg.pack._words`)."""
+    """Bool (..., m_pad) to uint32 words, bit i of word w = atom 32 w + i (as :func:`gtpmip.hfg.pack._words`)."""
     bits = mask.reshape(mask.shape[:-1] + (-1, 32)).astype(np.uint32) << xp.arange(32, dtype=np.uint32)
     return xp.sum(bits, axis=-1, dtype=np.uint32)  # distinct bits: the sum is the OR, exactly
 

@@ -3,10 +3,10 @@
 Float64 is switched on (``jax_enable_x64``) when this module is imported so
 that JAX performs exactly the numpy path's IEEE operations; the two give
 identical levels.  The compiled function is module-level, so every task
-whose padded shapes (:mod:`hfg.pack` buckets) match reuses one compilation;
+whose padded shapes (:mod:`gtpmip.hfg.pack` buckets) match reuses one compilation;
 ``COMPILES`` counts traces, which is what the tests use to check that a
 growing graph does not recompile per level.  A level's state stays on the
-device between steps; only what a :class:`hfg.graph.Level` keeps comes back.
+device between steps; only what a :class:`gtpmip.hfg.graph.Level` keeps comes back.
 """
 
 from __future__ import annotations

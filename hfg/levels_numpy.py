@@ -1,4 +1,4 @@
-"""The numpy path: :mod:`hfg.kernels` run eagerly on numpy arrays.
+"""The numpy path: :mod:`gtpmip.hfg.kernels` run eagerly on numpy arrays.
 
 Kept as the reference the JAX path is tested against (identical levels, to
 the bit) and for comparison timings.  The only numpy-specific code is the

@@ -2,8 +2,8 @@
 
 The graph's per-level work is the same for every funnel, so a task is packed
 once into dense arrays and each level is a handful of whole-array operations
-(:mod:`hfg.kernels`), run either by numpy (:mod:`hfg.levels_numpy`) or by one
-``jax.jit``-compiled call (:mod:`hfg.levels_jax`).  Packing lives here, in
+(:mod:`gtpmip.hfg.kernels`), run either by numpy (:mod:`gtpmip.hfg.levels_numpy`) or by one
+``jax.jit``-compiled call (:mod:`gtpmip.hfg.levels_jax`).  Packing lives here, in
 one place, so the two backends cannot drift apart.
 
 Layout (why it is shaped this way):
@@ -14,7 +14,7 @@ Layout (why it is shaped this way):
   and effect of the funnel is written densely over those slots, so no sparse
   scatter is needed inside a constraint.
 - **Constraints as pieces.**  A constraint ``g(z) <= 0`` is its interval form
-  (:class:`hfg.intervals.IntervalForm`), ``c + n.z + sum_k (V_k.z + m_k)^2 +
+  (:class:`gtpmip.hfg.intervals.IntervalForm`), ``c + n.z + sum_k (V_k.z + m_k)^2 +
   sum_j w_j ||A_j z + c_j||``, stored as up to ``P`` affine *pieces* over the
   slots, each of kind ``LIN`` (its value counts), ``SQ`` (its square counts)
   or ``NORM`` (it is one row of norm group ``j``).  Equalities become two
@@ -55,17 +55,17 @@ Layout (why it is shaped this way):
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from dsl.expr import Lowered
+from gtpmip.dsl.expr import Lowered
+from gtpmip.logs import logger
 
 from .ground import GroundConstraint, GroundTask, UnionOfRegions
 from .intervals import IntervalForm
 
-log = logging.getLogger(__name__)
+log = logger(__name__)
 
 TOL = 1e-6  # constraint relaxation (relative to the constraint's constant, at least absolute)
 LIN, SQ, NORM = 1, 2, 3
@@ -175,7 +175,7 @@ def _as_bound(row: Row) -> tuple[int, bool, float] | None:
 
 
 def _branch_set(specs: list[FunnelSpec], F: int, dummy_col: int) -> dict[str, np.ndarray]:
-    """Pad funnel specs into the arrays :func:`hfg.kernels.tighten` reads.
+    """Pad funnel specs into the arrays :func:`gtpmip.hfg.kernels.tighten` reads.
 
     Rows that only bound one slot (a letter segment's ``3 <= xg <= 3``, a
     workspace box) become the branch's constant slot bounds ``blo, bhi``,

@@ -1,17 +1,15 @@
-"""The options of one solve, and what "optimal" means (:func:`solve.solver.solve`)."""
+"""The options of one solve, and what "optimal" means (:func:`gtpmip.solve.policy.horizon.solve`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 import numbers
-import os
 import threading
 from dataclasses import dataclass
 from typing import Any
 
-from dsl.errors import OptionError
-
+from gtpmip.dsl.errors import OptionError
 
 # "optimal" means proven within this relative gap (the cvxpy cross-check's tolerance too): with cone
 # constraints SCIP's incumbents sit about 1e-6 above the optimum (feasibility tolerance), and closing
@@ -22,7 +20,7 @@ ORDERS = ("free", "fixed")  # ``order``: the MICP chooses it, or objects are han
 
 @dataclass
 class Options:
-    """The keyword options of :func:`solve.solver.solve` (documented there), read by every part of a solve."""
+    """The keyword options of :func:`gtpmip.solve.policy.horizon.solve` (documented there), read by every part of a solve."""
 
     horizon: int | None = None
     extra_levels: int = 0
@@ -37,18 +35,23 @@ class Options:
     extra_slots: int = 0
     order: str = "free"
     greedy_free: bool = True  # with a free order, also build the cheapest-next goal-by-goal plan
-    start: Any = None  # a valid plan of this problem (Plan, its dict, or its JSON file): its horizon and a MIP start
+    start: Any = None  # a valid plan of this problem (Plan, its dict, or its JSON file, read by solve()): its horizon and a MIP start
     disc_sides: int | None = None  # switched disc guards as inscribed polygons (see Encoding._inner_polygon)
-    skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (solve.skeleton)
-    # with a free order (and skeleton on), search the order of objects first (solve.order_search)
+    skeleton: bool = True  # when the symbols force one action sequence, solve its model alone (gtpmip.solve.model.skeleton)
+    # with a free order (and skeleton on), search the order of objects first (gtpmip.solve.policy.order_search)
     order_search: bool = True
-    # with a free order (and skeleton on), bound the lengths by orders with the objects apart (solve.order_bound)
+    # with a free order (and skeleton on), bound the lengths by orders with the objects apart (gtpmip.solve.bounds.order_bound)
     order_bound: bool = True
     # and restrict each skeleton's model to the orders of first times that bound leaves below the incumbent
     first_orders: bool = True
     # models solved at once (the proof by lengths' cutoff models beside the schema skeleton's); None:
     # two where the machine has two cores or more
     jobs: int | None = None
+    # process-wide changes, made only when asked (the command line asks for both): a Ctrl-C handler that
+    # ends the solve with its best plan (solve.backend.interrupt), and SoPlex's tolerance complaints
+    # dropped from file descriptor 2 while SCIP solves (solve.backend.stderr_filter)
+    handle_sigint: bool = False
+    filter_stderr: bool = False
     # set when the user's Ctrl-C stops a model: the solve then starts no other and returns its best plan
     stop: threading.Event = dataclasses.field(default_factory=threading.Event, init=False, repr=False,
                                               compare=False)
@@ -70,10 +73,6 @@ class Options:
         for name, allowed in (("order", ORDERS), ("backend", ("auto", "jax", "numpy"))):
             if getattr(self, name) not in allowed:
                 raise OptionError(f"{name}={getattr(self, name)!r}: one of {', '.join(map(repr, allowed))}")
-        if isinstance(self.start, (str, os.PathLike)):  # read once, before anything is built
-            from .validate import read_plan_file
-
-            self.start = read_plan_file(self.start)
 
 
 def _real(v) -> bool:

@@ -2,7 +2,7 @@
 
 ``brute_force`` is the ground truth the MICP is compared with on small
 problems: every symbolically valid sequence is enumerated and its
-continuous part solved exactly by :func:`solve.polish.polish`.
+continuous part solved exactly by :func:`gtpmip.solve.plan.polish.polish`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hfg.ground import GroundTask
-from solve.polish import polish
+from gtpmip.hfg.ground import GroundTask
+from gtpmip.solve.plan.polish import polish
 
 
 def idle_is_free(task: GroundTask) -> bool:

@@ -1,7 +1,7 @@
 """Seeded random small problems for property tests (graph soundness, polish vs. brute force).
 
-Both generators return a :class:`dsl.Problem` (``.ir`` is the
-:class:`dsl.ir.ProblemIR` that grounding takes), the same seed always giving
+Both generators return a :class:`gtpmip.dsl.Problem` (``.ir`` is the
+:class:`gtpmip.dsl.ir.ProblemIR` that grounding takes), the same seed always giving
 the same problem.  They are sized for exhaustive checks: a brute force over
 horizons up to 6 (``tests.brute``) finishes in about a second.
 
@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dsl import Domain, Problem, any_of, between, delta, sum_squares
-from hfg.ground import ground
-from solve.compress import analyse
+from gtpmip.dsl import Domain, Problem, any_of, between, delta, sum_squares
+from gtpmip.hfg.ground import ground
+from gtpmip.solve.model.compress import analyse
 
 
 def random_hybrid(seed: int) -> Problem:

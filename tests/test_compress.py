@@ -5,12 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsl import Domain, delta, sum_squares
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, two_boxes
-from hfg.ground import ground
-from hfg.landmarks import action_landmarks
-from solve import answer, options, scip_run, solve, starts
-from solve.compress import _budget_bounds, analyse, expand, length, runs_of
+import gtpmip
+from gtpmip.dsl import Domain, delta, sum_squares
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, slots, two_boxes
+from gtpmip.hfg.ground import ground
+from gtpmip.hfg.landmarks import action_landmarks
+from gtpmip.solve import options, solve
+from gtpmip.solve.backend import scip_run
+from gtpmip.solve.model.compress import _budget_bounds, analyse, expand, length, runs_of, start_cost
+from gtpmip.solve.policy import starts
 
 from .conftest import shared_path
 from .generators import compressible_seeds, random_hybrid
@@ -150,8 +153,8 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
     within the validator's tolerance (a stage's plan leaves two boxes 0.5 - 1e-7 apart; a tighter
     test called them too close, and from the third box on every stage was solved again with every
     action, 41 s for the first 19 boxes of task 2 against 10 s)."""
-    from solve.plan import build_plan
-    from solve.validate import objective_value, validate
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.plan.validate import objective_value, validate
 
     stages = []
 
@@ -178,7 +181,7 @@ def _seven_faked_boxes(monkeypatch, fails=lambda achieved, b: False, clock: list
     """Seven boxes of the I, the cheapest-next plan's stages faked: box i costs i + 1, and has no plan
     where ``fails(goal atoms achieved, i)``; each stage moves ``clock[0]`` on by a second.  Returns
     the task and the list of (goal atoms achieved, box priced or None for the last stage) it fills."""
-    import solve.greedy as greedy
+    from gtpmip.solve.policy import greedy as greedy
 
     task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
     box = {int(f): int(task.atoms[f].args[0][1:]) for f in task.goal_pos if not task.init_atoms[f]}
@@ -205,7 +208,7 @@ def test_the_cheapest_next_plan_prices_every_goal_atom_first_then_the_cheapest_f
     """Round one prices all seven boxes; each later round only the CHEAPEST_TRIED (5) cheapest when
     last priced, and more when none of those has a plan.  Stages are faked: box i costs i + 1 each
     time, except that in round two the four cheapest left have no plan."""
-    import solve.greedy as greedy
+    from gtpmip.solve.policy import greedy as greedy
 
     task, priced = _seven_faked_boxes(monkeypatch, lambda achieved, b: achieved == 1 and b <= 5)
     greedy.greedy_plan(task, None, None, None, cheapest=True)
@@ -223,7 +226,7 @@ def test_the_cheapest_next_plan_projects_its_stages_left_from_the_recent_mean():
     end by the deadline at the given mean time (0: not even one a round)."""
     import time
 
-    from solve.greedy import _stages_left, _tried_within
+    from gtpmip.solve.policy.greedy import _stages_left, _tried_within
 
     assert [_stages_left(m) for m in (0, 1, 2, 5, 7)] == [1, 2, 4, 16, 26]
     assert [_stages_left(5, c) for c in (1, 2, 3, 4)] == [6, 10, 13, 15]
@@ -243,7 +246,7 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
     With the deadline at 11 s (13.2 s) a caller with a start gives it up there; one without goes on."""
     import types
 
-    import solve.greedy as greedy
+    from gtpmip.solve.policy import greedy as greedy
 
     clock = [0.0]
     task, priced = _seven_faked_boxes(monkeypatch, clock=clock)
@@ -271,8 +274,8 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
 def test_goal_by_goal_stages_stop_at_the_stage_gap(monkeypatch):
     """A stage only ranks goal atoms: its models stop within STAGE_GAP (0.1 %), not the optimality
     gap, which took two stages of task 4 from about 1 s to 21 and 24 s.  The plan still validates."""
-    from solve.plan import build_plan
-    from solve.validate import validate
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.plan.validate import validate
 
     gaps = []
     optimize = scip_run.optimize
@@ -288,7 +291,7 @@ def test_goal_by_goal_stages_stop_at_the_stage_gap(monkeypatch):
     found = starts.goal_by_goal(task, comp, "problem", options.Options(gap=0.0), None, {}, cheapest=True)
     assert gaps and set(gaps) == {scip_run.STAGE_GAP}, gaps
     x, steps = expand(task, found[0][0], found[1])
-    plan = build_plan(task, x, steps, status="feasible", objective=answer.start_cost(task, found))
+    plan = build_plan(task, x, steps, status="feasible", objective=start_cost(task, found))
     assert validate(problem.ir, plan).valid
 
 
@@ -298,11 +301,11 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     only plan there is."""
     import time
 
-    from solve.answer import start_cost
-    from solve.options import Options
-    from solve.plan import build_plan
-    from solve.starts import better_start, goal_by_goal
-    from solve.validate import validate
+    from gtpmip.solve.model.compress import start_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.plan.validate import validate
+    from gtpmip.solve.policy.starts import better_start, goal_by_goal
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
@@ -323,13 +326,13 @@ def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
     """Four boxes of task 3 (the I) goal by goal: 55 unit steps, one past paper mode's horizon of 54.
     Re-timed in its own sequence's model it fits, keeps its non-motion actions and beats paper mode
     (103.33 against 112.81), so it is the free solve's start; the plan validates."""
-    from examples.warehouse.tasks import paper_task
-    from solve.answer import start_cost
-    from solve.options import Options
-    from solve.order_search import sequence_of
-    from solve.plan import build_plan
-    from solve.starts import better_start, goal_by_goal, read_start
-    from solve.validate import validate
+    from gtpmip.examples.warehouse.tasks import paper_task
+    from gtpmip.solve.model.compress import start_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.plan.validate import validate
+    from gtpmip.solve.policy.order_search import sequence_of
+    from gtpmip.solve.policy.starts import better_start, goal_by_goal, read_start
 
     paper = solve(paper_task(3, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
     problem = paper_task(3, boxes=4)
@@ -349,15 +352,14 @@ def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
 
 def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
     """The DSL and HPD versions of task 3 are one model: the same deterministic first plan and cost."""
-    import dsl
-    from examples.warehouse.tasks import paper_task
-    from solve.answer import start_cost
-    from solve.options import Options
-    from solve.starts import goal_by_goal
+    from gtpmip.examples.warehouse.tasks import paper_task
+    from gtpmip.solve.model.compress import start_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.policy.starts import goal_by_goal
 
     folder = shared_path("hpd", "paper", "task3")
     costs = []
-    for ir in (paper_task(3).ir, dsl.load(str(folder / "domain.hpd"), str(folder / "problem.hpd"))):
+    for ir in (paper_task(3).ir, gtpmip.load(str(folder / "domain.hpd"), str(folder / "problem.hpd"))):
         task = ground(ir)
         comp, _ = analyse(task)
         start = goal_by_goal(task, comp, "problem", Options(), None, {})

@@ -13,11 +13,20 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from robots.digit import model
-from robots.digit.check import IKCheckError, check_plan, require_realisable
-from robots.digit.ik import (FEET_APART, Grasp, Stance, Tolerances, WholeBodyIK, default_ik, feet_frames,
-                             polygon_margin, support_polygon)
-from robots.digit.regions import RegionError, ik_at, load_regions, relative
+from gtpmip.robots.digit import model
+from gtpmip.robots.digit.check import IKCheckError, check_plan, require_realisable
+from gtpmip.robots.digit.ik import (
+    FEET_APART,
+    Grasp,
+    Stance,
+    Tolerances,
+    WholeBodyIK,
+    default_ik,
+    feet_frames,
+    polygon_margin,
+    support_polygon,
+)
+from gtpmip.robots.digit.regions import RegionError, ik_at, load_regions, relative
 
 from .conftest import shared_path
 
@@ -34,9 +43,9 @@ def ik() -> WholeBodyIK:
 
 def test_stored_urdf_is_what_the_generator_builds_and_is_package_data():
     assert model.URDF_PATH.read_text(encoding="utf-8") == model.urdf_text(), \
-        "robots/digit/digit.urdf is stale: run 'python -m robots.digit.model'"
-    assert resources.files("robots.digit").joinpath("digit.urdf").is_file()
-    assert resources.files("robots.digit").joinpath("stance_regions.json").is_file()
+        "robots/digit/digit.urdf is stale: run 'python -m gtpmip.robots.digit.model'"
+    assert resources.files("gtpmip.robots.digit").joinpath("digit.urdf").is_file()
+    assert resources.files("gtpmip.robots.digit").joinpath("stance_regions.json").is_file()
 
 
 def test_model_in_placo_joints_limits_frames(ik):
@@ -180,7 +189,7 @@ def test_region_excludes_what_ik_refuses(ik):
 def plans():
     import time
 
-    from examples.digit.run import plan_task
+    from gtpmip.examples.digit.run import plan_task
 
     out = {}
     for name in ("shelf_stocking", "table_serving"):
@@ -215,8 +224,8 @@ def test_plan_stances_lie_in_the_fitted_regions(plans):
 
 
 def test_tasks_refuse_items_off_their_surfaces():
-    from examples.digit.scene import stocking_room
-    from examples.digit.tasks import transfer_task
+    from gtpmip.examples.digit.scene import stocking_room
+    from gtpmip.examples.digit.tasks import transfer_task
 
     with pytest.raises(ValueError, match=r"task 'bad': the target \(0.5, 0.0\) of item 'x' is not on surface "
                                          r"'shelf_low'"):
@@ -244,7 +253,7 @@ def test_ik_check_is_an_error_for_an_unreachable_step(plans):
 def test_replay_walks_balanced_and_delivers_the_items(plans, ik, name):
     """Every frame: a foot flat on the floor, the CoM over the feet on the floor; feet lift while
     walking; the items end where the plan puts them and the robot at its last stance."""
-    from robots.digit.replay import build_timeline
+    from gtpmip.robots.digit.replay import build_timeline
 
     plan = json.loads(plans[name][0].to_json())
     timeline, ik = build_timeline(plan, ik)
@@ -270,7 +279,7 @@ def test_replay_walks_balanced_and_delivers_the_items(plans, ik, name):
 
 
 def test_live_view_serves_the_replay(plans):
-    from robots.digit.replay import view_live
+    from gtpmip.robots.digit.replay import view_live
 
     plan = _short(plans["table_serving"][0])
     vis, url = view_live(plan)
@@ -288,7 +297,7 @@ def _short(plan) -> dict:
 
 
 def test_view_cli_writes_the_page_and_reports_bad_input(plans, tmp_path, capsys):
-    from solve.cli import main
+    from gtpmip.cli.main import main
 
     path = tmp_path / "plan.json"
     path.write_text(json.dumps(_short(plans["table_serving"][0])))
@@ -330,7 +339,7 @@ MALFORMED = [  # (field, value, what the error says): each ended in a traceback 
 
 @pytest.mark.parametrize("field, value, message", MALFORMED, ids=[m[2].split(":")[0] for m in MALFORMED])
 def test_the_replay_names_the_field_a_malformed_plan_breaks(plans, field, value, message, tmp_path, capsys):
-    from solve.cli import main
+    from gtpmip.cli.main import main
 
     d = _short(plans["table_serving"][0])
     d = value if field == () else d
@@ -346,7 +355,7 @@ def test_the_replay_names_the_field_a_malformed_plan_breaks(plans, field, value,
 def test_the_replay_reads_a_plan_as_the_example_hands_it_over_and_as_json(plans, name):
     """``examples/digit/run.py --html`` passes ``Plan.to_dict()``, whose scene holds tuples (a first
     version of the format check refused them); ``gtpmip view`` reads the JSON, all lists."""
-    from robots.digit.plan_format import check_replay_plan
+    from gtpmip.robots.digit.plan_format import check_replay_plan
 
     check_replay_plan(plans[name][0].to_dict())
     check_replay_plan(json.loads(plans[name][0].to_json()))
@@ -371,7 +380,7 @@ def test_replay_page_renders_the_robot_in_headless_chromium(plans, tmp_path):
         pytest.skip("needs Debian's 'chromium' (apt-get install chromium; .ci/run installs it)")
     from PIL import Image
 
-    from robots.digit.replay import build_timeline, camera_pose, export_html
+    from gtpmip.robots.digit.replay import build_timeline, camera_pose, export_html
 
     plan = _short(plans["table_serving"][0])
     timeline, ik = build_timeline(plan)

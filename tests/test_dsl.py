@@ -5,12 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import dsl
-from dsl import Domain, any_of, delta, sum_squares
-from dsl.errors import (ArityError, DslError, NonConvexError, ScopeError, ShapeError, TypeMismatchError,
-                        UnknownNameError)
-from examples.warehouse.tasks import serve, task3
-from hfg.ground import ground
+import gtpmip
+from gtpmip.dsl import Domain, any_of, delta, sum_squares
+from gtpmip.dsl.errors import (
+    ArityError,
+    DslError,
+    NonConvexError,
+    ScopeError,
+    ShapeError,
+    TypeMismatchError,
+    UnknownNameError,
+)
+from gtpmip.examples.warehouse.tasks import serve, task3
+from gtpmip.hfg.ground import ground
 
 from .conftest import line_of, shared_path
 
@@ -322,7 +329,7 @@ def _hpd_names(name: str) -> str:
 @pytest.mark.parametrize("task, make", [("task3", task3), ("serve", serve)])
 def test_dsl_example_gives_the_same_ir_as_the_hpd_file(task, make):
     d = shared_path("hpd", "paper", task, "domain.hpd")
-    hpd = _describe(ground(dsl.load(str(d), str(d).replace("domain", "problem"))), _hpd_names)
+    hpd = _describe(ground(gtpmip.load(str(d), str(d).replace("domain", "problem"))), _hpd_names)
     mine = _describe(ground(make().ir), _dsl_to_hpd)
     assert mine.keys() == hpd.keys()
     for key in mine:

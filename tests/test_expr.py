@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dsl import Vec, between, norm, sum_squares
-from dsl.errors import DegreeError, DslError, NonConvexError, ShapeError
-from dsl.expr import Expr, Sym
+from gtpmip.dsl import Vec, between, norm, sum_squares
+from gtpmip.dsl.errors import DegreeError, DslError, NonConvexError, ShapeError
+from gtpmip.dsl.expr import Expr, Sym
 
 from .conftest import line_of
 

@@ -16,11 +16,11 @@ import csv
 import numpy as np
 import pytest
 
-import dsl
-from dsl import Domain, Vec, any_of, between, norm, sum_squares
-from dsl.expr import Expr, Sym
-from hfg import build_graph
-from hfg.ground import GroundTask, ground
+import gtpmip
+from gtpmip.dsl import Domain, Vec, any_of, between, norm, sum_squares
+from gtpmip.dsl.expr import Expr, Sym
+from gtpmip.hfg import build_graph
+from gtpmip.hfg.ground import GroundTask, ground
 from tests.conftest import shared_path
 from tests.generators import random_hybrid, random_symbolic
 
@@ -89,7 +89,7 @@ def norm_problem(seed: int):
     p.goal(*[docked(s) for s in names[:1]])
     if seed % 2:
         p.always(sum_squares(robot) <= 16.0)
-    p.minimize(sum_squares(dsl.delta(robot)))
+    p.minimize(sum_squares(gtpmip.delta(robot)))
     return p
 
 
@@ -367,14 +367,14 @@ def test_sound_on_random_symbolic_problems():
 @pytest.mark.parametrize("name", ["task3", "serve"])
 def test_sound_on_paper_tasks(name):
     d = shared_path("hpd", "paper", name)
-    task = ground(dsl.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
+    task = ground(gtpmip.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
     graph = build_graph(task, backend="numpy")
     assert check_sound(task, graph, trajectories(task, np.random.default_rng(1), 40, 10)) > 100
 
 
 def test_pick_place_bounds_are_finite_and_tight():
     """place's point g has no bounds of its own: the guard and the letter's segment must bound it."""
-    from examples.warehouse.tasks import task3
+    from gtpmip.examples.warehouse.tasks import task3
 
     task = ground(task3().ir)
     graph = build_graph(task, backend="numpy")
@@ -402,7 +402,7 @@ def _same_graph(a, b) -> None:
 @pytest.mark.parametrize("name", PAPER)
 def test_jax_equals_numpy_on_paper_tasks(name):
     d = shared_path("hpd", "paper", name)
-    task = ground(dsl.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
+    task = ground(gtpmip.load(str(d / "domain.hpd"), str(d / "problem.hpd")))
     _same_graph(build_graph(task, backend="jax"), build_graph(task, backend="numpy"))
 
 
@@ -420,7 +420,7 @@ def test_jax_equals_numpy_on_random_problems():
 
 
 def test_growing_graph_compiles_once():
-    from hfg import levels_jax
+    from gtpmip.hfg import levels_jax
 
     task = ground(hybrid_problem(7).ir)
     build_graph(task, max_levels=3)
@@ -431,7 +431,7 @@ def test_growing_graph_compiles_once():
 
 
 def test_levels_asked_for_by_two_threads_at_once_are_built_once_and_in_order():
-    """A solve may build two models at once (solve.solver._skeletons_solved), each asking the graph
+    """A solve may build two models at once (gtpmip.solve.policy.horizon._skeletons_solved), each asking the graph
     for levels past the built ones: both threads get the levels one thread alone builds."""
     import threading
 
@@ -459,7 +459,7 @@ def test_levels_asked_for_by_two_threads_at_once_are_built_once_and_in_order():
 
 def _blocks(name: str) -> GroundTask:
     d = shared_path("benchmarks", "pddl", "blocks")
-    return ground(dsl.load(str(d / "domain.pddl"), str(d / name)))
+    return ground(gtpmip.load(str(d / "domain.pddl"), str(d / name)))
 
 
 def test_blocks_4_0_goal_level():
@@ -513,7 +513,7 @@ def test_serial_mutexes_small():
 
 def test_hpdjl_example_is_unsolvable_with_reason():
     d = shared_path("hpd", "hpdjl-example")
-    graph = build_graph(ground(dsl.load(str(d / "domain.hpd"), str(d / "problem.hpd"))))
+    graph = build_graph(ground(gtpmip.load(str(d / "domain.hpd"), str(d / "problem.hpd"))))
     assert graph.first_goal_level is None
     assert "6*xr + 7*yr <= 10" in graph.unsolvable_reason and "initial state" in graph.unsolvable_reason
     assert graph.level(5).t == 5
@@ -590,7 +590,7 @@ def test_mutex_goal_atoms_reason():
 
 
 def test_summary_and_plot(tmp_path):
-    from examples.warehouse.tasks import serve
+    from gtpmip.examples.warehouse.tasks import serve
 
     graph = build_graph(ground(serve().ir))
     text = graph.summary()

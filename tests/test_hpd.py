@@ -10,11 +10,18 @@ from pathlib import Path
 
 import pytest
 
-import dsl
-from dsl.errors import (ArityError, DslError, NonConvexError, ParseError, TypeMismatchError,
-                        UnknownNameError, UnsupportedError)
-from hfg.ground import ground
-from solve.cli import main
+import gtpmip
+from gtpmip.cli.main import main
+from gtpmip.dsl.errors import (
+    ArityError,
+    DslError,
+    NonConvexError,
+    ParseError,
+    TypeMismatchError,
+    UnknownNameError,
+    UnsupportedError,
+)
+from gtpmip.hfg.ground import ground
 
 from .conftest import SHARED, locate, shared_path
 
@@ -66,14 +73,14 @@ HAND_COUNTS = {
 @pytest.mark.parametrize("pair", list(HAND_COUNTS), ids=lambda p: p[1])
 def test_grounded_counts_match_hand_counts(pair):
     d, p = (shared_path(*x.split("/")) for x in pair)
-    summary = ground(dsl.load(str(d), str(p))).summary()
+    summary = ground(gtpmip.load(str(d), str(p))).summary()
     for key, expected in HAND_COUNTS[pair].items():
         assert summary[key] == expected, key
 
 
 def test_hpd_meaning_of_task3():
     d = shared_path("hpd", "paper", "task3", "domain.hpd")
-    ir = dsl.load(str(d), str(d).replace("domain", "problem"))
+    ir = gtpmip.load(str(d), str(d).replace("domain", "problem"))
     move = ir.domain.action("move")
     assert [(c.name, c.lower[0], c.upper[0]) for c in move.controls] == [("vx", -1.5, 1.5), ("vy", -1.5, 1.5)]
     hold = {str(s): str(e) for s, e in ir.domain.action("move_holding").effects}
@@ -88,7 +95,7 @@ def test_hpd_meaning_of_task3():
 
 def test_task2_letter_is_a_union_of_four_segments():
     d = shared_path("hpd", "paper", "task2", "domain.hpd")
-    ir = dsl.load(str(d), str(d).replace("domain", "problem"))
+    ir = gtpmip.load(str(d), str(d).replace("domain", "problem"))
     (tc,) = ir.task_constraints
     assert [len(r) for r in tc.regions] == [4, 4, 6, 6]
 
@@ -142,7 +149,7 @@ def _write(tmp_path: Path, domain: str, problem: str = PROBLEM):
 
 
 def test_the_valid_fixture_loads(tmp_path):
-    ir = dsl.load(*_write(tmp_path, DOMAIN))
+    ir = gtpmip.load(*_write(tmp_path, DOMAIN))
     assert ground(ir).summary()["actions"] == 3
 
 
@@ -210,7 +217,7 @@ def test_malformed_hpd_is_reported_with_type_message_and_location(tmp_path, case
     texts[which] = texts[which].replace(old, new, 1)
     d, p = _write(tmp_path, texts["domain"], texts["problem"])
     with pytest.raises(etype) as err:
-        dsl.load(d, p)
+        gtpmip.load(d, p)
     e = err.value
     assert fragment in str(e)
     assert e.location is not None and e.location.file == (d if which == "domain" else p)
@@ -218,12 +225,12 @@ def test_malformed_hpd_is_reported_with_type_message_and_location(tmp_path, case
 
 
 def test_values_and_parameters_that_a_misspelt_name_leaves_unread_are_noted(tmp_path, capsys):
-    assert not [n for n in dsl.load(*_write(tmp_path, DOMAIN)).notes if "reads" in n or "names the" in n]
+    assert not [n for n in gtpmip.load(*_write(tmp_path, DOMAIN)).notes if "reads" in n or "names the" in n]
     misspelt = PROBLEM.replace("(xr==0.1)", "(xrr==0.1)")
-    ir = dsl.load(*_write(tmp_path, DOMAIN, misspelt))
+    ir = gtpmip.load(*_write(tmp_path, DOMAIN, misspelt))
     assert "no initial value for xr" in ir.notes and "no formula reads the values given to xrr" in ir.notes
     d, p = _write(tmp_path, DOMAIN.replace("(yo==yr))", "(yo==yrr))"))
-    (note,) = [n for n in dsl.load(d, p).notes if "names the" in n]
+    (note,) = [n for n in gtpmip.load(d, p).notes if "names the" in n]
     assert note == (f"{d}:{locate(DOMAIN, 'pick')[0]}:{locate(DOMAIN, 'pick')[1]}: in action 'pick', no guard and "
                     "no :external_constraints item names the parameter 'yrr', so its effects may set any value")
     assert main(["solve", d, p, "--time-limit", "20"]) == 0  # the solve shows the reader's notes too
@@ -249,7 +256,7 @@ def test_mutated_files_load_or_fail_with_an_error_that_says_where(tmp_path):
         which = rng.choice(sorted(texts))
         texts[which] = _mutated(texts[which], rng)
         try:
-            ground(dsl.load(*_write(tmp_path, texts["domain"], texts["problem"])))
+            ground(gtpmip.load(*_write(tmp_path, texts["domain"], texts["problem"])))
             loaded += 1
         except DslError as err:  # anything else escapes and fails the test
             assert err.location is not None or err.action is not None, str(err)
@@ -262,7 +269,7 @@ def test_typed_strips_type_mismatch_is_located(tmp_path):
     prob = "(define (problem q) (:domain typed) (:objects a b - block) (:init (clear a)) (:goal (on a b)))"
     d, p = _write(tmp_path, bad, prob)
     with pytest.raises(TypeMismatchError, match="argument 1 of 'at' has type 'block', expected 'table'") as err:
-        dsl.load(d, p)
+        gtpmip.load(d, p)
     assert (err.value.location.line, err.value.location.column) == locate(bad, "?y))")
 
 
@@ -270,14 +277,14 @@ def test_unknown_type_in_objects_is_located(tmp_path):
     prob = "(define (problem q) (:domain typed) (:objects a b - brick) (:init) (:goal (on a b)))"
     d, p = _write(tmp_path, STRIPS, prob)
     with pytest.raises(UnknownNameError, match="unknown type 'brick'") as err:
-        dsl.load(d, p)
+        gtpmip.load(d, p)
     assert (err.value.location.line, err.value.location.column) == locate(prob, "a b - brick")
 
 
 def test_typed_strips_grounds_only_type_correct_actions(tmp_path):
     prob = ("(define (problem q) (:domain typed) (:objects a b c - block t1 - table)"
             " (:init (clear a) (clear b)) (:goal (on a b)))")
-    task = ground(dsl.load(*_write(tmp_path, STRIPS, prob)))
+    task = ground(gtpmip.load(*_write(tmp_path, STRIPS, prob)))
     assert task.summary()["actions"] == 9  # 3 blocks x 3 blocks; the table never binds
 
 
@@ -285,7 +292,7 @@ def test_equality_prunes_groundings(tmp_path):
     dom = STRIPS.replace(":typing)", ":typing :equality)").replace(
         "(and (clear ?x) (clear ?y))", "(and (clear ?x) (clear ?y) (not (= ?x ?y)))")
     prob = "(define (problem q) (:domain typed) (:objects a b c - block) (:init (clear a)) (:goal (on a b)))"
-    assert ground(dsl.load(*_write(tmp_path, dom, prob))).summary()["actions"] == 6
+    assert ground(gtpmip.load(*_write(tmp_path, dom, prob))).summary()["actions"] == 6
 
 
 def test_cli_prints_one_line_errors_without_traceback(tmp_path, capsys):

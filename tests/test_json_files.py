@@ -3,10 +3,10 @@ and the line and column where the text is not JSON, with its own error class."""
 
 import pytest
 
-from robots.warehouse.letter import LetterFormatError, load_letter
-from robots.warehouse.plan import PlanFormatError as SimPlanFormatError
-from robots.warehouse.plan import load_plan_dict
-from solve.validate import PlanFormatError, read_plan_file
+from gtpmip.robots.warehouse.letter import LetterFormatError, load_letter
+from gtpmip.robots.warehouse.plan import PlanFormatError as SimPlanFormatError
+from gtpmip.robots.warehouse.plan import load_plan_dict
+from gtpmip.solve.plan.plan import PlanFormatError, read_plan_file
 
 READERS = [(read_plan_file, PlanFormatError, "plan"), (load_plan_dict, SimPlanFormatError, "plan"),
            (load_letter, LetterFormatError, "letter")]

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from examples.warehouse.tasks import paper_task
-from hfg.ground import ground
-from hfg.mutex import follows, reachable_pairs
-from solve.compress import analyse
-from solve.skeleton import MAX_STATES, _abstract_graph
+from gtpmip.examples.warehouse.tasks import paper_task
+from gtpmip.hfg.ground import ground
+from gtpmip.hfg.mutex import follows, reachable_pairs
+from gtpmip.solve.model.compress import analyse
+from gtpmip.solve.model.skeleton import MAX_STATES, _abstract_graph
 
 from .generators import random_hybrid, random_symbolic
 

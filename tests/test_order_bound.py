@@ -10,22 +10,34 @@ import math
 import numpy as np
 import pytest
 
-from dsl import any_of, delta, sum_squares
-from examples.warehouse.domain import REACH, warehouse
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, segment
-from hfg.ground import ground
-from solve import order_bound as ob
-from solve import scip_run, solve
-from solve.answer import start_cost
-from solve.compress import analyse
-from solve.free_order import _sequence_model
-from solve.graphs import compressed_graph
-from solve.options import Options
-from solve.order_bound import (OrderBound, Transitions, _apart, _child_bounds, _leaving, _moved, _node_bound, _Search,
-                               _searched, order_bound, transitions)
-from solve.path_bound import SLACK, least_cost, path_bound
-from solve.skeleton import schema_skeletons
-from solve.starts import read_start
+from gtpmip.dsl import any_of, delta, sum_squares
+from gtpmip.examples.warehouse.domain import REACH, warehouse
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, segment
+from gtpmip.hfg.ground import ground
+from gtpmip.solve import solve
+from gtpmip.solve.backend import scip_run
+from gtpmip.solve.bounds import order_bound as ob
+from gtpmip.solve.bounds.chains import SLACK, least_cost
+from gtpmip.solve.bounds.order_bound import (
+    OrderBound,
+    Transitions,
+    _apart,
+    _child_bounds,
+    _leaving,
+    _moved,
+    _node_bound,
+    _Search,
+    _searched,
+    order_bound,
+    transitions,
+)
+from gtpmip.solve.bounds.path_bound import path_bound
+from gtpmip.solve.model.compress import analyse, start_cost
+from gtpmip.solve.model.graphs import compressed_graph
+from gtpmip.solve.model.skeleton import schema_skeletons
+from gtpmip.solve.options import Options
+from gtpmip.solve.policy.free_order import _sequence_model
+from gtpmip.solve.policy.starts import read_start
 
 from .brute import brute_force
 from .generators import random_hybrid
@@ -443,7 +455,7 @@ def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_le
     """Three boxes on the letter I, plans with one box handled twice: just above the cheapest order's
     own bound only that order is left, so a model over every order starts again, one over that order
     does not, and none does with the restriction off."""
-    from solve.free_order import _narrower
+    from gtpmip.solve.policy.free_order import _narrower
 
     task, comp, _, T = three_i
     floor = path_bound(task, comp, T)

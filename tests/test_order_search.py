@@ -7,18 +7,17 @@ import itertools
 import numpy as np
 import pytest
 
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
-from hfg.ground import ground
-from solve import solve
-from solve.answer import start_cost, steps_cost
-from solve.compress import analyse, expand, length
-from solve.free_order import _sequence_model
-from solve.options import Options
-from solve.order_search import _kept_outside, _moves, _objects, _Renamer, search_orders, sequence_of
-from solve.plan import build_plan
-from solve.skeleton import symbolically_valid
-from solve.starts import read_start
-from solve.validate import validate
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
+from gtpmip.hfg.ground import ground
+from gtpmip.solve import solve
+from gtpmip.solve.model.compress import analyse, expand, length, start_cost, steps_cost
+from gtpmip.solve.model.skeleton import symbolically_valid
+from gtpmip.solve.options import Options
+from gtpmip.solve.plan.plan import build_plan
+from gtpmip.solve.plan.validate import validate
+from gtpmip.solve.policy.free_order import _sequence_model
+from gtpmip.solve.policy.order_search import _kept_outside, _moves, _objects, _Renamer, search_orders, sequence_of
+from gtpmip.solve.policy.starts import read_start
 
 
 def _setup(problem, paper):
@@ -106,7 +105,7 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
 def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reaches_the_best(three_i):
     """With the order bound as the sequences' floor, moves into orders it bounds at the current cost or
     above are not solved; the search still ends at the brute force's cost (above), in fewer models."""
-    from solve.order_bound import order_bound
+    from gtpmip.solve.bounds.order_bound import order_bound
 
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
@@ -185,7 +184,7 @@ def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come
     """With ``WINDOW_FROM`` at three boxes, every move's model gets a window, swaps of neighbours in
     the order come before the others, and the search still returns a valid plan no dearer than its
     start (each windowed plan is a plan of the whole sequence)."""
-    from solve import order_search
+    from gtpmip.solve.policy import order_search
 
     problem, task, comp, start, T = three_i
     monkeypatch.setattr(order_search, "WINDOW_FROM", 3)
@@ -210,7 +209,7 @@ def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_st
     "improve" the plan by changing its first run alone: after the second, the swap of the last two
     boxes (whose stretch starts at the first box's place) fails; after the fifth it is not solved
     again, as its stretch is unchanged, while every move whose stretch holds the first run is."""
-    from solve import order_search
+    from gtpmip.solve.policy import order_search
 
     _, task, comp, start, T = three_i
     monkeypatch.setattr(order_search, "WINDOW_FROM", 3)
@@ -245,8 +244,8 @@ def test_a_windowed_search_gets_the_larger_share_of_the_time_left(three_i, monke
     its moves are windowed (the models after it gave 19 and 30 boxes no plan and no bound)."""
     import time
 
-    from solve import free_order, order_search
-    from solve.scip_run import Incumbent
+    from gtpmip.solve.backend.scip_run import Incumbent
+    from gtpmip.solve.policy import free_order, order_search
 
     _, task, comp, start, T = three_i
     got = {}
@@ -270,7 +269,7 @@ def test_the_search_goes_on_from_each_start_while_time_is_left_and_keeps_the_che
     """Two starts: the second search runs where the first ends before its deadline, the cheaper
     plan of the two comes back with its own record and the other's in ``others``; where the first
     search ends at its deadline the second is not run."""
-    from solve import order_search
+    from gtpmip.solve.policy import order_search
 
     ends = {"a": 120.0, "b": 110.0, "c": 130.0}
     ran = []
@@ -330,8 +329,8 @@ def test_free_order_solve_records_the_search_and_can_turn_it_off():
 def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_start():
     """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
     the start is the answer, validated, with SCIP's bound and a message saying so."""
-    from solve.scip_run import Run
-    from solve.solver import _answer
+    from gtpmip.solve.backend.scip_run import Run
+    from gtpmip.solve.policy.runs import _answer
 
     problem = letter_task("i2", paper_boxes(2), LETTER_I)
     paper = solve(letter_task("i2", paper_boxes(2), LETTER_I, fixed_slots=True), order="fixed")

@@ -8,12 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from examples.warehouse.tasks import paper_task, two_boxes
-from hfg.ground import ground
-from hfg.landmarks import untouched_before
-from solve import free_order, options, solve
-from solve.compress import analyse
-from solve.path_bound import SLACK, path_bound
+from gtpmip.examples.warehouse.tasks import paper_task, two_boxes
+from gtpmip.hfg.ground import ground
+from gtpmip.hfg.landmarks import untouched_before
+from gtpmip.solve import options, solve
+from gtpmip.solve.bounds.chains import SLACK
+from gtpmip.solve.bounds.path_bound import path_bound
+from gtpmip.solve.model.compress import analyse
+from gtpmip.solve.policy import free_order
 
 from .brute import brute_force
 from .generators import compressible_seeds, corner, random_hybrid
@@ -33,8 +35,8 @@ def _proof_inputs(problem, plan, T: int, halved: bool = False):
     start, the schema skeletons and the path bound (its length halved: no longer length covered)."""
     import dataclasses
 
-    from solve.skeleton import schema_skeletons
-    from solve.starts import read_start
+    from gtpmip.solve.model.skeleton import schema_skeletons
+    from gtpmip.solve.policy.starts import read_start
 
     task, floor = _bound(problem, T)
     comp, _ = analyse(task)
@@ -134,7 +136,7 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     import dataclasses
     import time
 
-    from solve.free_order import _last_modelled, deadline_share
+    from gtpmip.solve.policy.free_order import _last_modelled, deadline_share
 
     task, floor = _bound(paper_task(2, boxes=3), 35)
     assert _last_modelled(floor, [8, 10], 67.96) and _last_modelled(floor, [], 67.96)
@@ -168,9 +170,9 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     """With the path bound halved, the lengths after the shortest are not covered by it: each gets its
     skeleton's model with the incumbent as cutoff, SCIP finds nothing cheaper in any of them, and
     the bound still proves the incumbent, whose cost the full model (skeleton=False) confirms."""
-    from solve.answer import start_cost
-    from solve.free_order import by_lengths
-    from solve.options import Options
+    from gtpmip.solve.model.compress import start_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.policy.free_order import by_lengths
 
     problem = two_boxes()
     first = solve(problem)
@@ -193,9 +195,9 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     """With two jobs the longer skeletons' cutoff models start at once, from the first plan's cost, in
     a second thread beside the schema model, and follow its incumbents: their bounds hold for the
     final plan, and the proof is the one made in turn (one job: they run after it)."""
-    from solve.answer import start_cost
-    from solve.free_order import by_lengths, skeletons_solved
-    from solve.options import Options
+    from gtpmip.solve.model.compress import start_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.policy.free_order import by_lengths, skeletons_solved
 
     problem = two_boxes()
     first = solve(problem)
@@ -247,7 +249,7 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
 def test_sets_that_pin_the_motion_differently_are_solved_apart():
     """Distances are shared between sets with equal keys; a set whose motion entry is fixed (the robot
     not yet moved) must not share the distance of one where it is free."""
-    from solve.path_bound import _Set
+    from gtpmip.solve.bounds.chains import ConvexSet as _Set
 
     pinned, free = _Set(2, (), ((0, 1.0),), ()), _Set(2, (), (), ())
     assert pinned.key({0, 1}) != free.key({0, 1})

@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import dsl
-from dsl import Domain, any_of, delta, sum_squares
-from dsl.errors import DslError
-from examples.warehouse.tasks import serve
-from hfg.ground import ground
-from solve.plan import build_plan
-from solve.polish import disjunctions, polish, polish_plan
-from solve.validate import validate
+import gtpmip
+from gtpmip.dsl import Domain, any_of, delta, sum_squares
+from gtpmip.dsl.errors import DslError
+from gtpmip.examples.warehouse.tasks import serve
+from gtpmip.hfg.ground import ground
+from gtpmip.solve.plan.plan import build_plan
+from gtpmip.solve.plan.polish import disjunctions, polish, polish_plan
+from gtpmip.solve.plan.validate import validate
 
 from .brute import brute_force, idle_is_free, shortest_symbolic
 from .conftest import shared_path
@@ -168,6 +168,6 @@ def test_brute_force_on_symbolic_problems_is_the_shortest_plan(seed):
 
 def test_shortest_symbolic_blocks_4_0():
     folder = shared_path("benchmarks", "pddl", "blocks")
-    task = ground(dsl.load(str(folder / "domain.pddl"), str(folder / "probBLOCKS-4-0.pddl")))
+    task = ground(gtpmip.load(str(folder / "domain.pddl"), str(folder / "probBLOCKS-4-0.pddl")))
     assert shortest_symbolic(task, 8) == 6
     assert shortest_symbolic(task, 5) is None

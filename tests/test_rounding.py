@@ -8,22 +8,21 @@ import threading
 import numpy as np
 import pytest
 
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
-from hfg.ground import ground
-from solve.answer import start_cost, steps_cost
-from solve.compress import analyse, expand, length
-from solve.encode import Encoding
-from solve.free_order import _sequence_model
-from solve.graphs import compressed_graph
-from solve.interrupt import optimize
-from solve.options import Options
-from solve.order_search import sequence_of
-from solve.plan import build_plan
-from solve.rounding import _allocate, retimed
-from solve.scip_run import set_tolerances
-from solve.skeleton import skeleton_along
-from solve.starts import goal_by_goal
-from solve.validate import validate
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task
+from gtpmip.hfg.ground import ground
+from gtpmip.solve.backend.interrupt import optimize
+from gtpmip.solve.backend.scip_run import set_tolerances
+from gtpmip.solve.model.compress import analyse, expand, length, start_cost, steps_cost
+from gtpmip.solve.model.encode import Encoding
+from gtpmip.solve.model.graphs import compressed_graph
+from gtpmip.solve.model.skeleton import skeleton_along
+from gtpmip.solve.options import Options
+from gtpmip.solve.plan.plan import build_plan
+from gtpmip.solve.plan.validate import validate
+from gtpmip.solve.policy.free_order import _sequence_model
+from gtpmip.solve.policy.order_search import sequence_of
+from gtpmip.solve.policy.rounding import _allocate, retimed
+from gtpmip.solve.policy.starts import goal_by_goal
 
 
 @pytest.mark.parametrize("seed", range(40))

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import pytest
-from pyscipopt import SCIP_PARAMSETTING
 
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
-from hfg.graph import build_graph
-from hfg.ground import ground
-from solve import answer, scip_run, solve
-from solve.compress import analyse
-from solve.encode import Encoding
-from solve.skeleton import fewest_actions_skeleton, forced_skeleton, schema_skeletons
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, two_boxes
+from gtpmip.hfg.graph import build_graph
+from gtpmip.hfg.ground import ground
+from gtpmip.solve import solve
+from gtpmip.solve.backend import scip_run
+from gtpmip.solve.backend.scip import SCIP_PARAMSETTING
+from gtpmip.solve.model.compress import analyse
+from gtpmip.solve.model.encode import Encoding
+from gtpmip.solve.model.skeleton import fewest_actions_skeleton, forced_skeleton, schema_skeletons
+from gtpmip.solve.policy import answer
 
 from .brute import symbolic_sequences
 from .generators import compressible_seeds, corner, random_hybrid
@@ -84,13 +86,12 @@ def test_skeleton_and_full_paper_model_agree_on_three_boxes():
 def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
     """Free order: the start's own sequence, re-optimised with its disjunctions fixed, is valid, keeps
     the start's non-motion actions in order and costs no more (here strictly less: placements move)."""
-    from solve.answer import start_cost, steps_cost
-    from solve.compress import expand
-    from solve.free_order import sequence_optimised
-    from solve.options import Options
-    from solve.plan import build_plan
-    from solve.starts import goal_by_goal
-    from solve.validate import validate
+    from gtpmip.solve.model.compress import expand, start_cost, steps_cost
+    from gtpmip.solve.options import Options
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.plan.validate import validate
+    from gtpmip.solve.policy.free_order import sequence_optimised
+    from gtpmip.solve.policy.starts import goal_by_goal
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
@@ -146,9 +147,9 @@ def test_schema_skeletons_of_a_free_order_group_the_boxes():
 
 def _skeleton_model(task, comp, T, levels, **kw):
     """The encoding of a skeleton's levels at horizon T, on the small numpy graph the random problems use."""
-    from solve.encode import Encoding
-    from solve.graphs import compressed_graph
-    from solve.options import Options
+    from gtpmip.solve.model.encode import Encoding
+    from gtpmip.solve.model.graphs import compressed_graph
+    from gtpmip.solve.options import Options
 
     graph = compressed_graph(task, comp, T, Options(max_levels=12, backend="numpy"), {})
     return Encoding(task, graph, T, "problem", comp, len(levels), "free", None, levels, **kw)
@@ -156,7 +157,7 @@ def _skeleton_model(task, comp, T, levels, **kw):
 
 def _skeleton_optimum(enc) -> float:
     """Its optimum, at the solver's feasibility tolerance (asserted optimal)."""
-    from solve.scip_run import SCIP_SETTINGS
+    from gtpmip.solve.backend.scip_run import SCIP_SETTINGS
 
     enc.model.setParam("numerics/feastol", SCIP_SETTINGS["numerics/feastol"])
     enc.model.optimize()
@@ -202,7 +203,7 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
     30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway.
     (Without the rounded plan or the goal-by-goal one, either of which would otherwise be the answer
     before the count model is solved.)"""
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     objectives = []
 
@@ -230,7 +231,7 @@ def test_without_a_rounded_plan_the_goal_by_goal_plan_starts_the_count_model(fix
     to is still a choice there), the goal-by-goal plan is the first plan, and the count model is built
     again with it as its start; the answer is the same optimum as without that start, at the same
     horizon (30 boxes of task 2, slots free, had no plan at all at ``time_limit=60``)."""
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=fixed_slots)
     plain = solve(problem, order="fixed", time_limit=60)
@@ -252,9 +253,9 @@ def test_without_a_rounded_plan_the_goal_by_goal_plan_starts_the_count_model(fix
 
 
 def _rounded_plans(monkeypatch):
-    """Every plan :func:`solve.rounding.rounded_plan` gives during the solves that follow (None where it
+    """Every plan :func:`gtpmip.solve.policy.rounding.rounded_plan` gives during the solves that follow (None where it
     gives none), with the runs it rounded."""
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     got = []
 
@@ -281,7 +282,7 @@ def test_rounded_run_lengths_give_a_valid_plan_no_shorter_than_the_fewest_steps(
     (the relaxed optimum is at most the fewest, and rounding adds less than one step to a run).  With
     lengths rounded to the nearest integer instead, the plans of hybrid 24 and of three boxes break
     a velocity bound and none is given."""
-    from solve.validate import validate
+    from gtpmip.solve.plan.validate import validate
 
     got = _rounded_plans(monkeypatch)
     problem = make()
@@ -297,7 +298,7 @@ def test_rounded_run_lengths_give_a_valid_plan_no_shorter_than_the_fewest_steps(
 def test_paper_mode_returns_the_rounded_plan_when_the_count_model_gives_none(monkeypatch):
     """A solve stopped (here: the stop a Ctrl-C sets) after the rounded plan and before the count model
     has one returns the rounded plan, valid, never shorter than the optimum's horizon."""
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     def stopped(task, ir, enc, deadline, stop):
         result = rounded(task, ir, enc, deadline, stop)
@@ -333,7 +334,7 @@ def test_a_cheaper_polish_of_the_same_actions_replaces_the_plan(monkeypatch, cap
     continuous part minimised the steps and not the cost, stands in for a MICP plan short of its optimum."""
     import logging
 
-    from solve.validate import validate
+    from gtpmip.solve.plan.validate import validate
 
     got = _rounded_plans(monkeypatch)
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
@@ -356,7 +357,7 @@ def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_
     """A sequence's model fixes every atom (each level's action is forced, or a motion that keeps its
     atoms), so it has no atom binaries; its optimum is brute force's where the sequence is the one
     brute force's optimum takes (the model is then a restriction that holds the optimum)."""
-    from solve.skeleton import skeleton_along
+    from gtpmip.solve.model.skeleton import skeleton_along
 
     from .brute import brute_force
 
@@ -374,7 +375,7 @@ def test_a_sequence_model_has_constant_atoms_and_the_brute_force_optimum_of_its_
 
 
 def _digit_task(name):
-    from examples.digit.tasks import TASKS
+    from gtpmip.examples.digit.tasks import TASKS
 
     return TASKS[name]().problem
 

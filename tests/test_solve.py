@@ -8,15 +8,18 @@ import re
 
 import pytest
 
-import dsl
-from dsl.errors import GtpmipError, OptionError
-from examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, serve, two_boxes
-from hfg.ground import ground
-from solve import graphs, options, scip_run, solve, starts
-from solve.cli import main
-from solve.options import OPTIMALITY_GAP
-from solve.plan import Plan
-from solve.validate import validate
+import gtpmip
+from gtpmip.cli.main import main
+from gtpmip.dsl.errors import GtpmipError, OptionError
+from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, serve, two_boxes
+from gtpmip.hfg.ground import ground
+from gtpmip.solve import options, solve
+from gtpmip.solve.backend import scip_run
+from gtpmip.solve.model import graphs
+from gtpmip.solve.options import OPTIMALITY_GAP
+from gtpmip.solve.plan.plan import Plan
+from gtpmip.solve.plan.validate import validate
+from gtpmip.solve.policy import starts
 
 from .brute import brute_force, shortest_symbolic
 from .conftest import shared_path
@@ -67,7 +70,7 @@ def test_symbolic_optimum_equals_breadth_first_search(seed):
 
 def test_serve_task_of_the_paper():
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
-    plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    plan = solve(gtpmip.load(str(d), str(d).replace("domain", "problem")))
     assert plan.status == "optimal" and plan.valid
     assert [s.action for s in plan.steps][:1] == ["move"]
     assert plan.final_state["xb1"] == pytest.approx(2.0, abs=1e-6)
@@ -76,7 +79,7 @@ def test_serve_task_of_the_paper():
 
 def test_dsl_serve_matches_hpd_serve():
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
-    hpd = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    hpd = solve(gtpmip.load(str(d), str(d).replace("domain", "problem")))
     mine = serve().solve()
     # the same IR; SCIP meets the tangent reach guards to 1e-8, which moves the optimum like sqrt(1e-8)
     assert mine.objective == pytest.approx(hpd.objective, rel=1e-4)
@@ -107,7 +110,7 @@ def test_competition_plans_have_the_optimal_length(instance):
     optimal = _optimal_lengths()[instance]
     domain = shared_path("benchmarks", "pddl", instance.split("/")[0], "domain.pddl")
     problem = shared_path("benchmarks", "pddl", *instance.split("/"))
-    plan = solve(dsl.load(str(domain), str(problem)), time_limit=120)
+    plan = solve(gtpmip.load(str(domain), str(problem)), time_limit=120)
     assert plan.valid and plan.status == "optimal"
     assert len(plan.steps) == optimal
 
@@ -150,7 +153,7 @@ def test_a_fixed_horizon_the_goal_by_goal_plan_misses_starts_from_the_plan_in_th
 
 def test_hpdjl_example_is_infeasible_with_a_reason():
     d = shared_path("hpd", "hpdjl-example", "domain.hpd")
-    plan = solve(dsl.load(str(d), str(d).replace("domain", "problem")))
+    plan = solve(gtpmip.load(str(d), str(d).replace("domain", "problem")))
     assert plan.status == "infeasible" and plan.objective is None
     assert "6xr" in plan.message or "6*xr" in plan.message or "xr" in plan.message
 
@@ -169,7 +172,7 @@ def test_a_separation_over_fewer_than_two_objects_holds_no_pairs(boxes):
 def _far_box(x: float, y: float = 1.0, speed: float | None = None):
     """The README's one-box problem with the box at (x, y): the robot needs about x / 1.5 steps, or
     |(x, y)| / speed where its speed is bounded too."""
-    wh = dsl.Domain("warehouse")
+    wh = gtpmip.Domain("warehouse")
     Box = wh.type("box")
     handempty, holding = wh.predicate("handempty"), wh.predicate("holding", Box)
     robot, pose = wh.variable("robot", shape=2), wh.variable("pose", Box, shape=2)
@@ -177,19 +180,19 @@ def _far_box(x: float, y: float = 1.0, speed: float | None = None):
     @wh.action
     def move(a):
         v = a.control("v", shape=2, lower=-1.5, upper=1.5)
-        a.requires(handempty, *([] if speed is None else [dsl.sum_squares(v) <= speed ** 2]))
+        a.requires(handempty, *([] if speed is None else [gtpmip.sum_squares(v) <= speed ** 2]))
         a.sets(robot, robot + v)
 
     @wh.action
     def pick(a, b: Box):
-        a.requires(handempty, dsl.sum_squares(robot - pose[b]) <= 0.25)
+        a.requires(handempty, gtpmip.sum_squares(robot - pose[b]) <= 0.25)
         a.causes(holding(b), ~handempty)
 
     p = wh.problem("far-box")
     b1, = p.objects(Box, "b1")
     p.init(handempty, robot == [0, 0], pose[b1] == [x, y])
     p.goal(holding(b1))
-    p.minimize(dsl.sum_squares(dsl.delta(robot)))
+    p.minimize(gtpmip.sum_squares(gtpmip.delta(robot)))
     return p
 
 
@@ -235,14 +238,14 @@ def test_cli_solve_writes_a_plan_that_validates(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "optimal" in text and "horizon" in text
     plan = Plan.from_dict(json.loads(out.read_text()))
-    assert validate(dsl.load(str(d), p), plan).valid
+    assert validate(gtpmip.load(str(d), p), plan).valid
     assert main(["validate", str(d), p, str(out)]) == 0
 
 
 def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_path, capsys):
     """``gtpmip solve --start PLAN.json`` and ``solve(start=path)``: the plan's horizon, never a dearer plan;
     a file that cannot be read is refused by name before anything is solved."""
-    from solve.validate import PlanFormatError
+    from gtpmip.solve.plan.plan import PlanFormatError
 
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
     p = str(d).replace("domain", "problem")
@@ -251,9 +254,9 @@ def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_pat
     assert main(["solve", str(d), p, "--start", str(first), "--json", str(again), "--quiet"]) == 0
     a, b = json.loads(first.read_text()), json.loads(again.read_text())
     assert b["horizon"] == a["horizon"] and b["objective"] <= a["objective"] * (1 + 1e-9)
-    assert solve(dsl.load(str(d), p), start=first).horizon == a["horizon"]
+    assert solve(gtpmip.load(str(d), p), start=first).horizon == a["horizon"]
     with pytest.raises(PlanFormatError, match="missing.json: cannot read the plan"):
-        solve(dsl.load(str(d), p), start=missing)
+        solve(gtpmip.load(str(d), p), start=missing)
     capsys.readouterr()
     assert main(["solve", str(d), p, "--start", str(missing), "--quiet"]) == 2
     assert "missing.json: cannot read the plan" in capsys.readouterr().err
@@ -262,7 +265,7 @@ def test_a_start_plan_is_read_from_its_json_file_by_the_cli_and_by_solve(tmp_pat
 @pytest.mark.parametrize("problem", ["domain.hpd", None, 3])
 def test_solve_names_what_it_takes_when_given_something_else(problem):
     """A file name was an AttributeError ('str' object has no attribute 'domain') from inside grounding."""
-    with pytest.raises(GtpmipError, match=r"solve\(\) takes a DSL Problem or a ProblemIR \(dsl.load"):
+    with pytest.raises(GtpmipError, match=r"solve\(\) takes a DSL Problem or a ProblemIR \(gtpmip.load"):
         solve(problem)
 
 
@@ -329,7 +332,7 @@ def test_a_list_of_choices_is_read_whole_or_refused_by_its_item(text, parsed, re
     """``--tasks``, ``--sizes`` of the benchmarks: a bad item named before the first run, not a traceback after it."""
     import argparse
 
-    from solve.cli import choices_of
+    from gtpmip.cli.args import choices_of
 
     if refused is None:
         assert choices_of(range(1, 10))(text) == parsed
@@ -346,7 +349,7 @@ def test_a_list_of_choices_is_read_whole_or_refused_by_its_item(text, parsed, re
     (["--time-limit", "-3"], "argument --time-limit: -3: a time limit is a positive number of seconds"),
     (["--gif", "{missing}/run.gif"], "argument --gif: no folder {missing} to write run.gif in")])
 def test_the_warehouse_example_refuses_its_arguments_before_it_solves(args, fragment, tmp_path, capsys):
-    from examples.warehouse.run import main as run_example
+    from gtpmip.examples.warehouse.run import main as run_example
 
     with pytest.raises(SystemExit) as stop:
         run_example([a.format(missing=tmp_path / "missing") for a in args])
@@ -356,7 +359,7 @@ def test_the_warehouse_example_refuses_its_arguments_before_it_solves(args, frag
 def test_soplex_tolerance_lines_are_dropped_and_the_rest_of_stderr_kept(capfd):
     import os
 
-    from solve.stderr_filter import soplex_filtered
+    from gtpmip.solve.backend.stderr_filter import soplex_filtered
 
     with soplex_filtered():
         os.write(2, b"Cannot set feasibility tolerance to small value 1e-11 without GMP - using 1e-10.\n")
@@ -374,7 +377,7 @@ def test_overlapping_stderr_filters_share_one_and_the_last_out_restores_fd_2(cap
     import os
     import threading
 
-    from solve.stderr_filter import soplex_filtered
+    from gtpmip.solve.backend.stderr_filter import soplex_filtered
 
     before = os.fstat(2)
     inside, leave = threading.Event(), threading.Event()
@@ -420,7 +423,7 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
     main thread's model that offers to the proof's shared incumbent) at its first node after 0.5 s,
     as a user's Ctrl-C would arrive.
     Returns when each model the solve let SCIP solve was handed over (its call of
-    :func:`solve.interrupt.optimize`, kept where the call passed the stop's check), and when the solve
+    :func:`gtpmip.solve.backend.interrupt.optimize`, kept where the call passed the stop's check), and when the solve
     had taken the press (its stop set: a model in the other thread may start between the signal and
     that, before any stop exists).  Not SCIP's own start of the model: one let through just before the
     stop may reach it after the press (a fresh-clone CI run, 12-23), to be stopped at its first event."""
@@ -429,7 +432,7 @@ def _press_ctrl_c_in_the_schema_model(monkeypatch):
     import threading
     import time
 
-    from pyscipopt import SCIP_EVENTTYPE
+    from gtpmip.solve.backend.scip import SCIP_EVENTTYPE
 
 
     started, pressed = [], []
@@ -477,7 +480,7 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
     with status time_limit and a message that says why."""
     import time
 
-    from examples.warehouse.tasks import paper_task
+    from gtpmip.examples.warehouse.tasks import paper_task
 
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
     started, pressed = _press_ctrl_c_in_the_schema_model(monkeypatch)
@@ -495,11 +498,11 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
 def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     """After a Ctrl-C (``Options.stop``) a model comes back unsolved at once, as at its time limit, and
     the proof's shared incumbent reads as halted, so the cutoff models stop at their next LP or node."""
-    from hfg.ground import ground
-    from solve.compress import analyse
-    from solve.graphs import compressed_graph
-    from solve.options import Options
-    from solve.scip_run import Incumbent
+    from gtpmip.hfg.ground import ground
+    from gtpmip.solve.backend.scip_run import Incumbent
+    from gtpmip.solve.model.compress import analyse
+    from gtpmip.solve.model.graphs import compressed_graph
+    from gtpmip.solve.options import Options
 
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
@@ -519,9 +522,8 @@ def test_a_model_whose_stop_came_after_its_callers_last_look_is_not_started():
     is left unsolved (its handlers never initialised) and the caller is told."""
     import threading
 
-    from pyscipopt import SCIP_STAGE, Eventhdlr, Model
-
-    from solve.interrupt import optimize
+    from gtpmip.solve.backend.interrupt import optimize
+    from gtpmip.solve.backend.scip import SCIP_STAGE, Eventhdlr, Model
 
     def model(started: list):
         class Seen(Eventhdlr):
@@ -552,7 +554,7 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
     import threading
     import time
 
-    from examples.warehouse.tasks import paper_task
+    from gtpmip.examples.warehouse.tasks import paper_task
 
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
     runs, pressed = [], []
@@ -583,7 +585,7 @@ def test_a_second_ctrl_c_outside_scip_raises_keyboard_interrupt(ctrl_c):
     import signal
     import threading
 
-    from solve.interrupt import stop_on_ctrl_c
+    from gtpmip.solve.backend.interrupt import stop_on_ctrl_c
 
     stop = threading.Event()
     with stop_on_ctrl_c(stop):
@@ -606,7 +608,7 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
     import threading
     import time
 
-    from solve.free_order import _Beside
+    from gtpmip.solve.policy.free_order import _Beside
 
     stop = threading.Event()
 
@@ -648,13 +650,13 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
 
 
 def test_the_time_limit_counts_from_the_public_call_the_import_of_the_solver_included(monkeypatch):
-    """``solve.solve`` gives the solver the moment it was called: a process's first solve spends about
+    """``gtpmip.solve.solve`` gives the solver the moment it was called: a process's first solve spends about
     2 s importing the solver (JAX, cvxpy, SCIP) before the solver's own clock would start, so that
     ``time_limit=10`` ended near 12 s.  Told that it started 100 s ago, with a limit of 50 s, the
     solver returns its first plan with SCIP never run, and counts its total from then."""
     import time
 
-    import solve.solver as solver
+    from gtpmip.solve.policy import horizon as solver
 
     called = {}
     real = solver.solve
@@ -674,7 +676,7 @@ def test_the_time_limit_counts_from_the_public_call_the_import_of_the_solver_inc
 
 def _fixed_pair(gap: float):
     """A robot to move; two markers that no action moves, ``gap`` apart, to be kept 0.5 apart."""
-    d = dsl.Domain("markers")
+    d = gtpmip.Domain("markers")
     Marker = d.type("marker")
     robot = d.variable("robot", shape=2)
     pose = d.variable("pose", Marker, shape=2)
@@ -689,7 +691,7 @@ def _fixed_pair(gap: float):
     p.init(robot == [0, 0], pose[m1] == [0, 0], pose[m2] == [gap, 0.2])
     p.goal(robot == [2, 0])
     p.separate(pose, [m1, m2], 0.5)
-    p.minimize(dsl.sum_squares(dsl.delta(robot)))
+    p.minimize(gtpmip.sum_squares(gtpmip.delta(robot)))
     return p
 
 
@@ -709,7 +711,7 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
     is built whole and solved (``small``), since it may be the only plan there is."""
     import time
 
-    from solve.compress import analyse
+    from gtpmip.solve.model.compress import analyse
 
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
@@ -725,7 +727,7 @@ def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
 def _two_boxes_from_paper_mode():
     """Two boxes with paper mode's plan read as a start of the free compressed model: the problem, that
     plan, the ground task, its compression, the start, its horizon and the compressed graph."""
-    from solve.compress import analyse
+    from gtpmip.solve.model.compress import analyse
 
     problem = two_boxes()
     paper = solve(problem, order="fixed")
@@ -737,7 +739,7 @@ def _two_boxes_from_paper_mode():
 
 
 def _slow_builds(monkeypatch):
-    """Every model of :mod:`solve.solver` takes 1.3 s more to build (past ``BUILD_GRACE``); returns
+    """Every model of :mod:`gtpmip.solve.policy.horizon` takes 1.3 s more to build (past ``BUILD_GRACE``); returns
     the real Encoding, to set back."""
     import time
 
@@ -773,7 +775,7 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     answer is the start it holds; a model that builds fast enough still gets its solve."""
     import time
 
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     fast = _slow_builds(monkeypatch)
@@ -798,7 +800,7 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     it may be the only plan."""
     import time
 
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     late = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, start, comp,
@@ -827,9 +829,9 @@ def test_a_start_that_misses_a_row_by_solver_tolerance_is_repaired_when_it_is_th
     two-box optimum (its boxes 0.5 apart) with one placement moved 2e-6 towards the other."""
     import time
 
-    from solve.answer import plan_of_start, start_cost
-    from solve.compress import expand
-    from solve.plan import build_plan
+    from gtpmip.solve.model.compress import expand, start_cost
+    from gtpmip.solve.plan.plan import build_plan
+    from gtpmip.solve.policy.answer import plan_of_start
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     states, runs = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp,
@@ -856,9 +858,8 @@ def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypat
     import dataclasses
     import time
 
-    import solve.solver as solver
-    from solve.answer import start_cost
-    from solve.compress import expand
+    from gtpmip.solve.model.compress import expand, start_cost
+    from gtpmip.solve.policy import runs as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     held = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp, len(start[1]))
@@ -886,7 +887,7 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     ``BUILD_GRACE`` is not solved and the answer is its start; one built fast still is."""
     import time
 
-    import solve.solver as solver
+    from gtpmip.solve.policy import runs as solver
 
     problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
     solved = []

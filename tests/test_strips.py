@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 
-import dsl
-from hfg.graph import build_graph
-from hfg.ground import ground
-from solve import solve
-from solve.strips import Steps, StripsModel, is_strips
-from solve.strips_greedy import NoPlan, greedy_strips
-from solve.validate import validate
+import gtpmip
+from gtpmip.hfg.graph import build_graph
+from gtpmip.hfg.ground import ground
+from gtpmip.solve import solve
+from gtpmip.solve.plan.validate import validate
+from gtpmip.solve.strips.greedy import NoPlan, greedy_strips
+from gtpmip.solve.strips.search import Steps, StripsModel, is_strips
 
 from .brute import _applicable, _apply, _goal
 from .conftest import shared_path
@@ -78,7 +78,7 @@ def test_hybrid_tasks_do_not_take_the_strips_path():
 
 def _blocks(name: str):
     domain = shared_path("benchmarks", "pddl", "blocks", "domain.pddl")
-    return dsl.load(str(domain), str(shared_path("benchmarks", "pddl", "blocks", f"probBLOCKS-{name}.pddl")))
+    return gtpmip.load(str(domain), str(shared_path("benchmarks", "pddl", "blocks", f"probBLOCKS-{name}.pddl")))
 
 
 def test_policy_reports_its_proof():
@@ -93,7 +93,7 @@ def test_policy_reports_its_proof():
 def test_time_limit_returns_the_greedy_plan_with_the_proven_bound():
     # gripper 4 (optimal 29) takes Fast Downward a second of search and this path far more than 2 s
     domain = shared_path("benchmarks", "pddl", "gripper", "domain.pddl")
-    problem = dsl.load(str(domain), str(shared_path("benchmarks", "pddl", "gripper", "prob04.pddl")))
+    problem = gtpmip.load(str(domain), str(shared_path("benchmarks", "pddl", "gripper", "prob04.pddl")))
     plan = solve(problem, time_limit=2)
     assert plan.status == "time_limit" and plan.valid and validate(problem, plan).valid
     assert len(plan.steps) >= 29 and plan.bound is not None and plan.bound <= 29

@@ -17,14 +17,14 @@ import random
 import numpy as np
 import pytest
 
-import dsl
-from dsl import Domain, any_of, delta, sum_squares
-from examples.warehouse.tasks import serve, two_boxes
-from hfg.ground import ground
-from solve.cli import main
-from solve.plan import Plan, build_plan
-from solve.polish import polish
-from solve.validate import KINDS, simulate, validate
+import gtpmip
+from gtpmip.cli.main import main
+from gtpmip.dsl import Domain, any_of, delta, sum_squares
+from gtpmip.examples.warehouse.tasks import serve, two_boxes
+from gtpmip.hfg.ground import ground
+from gtpmip.solve.plan.plan import Plan, build_plan
+from gtpmip.solve.plan.polish import polish
+from gtpmip.solve.plan.validate import KINDS, simulate, validate
 
 from .conftest import shared_path
 
@@ -61,7 +61,7 @@ def boxes():
 @pytest.fixture(scope="module")
 def blocks():
     folder = shared_path("benchmarks", "pddl", "blocks")
-    ir = dsl.load(str(folder / "domain.pddl"), str(folder / "probBLOCKS-4-0.pddl"))
+    ir = gtpmip.load(str(folder / "domain.pddl"), str(folder / "probBLOCKS-4-0.pddl"))
     steps = [{"t": t, "action": a, "args": args, "params": {}, "before": {}, "after": {}}
              for t, (a, args) in enumerate(BLOCKS_4_0)]
     plan = {"domain": "blocks", "problem": ir.name, "status": "optimal", "objective": 6.0, "bound": 6.0,

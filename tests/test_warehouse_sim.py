@@ -17,13 +17,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import dsl
-import solve
-from examples.warehouse.tasks import letter_task, two_boxes
-from robots.warehouse import ExecutionFailed, PlanFormatError, SimConfig, execute, read_plan
-from robots.warehouse.__main__ import main
-from robots.warehouse.letter import LetterFormatError, is_thin, parse_letter, segment_polygon, thin_ends
-from robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, _scene, render_gif, render_png
+import gtpmip
+from gtpmip.examples.warehouse.tasks import letter_task, two_boxes
+from gtpmip.robots.warehouse import ExecutionFailed, PlanFormatError, SimConfig, execute, read_plan
+from gtpmip.robots.warehouse.__main__ import main
+from gtpmip.robots.warehouse.letter import LetterFormatError, is_thin, parse_letter, segment_polygon, thin_ends
+from gtpmip.robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, _scene, render_gif, render_png
 
 from .conftest import shared_path
 
@@ -152,7 +151,7 @@ def test_hpd_plan_from_the_reader(tmp_path):
     (:continuous_goals (math (xr==0.0) (yr==0.0) (xb1==1.5) (yb1==-0.2)))
     (:external_constraints (math (x==0) ))
     (:objective_function (math (xr**2+yr**2))))""")
-    plan = solve.solve(dsl.load(str(domain), str(problem)), time_limit=60).to_dict()
+    plan = gtpmip.solve.solve(gtpmip.load(str(domain), str(problem)), time_limit=60).to_dict()
     assert "xb1" in plan["initial_state"]
     r = execute(plan, tolerance=TOL)
     assert r.ok, r.message

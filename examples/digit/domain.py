@@ -8,7 +8,7 @@ and then picks or places with the grasp angle ``theta``:
 
 * ``pick_<surface>(i)``: the item stands on that surface; the new stance and
   ``theta`` lie in the stance region fitted by the IK for the item's height
-  (:mod:`robots.digit.regions`), turned to the surface's heading;
+  (:mod:`gtpmip.robots.digit.regions`), turned to the surface's heading;
 * ``place_<surface>(i)``: the same for the placement point ``g`` (on the
   surface), which becomes the item's pose.
 
@@ -30,9 +30,9 @@ annotations, ``i: dd.Item``, must be evaluated where the actions are made.)
 
 from dataclasses import dataclass, field
 
-from dsl import Domain, Vec, between
-from dsl.model import ActionHandle, LiftedVariable, PredicateHandle, TypeHandle
-from robots.digit.regions import Region, StanceRegions, load_regions
+from gtpmip.dsl import Domain, Vec, between
+from gtpmip.dsl.model import ActionHandle, LiftedVariable, PredicateHandle, TypeHandle
+from gtpmip.robots.digit.regions import Region, StanceRegions, load_regions
 
 from .scene import ITEM_WIDTH, Scene, Surface
 

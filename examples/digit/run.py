@@ -15,16 +15,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-
-import solve  # noqa: E402,F401  (adds problem.solve())
-from examples.digit.tasks import TASKS  # noqa: E402
-from robots.digit.check import check_plan  # noqa: E402
-from solve.cli import output_path, seconds  # noqa: E402
+from gtpmip.cli.args import output_path, seconds
+from gtpmip.examples.digit.tasks import TASKS
+from gtpmip.robots.digit.check import check_plan
 
 
 def plan_task(name: str, time_limit: float = 120.0):
@@ -65,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         plan.to_json(args.json)
         print(f"plan written to {args.json}")
     if args.html:
-        from robots.digit.replay import export_html
+        from gtpmip.robots.digit.replay import export_html
 
         print(f"replay written to {export_html(plan.to_dict(), args.html)}")
     if not ik.ok:

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dsl import between, delta, norm
-from dsl.model import Problem
+from gtpmip.dsl import between, delta, norm
+from gtpmip.dsl.model import Problem
 
 from .domain import DigitDomain, digit_domain
 from .scene import Scene, dining_room, stocking_room

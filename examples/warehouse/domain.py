@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from dsl import Domain, sum_squares
-from dsl.model import ActionHandle, LiftedVariable, PredicateHandle, TypeHandle
+from gtpmip.dsl import Domain, sum_squares
+from gtpmip.dsl.model import ActionHandle, LiftedVariable, PredicateHandle, TypeHandle
 
 REACH = 0.5  # the pick/place guard's radius, as in the authors' files
 

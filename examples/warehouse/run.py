@@ -19,15 +19,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
-
-import solve  # noqa: E402,F401  (adds problem.solve())
-from examples.warehouse.tasks import PAPER_TASKS, paper_task, serve, two_boxes  # noqa: E402
-from solve.cli import execute_and_draw, output_path, seconds  # noqa: E402
+from gtpmip.cli.args import output_path, seconds
+from gtpmip.examples.warehouse.tasks import PAPER_TASKS, paper_task, serve, two_boxes
+from gtpmip.robots.warehouse.cli import execute_and_draw
 
 OTHER_TASKS = {"two_boxes": two_boxes, "serve": serve}
 

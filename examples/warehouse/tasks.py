@@ -2,14 +2,14 @@
 
 A letter is a union of segments; each segment is a conjunction of rows
 ``lo <= a . g <= hi`` on the placement point ``g`` of ``place``.  Boxes must
-end at least ``bdelta`` apart (infinity norm, see :class:`dsl.ir.Separation`).
+end at least ``bdelta`` apart (infinity norm, see :class:`gtpmip.dsl.ir.Separation`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from dsl import any_of, between, delta, sum_squares
+from gtpmip.dsl import any_of, between, delta, sum_squares
 
 from .domain import Warehouse, warehouse
 

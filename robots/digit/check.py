@@ -1,6 +1,6 @@
 """Check every stance and grasp of a Digit plan with the whole-body IK.
 
-A Digit plan (from :mod:`examples.digit`, or any plan with the same
+A Digit plan (from :mod:`gtpmip.examples.digit`, or any plan with the same
 conventions) has steps named ``pick_*`` and ``place_*`` whose first argument
 is the item; after the step, the state holds the stance (``robot`` = x-y,
 ``heading`` = yaw), and the item's centre is ``pose(<item>)`` (x-y-z) before
@@ -16,7 +16,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from dsl.errors import GtpmipError
+from gtpmip.dsl.errors import GtpmipError
 
 from .ik import Grasp, IKResult, Stance, WholeBodyIK, default_ik
 from .regions import ITEM_WIDTH

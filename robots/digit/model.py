@@ -16,7 +16,7 @@ model writer and PlaCo's humanoid tools need:
   head does not pan or tilt) so PlaCo's humanoid finds the frames it asks for.
 
 The URDF is stored as package data (``digit.urdf``) so a fresh install loads
-it without regenerating; ``python -m robots.digit.model`` rewrites it and a
+it without regenerating; ``python -m gtpmip.robots.digit.model`` rewrites it and a
 test checks that the stored file is what this module builds.
 """
 

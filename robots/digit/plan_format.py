@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from dsl.errors import GtpmipError
+from gtpmip.dsl.errors import GtpmipError
 
 # metres from the origin beyond which a pose is refused: the replay walks there footstep by footstep
 # (a robot at 1e308 m asked for more footsteps than an integer holds)

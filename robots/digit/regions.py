@@ -24,7 +24,7 @@ forearm angle, so a stance on the boundary passes the real check with room
 to spare.  The result lies inside the set where IK succeeded, as far as
 sampling shows, and a test re-checks that on samples the fit never saw.
 
-``python -m robots.digit.regions`` refits and rewrites ``stance_regions.json``.
+``python -m gtpmip.robots.digit.regions`` refits and rewrites ``stance_regions.json``.
 """
 
 from __future__ import annotations
@@ -39,9 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+from gtpmip.logs import logger
+
 from .ik import Grasp, Stance, Tolerances, WholeBodyIK
 
-log = logging.getLogger("gtpmip.digit")
+log = logger(__name__)
 
 REGIONS_PATH = Path(__file__).with_name("stance_regions.json")
 # The sampled box of (u, v, phi): phi is also bounded by the grasp-angle rule of the domains.
@@ -215,7 +217,7 @@ class StanceRegions:
         have = ", ".join(f"z={r.z:g} (width {r.width:g})" for r in self.regions)
         raise RegionError(f"no stance region for an object at z={z:g} of width {width:g}; fitted: {have}. "
                           f"Add the height to HEIGHTS in robots/digit/regions.py and run "
-                          f"'python -m robots.digit.regions'")
+                          f"'python -m gtpmip.robots.digit.regions'")
 
     def save(self, path: Path = REGIONS_PATH) -> None:
         data = {"coordinates": "u (forward), v (left) of the object from the stance, phi = grasp angle - yaw",

@@ -1,7 +1,7 @@
 """Replay a Digit plan in meshcat: walking, reaching, pinching and carrying, with the room drawn.
 
 The motion is kinematic, solved frame by frame with the same PlaCo
-whole-body IK as the stance check (:class:`robots.digit.ik.WholeBodyIK`),
+whole-body IK as the stance check (:class:`gtpmip.robots.digit.ik.WholeBodyIK`),
 warm-started from the previous frame:
 
 * **walking** is a quasi-static gait: footsteps at most :data:`STEP_LENGTH`
@@ -85,7 +85,7 @@ def _interp_stance(a: Stance, b: Stance, s: float) -> Stance:
 
 class Replayer:
     """Builds the :class:`Timeline` of a plan dictionary that :func:`check_replay_plan` accepted (see
-    :mod:`robots.digit.check` for its conventions)."""
+    :mod:`gtpmip.robots.digit.check` for its conventions)."""
 
     def __init__(self, plan: dict, ik: WholeBodyIK | None = None, width: float = ITEM_WIDTH):
         self.ik = ik or WholeBodyIK()

@@ -1,6 +1,6 @@
 """``gtpmip view PLAN.json``: replay a Digit plan live in meshcat, or write it as a page.
 
-Registered by :func:`add_subcommand` from the ``gtpmip`` command line; this
+Registered by :func:`register` through :mod:`gtpmip.cli.plugins`; this
 module imports nothing heavy until the command runs, so the other
 subcommands stay quick.
 """
@@ -10,12 +10,12 @@ from __future__ import annotations
 import argparse
 import time
 
+from gtpmip.cli.args import output_path, seconds
 
-def add_subcommand(sub) -> None:
+
+def register(cli) -> None:
     """Add ``view`` to the ``gtpmip`` subcommands."""
-    from solve.cli import output_path, seconds
-
-    view = sub.add_parser("view", help="replay a Digit plan JSON in meshcat (live, or --html for a page)")
+    view = cli.add_subcommand("view", help="replay a Digit plan JSON in meshcat (live, or --html for a page)")
     view.add_argument("plan", help="a plan JSON written by examples/digit/run.py --json")
     view.add_argument("--html", type=output_path,
                       help="write the self-contained replay page here instead of serving it")
@@ -25,7 +25,7 @@ def add_subcommand(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from solve.validate import read_plan_file
+    from gtpmip.solve.plan.plan import read_plan_file
 
     from .replay import export_html, view_live
 

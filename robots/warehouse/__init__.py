@@ -4,7 +4,7 @@
 places boxes with a reaching gripper, and returns an :class:`ExecutionReport`
 (every box's final distance to the plan, pass/fail against a tolerance, the
 recorded trajectory); ``render_gif`` and ``render_png`` draw that trajectory
-over the letter the boxes should form.  ``python -m robots.warehouse PLAN.json``
+over the letter the boxes should form.  ``python -m gtpmip.robots.warehouse PLAN.json``
 does all three from the command line.  Only the plan JSON is read: this
 package does not know how the plan was found.
 """

@@ -1,4 +1,4 @@
-"""``python -m robots.warehouse PLAN.json``: execute a warehouse plan in pymunk, print the report, draw it.
+"""``python -m gtpmip.robots.warehouse PLAN.json``: execute a warehouse plan in pymunk, print the report, draw it.
 
 Exit status 0 when every box (and the robot) ends within the tolerance of the
 plan, 1 when the execution fails, 2 when the plan or letter cannot be read.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dsl.errors import GtpmipError
+from gtpmip.dsl.errors import GtpmipError
 
 from .execute import DEFAULT_TOLERANCE, execute
 from .letter import load_letter
@@ -18,7 +18,7 @@ from .world import SimConfig
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m robots.warehouse", 
+    p = argparse.ArgumentParser(prog="python -m gtpmip.robots.warehouse", 
                                 description="Execute a warehouse plan in pymunk, print the report, draw it.")
     p.add_argument("plan", help="plan JSON written by gtpmip (DSL or HPD names)")
     p.add_argument("--gif", help="write an animated GIF of the execution here")

@@ -4,7 +4,7 @@ The robot follows the planned waypoints (its position after each step) with
 a P-controller on velocity: feed-forward of the planned step velocity plus
 ``kp`` times the error to a reference that moves linearly along the step,
 capped at a speed limit.  Pick and place drive the gripper's reach (see
-:mod:`robots.warehouse.world`).  Nothing here re-checks the plan's logic
+:mod:`gtpmip.robots.warehouse.world`).  Nothing here re-checks the plan's logic
 (``solve/`` validates that); what is checked is that the plan works
 *physically*: every pick finds its box within reach, every place lands the
 box at the planned pose, and after a short settling every box and the robot
@@ -21,25 +21,25 @@ correct plan passes with a wide margin.
 worked; ``report.ok`` says which and ``report.message`` says why, naming each
 box and its distance.  ``report.raise_for_failure()`` turns a failure into an
 :class:`ExecutionFailed`.  A malformed plan raises
-:class:`~robots.warehouse.plan.PlanFormatError` straight away.
+:class:`~gtpmip.robots.warehouse.plan.PlanFormatError` straight away.
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
-from dsl.errors import GtpmipError
+from gtpmip.dsl.errors import GtpmipError
+from gtpmip.logs import logger
 
 from .plan import Step, WarehousePlan, read_plan
 from .trajectory import Trajectory
 from .world import BOX_SIDE, HELD, SimConfig, World, box_side_for
 
-log = logging.getLogger(__name__)
+log = logger(__name__)
 
 DEFAULT_TOLERANCE = 0.05
 OVERLAP = 1e-3  # m: a box set down deeper than this into another is a failed place (pymunk's slop is 1e-3)
@@ -286,7 +286,7 @@ def execute(plan: str | Path | Mapping[str, Any], tolerance: float = DEFAULT_TOL
 
     Returns the report even when the plan fails physically (``report.ok`` is
     False, ``report.message`` names each box and its distance); raises
-    :class:`~robots.warehouse.plan.PlanFormatError` for a plan it cannot read
+    :class:`~gtpmip.robots.warehouse.plan.PlanFormatError` for a plan it cannot read
     and ``ValueError`` for a tolerance that is not positive.
     """
     if not tolerance > 0:

@@ -17,8 +17,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dsl.errors import GtpmipError, read_json_file
-
+from gtpmip.dsl.errors import GtpmipError, read_json_file
 
 Row = tuple[float, tuple[float, float], float]
 Letter = list[list[Row]]

@@ -20,7 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from dsl.errors import GtpmipError, read_json_file
+from gtpmip.dsl.errors import GtpmipError, read_json_file
 
 ACTIONS = ("move", "move_holding", "pick", "place")
 STEP_KEYS = ("t", "action", "args", "params", "before", "after")

@@ -17,7 +17,7 @@ class Trajectory:
 
     ``step[k]`` is the index of the plan step running at sample ``k``
     (``len(step_labels)`` during the final settling); ``status[k, b]`` is
-    0 waiting, 1 held, 2 placed (see :mod:`robots.warehouse.world`).
+    0 waiting, 1 held, 2 placed (see :mod:`gtpmip.robots.warehouse.world`).
     """
 
     title: str
