@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 
@@ -15,11 +16,13 @@ from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, 
 from gtpmip.hfg.ground import ground
 from gtpmip.solve import options, solve
 from gtpmip.solve.backend import scip_run
-from gtpmip.solve.model import graphs
 from gtpmip.solve.options import OPTIMALITY_GAP
 from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.plan.validate import validate
-from gtpmip.solve.policy import starts
+from gtpmip.solve.policy import models, starts
+from gtpmip.solve.policy.context import solve_context
+from gtpmip.solve.policy.models import BUILD_GRACE, Guide, ModelSpec
+from gtpmip.solve.policy.runs import _answer
 
 from .brute import brute_force, shortest_symbolic
 from .conftest import shared_path
@@ -485,7 +488,7 @@ def test_ctrl_c_in_the_schema_model_ends_the_solve_with_the_best_plan_so_far(mon
     paper = solve(paper_task(2, boxes=4, fixed_slots=True), order="fixed", time_limit=60)
     started, pressed = _press_ctrl_c_in_the_schema_model(monkeypatch)
     t0 = time.perf_counter()
-    plan = solve(paper_task(2, boxes=4), start=paper, time_limit=120, jobs=2)
+    plan = solve(paper_task(2, boxes=4), start=paper, time_limit=120, jobs=2, handle_sigint=True)
     # promptly: sooner after the press than the solve had run before it (a fixed 30 s failed at 30.3 s on
     # a slow machine: 22.2 s to the press, 8.1 s after it; without the stop the rest takes minutes there)
     assert pressed and time.perf_counter() - pressed[0] < pressed[0] - t0
@@ -501,17 +504,18 @@ def test_once_stopped_a_model_is_not_solved_and_the_proof_models_see_it():
     from gtpmip.hfg.ground import ground
     from gtpmip.solve.backend.scip_run import Incumbent
     from gtpmip.solve.model.compress import analyse
-    from gtpmip.solve.model.graphs import compressed_graph
     from gtpmip.solve.options import Options
 
-    task = ground(two_boxes().ir)
+    problem = two_boxes()
+    task = ground(problem.ir)
     comp, _ = analyse(task)
     opts = Options()
     live = Incumbent(10.0, opts.stop)
     assert not live.halted
     opts.stop.set()
     assert live.halted
-    run = scip_run.run(task, compressed_graph(task, comp, 20, opts, {}), 20, "count", opts, None, comp=comp, slots=9)
+    ctx = solve_context(problem.ir, task, opts, comp=comp)
+    run = models.run(ctx, ModelSpec(task, ctx.compressed_graph(20), 20, "count", comp, 9), None)
     assert run.status == "time_limit" and run.objective is None and run.seconds == 0.0
 
 
@@ -559,19 +563,19 @@ def test_ctrl_c_between_models_ends_the_solve_with_the_best_plan_so_far(monkeypa
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
     runs, pressed = [], []
 
-    def spy(*args, **kwargs):
+    def spy(ctx, spec, deadline, guide=Guide()):
         main = threading.current_thread() is threading.main_thread()
-        if main and kwargs.get("live") is not None and not pressed and len(runs) >= 3:
+        if main and guide.live is not None and not pressed and len(runs) >= 3:
             pressed.append(time.perf_counter())
             os.kill(os.getpid(), signal.SIGINT)  # in Python, before the model is built
         entered = time.perf_counter()
-        run = real(*args, **kwargs)
+        run = real(ctx, spec, deadline, guide)
         runs.append((entered, run.seconds))
         return run
 
-    real = scip_run.run
-    monkeypatch.setattr(scip_run, "run", spy)
-    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=120)
+    real = models.run
+    monkeypatch.setattr(models, "run", spy)
+    plan = solve(paper_task(2, boxes=3), start=paper, time_limit=120, handle_sigint=True)
     assert pressed and plan.stopped and plan.status == "time_limit", plan.message
     assert plan.message == "stopped by the user (Ctrl-C): the best plan found by then"
     assert plan.valid and plan.objective <= paper.objective + 1e-6
@@ -631,21 +635,21 @@ def test_past_the_time_limit_with_no_goal_by_goal_plan_no_model_is_started(monke
     import time
 
 
-    models = []
+    built = []
 
     def no_plan(*args, **kwargs):
         time.sleep(0.3)  # past the limit below, as the 30-box stages were
         return None
 
-    def spy(*args, **kwargs):
-        models.append(args[3])
-        return run(*args, **kwargs)
+    def spy(ctx, spec, deadline, guide=Guide()):
+        built.append(spec.objective)
+        return run(ctx, spec, deadline, guide)
 
-    run = scip_run.run
+    run = models.run
     monkeypatch.setattr(starts, "goal_by_goal", no_plan)
-    monkeypatch.setattr(scip_run, "run", spy)
+    monkeypatch.setattr(models, "run", spy)
     plan = solve(two_boxes(), time_limit=0.2)
-    assert models == [] and plan.status == "time_limit" and plan.objective is None and not plan.steps
+    assert built == [] and plan.status == "time_limit" and plan.objective is None and not plan.steps
     assert plan.message.startswith("no plan: the time limit was reached") and "start=" in plan.message
 
 
@@ -705,28 +709,9 @@ def test_fixed_objects_apart_within_the_validators_tolerance_are_apart():
     assert "pose(m1)[0] and pose(m2)[0] are fixed closer than the separation 0.5" in close.message
 
 
-def test_a_model_whose_deadline_passes_while_it_is_built_is_not_solved():
-    """A second past its deadline a model stops being built and ends as at its time limit, unsolved (30
-    boxes of task 2: 25 s to encode a count model where the whole solve had 60 s); a goal-by-goal stage
-    is built whole and solved (``small``), since it may be the only plan there is."""
-    import time
-
-    from gtpmip.solve.model.compress import analyse
-
-    task = ground(two_boxes().ir)
-    comp, _ = analyse(task)
-    graph = graphs.compressed_graph(task, comp, 40, options.Options(), {})
-    past = time.perf_counter() - scip_run.BUILD_GRACE - 5.0  # past the deadline and the grace after it
-    cut = scip_run.run(task, graph, 40, "problem", options.Options(), past, comp=comp, slots=9)
-    assert cut.enc.unfinished and cut.status == "time_limit" and cut.objective is None and cut.seconds == 0.0
-    assert cut.size == {}  # a part of a model has no size to report as the model's
-    whole = scip_run.run(task, graph, 40, "count", options.Options(), past, comp=comp, slots=9, small=True)
-    assert not whole.enc.unfinished and whole.objective is not None
-
-
 def _two_boxes_from_paper_mode():
     """Two boxes with paper mode's plan read as a start of the free compressed model: the problem, that
-    plan, the ground task, its compression, the start, its horizon and the compressed graph."""
+    plan, a solve context of it, the start, its horizon, and the spec of the full model at that horizon."""
     from gtpmip.solve.model.compress import analyse
 
     problem = two_boxes()
@@ -734,24 +719,23 @@ def _two_boxes_from_paper_mode():
     task = ground(problem.ir)
     comp, _ = analyse(task)
     start, T = starts.read_start(task, comp, paper)
-    graph = graphs.compressed_graph(task, comp, T, options.Options(), {})
-    return problem, paper, task, comp, start, T, graph
+    ctx = solve_context(problem.ir, task, options.Options(), comp=comp)
+    spec = ModelSpec(task, ctx.compressed_graph(T), T, "problem", comp, len(start[1]))
+    return problem, paper, ctx, start, T, spec
 
 
 def _slow_builds(monkeypatch):
-    """Every model of :mod:`gtpmip.solve.policy.horizon` takes 1.3 s more to build (past ``BUILD_GRACE``); returns
-    the real Encoding, to set back."""
+    """Every model takes 1.3 s more to build (past ``BUILD_GRACE``); returns the real build, to set back."""
     import time
 
+    fast = ModelSpec.encoding
 
-    fast = scip_run.Encoding
+    def slow(self, ctx, deadline):
+        enc = fast(self, ctx, deadline)
+        time.sleep(1.3)
+        return enc
 
-    class Slow(fast):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            time.sleep(1.3)
-
-    monkeypatch.setattr(scip_run, "Encoding", Slow)
+    monkeypatch.setattr(ModelSpec, "encoding", slow)
     return fast
 
 
@@ -760,11 +744,11 @@ def test_a_model_that_holds_a_start_does_not_round_at_random():
     full model, and that solve ended past its time limit); a model that holds a start has a plan, which
     is all that heuristic looks for, so it is off there and on elsewhere."""
 
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    held = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp, len(start[1]))
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
+    held = models.run(ctx, spec, None, Guide(start=start))
     assert held.objective is not None and held.objective <= paper.objective + 1e-6
     assert held.enc.model.getParam("heuristics/randrounding/freq") == -1
-    bare = scip_run.run(task, graph, T, "count", options.Options(), None, comp=comp, slots=len(start[1]))
+    bare = models.run(ctx, dataclasses.replace(spec, objective="count"), None)
     assert bare.enc.model.getParam("heuristics/randrounding/freq") > 0
 
 
@@ -775,20 +759,16 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     answer is the start it holds; a model that builds fast enough still gets its solve."""
     import time
 
-    from gtpmip.solve.policy import runs as solver
-
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
     fast = _slow_builds(monkeypatch)
-    late = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 1.5, start, comp,
-                        len(start[1]))
+    late = models.run(ctx, spec, time.perf_counter() + 1.5, Guide(start=start))
     assert late.status == "time_limit" and late.objective is None and late.seconds == 0.0
     assert late.enc.model.getStatus() == "unknown"  # never optimised
-    assert late.encode_seconds > scip_run.BUILD_GRACE
-    plan = solver._answer(task, problem.ir, options.Options(), start, late, T, "test", {}, time.perf_counter())
+    assert late.encode_seconds > BUILD_GRACE
+    plan = _answer(ctx, start, late, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
-    monkeypatch.setattr(scip_run, "Encoding", fast)
-    timely = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
-                          len(start[1]))
+    monkeypatch.setattr(ModelSpec, "encoding", fast)
+    timely = models.run(ctx, spec, time.perf_counter() + 60, Guide(start=start))
     assert timely.seconds > 0.0 and timely.objective is not None
 
 
@@ -800,26 +780,22 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     it may be the only plan."""
     import time
 
-    from gtpmip.solve.policy import runs as solver
-
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    late = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, start, comp,
-                        len(start[1]))
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
+    late = models.run(ctx, spec, time.perf_counter() - 0.1, Guide(start=start))
     assert late.enc.unfinished and late.status == "time_limit" and late.objective is None and late.seconds == 0.0
-    plan = solver._answer(task, problem.ir, options.Options(), start, late, T, "test", {}, time.perf_counter())
+    plan = _answer(ctx, start, late, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
     assert "no plan of its own" in plan.message and plan.model == {}  # not the size of a model never built
-    real = scip_run.complete_start
-    monkeypatch.setattr(scip_run, "complete_start", lambda *a, **k: (time.sleep(0.5), real(*a, **k))[1])
-    slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 0.3, start, comp,
-                        len(start[1]))  # its twin ends past the deadline
+    real = models.complete_start
+    monkeypatch.setattr(models, "complete_start", lambda *a, **k: (time.sleep(0.5), real(*a, **k))[1])
+    slow = models.run(ctx, spec, time.perf_counter() + 0.3, Guide(start=start))  # its twin ends past the deadline
     assert slow.objective is None and slow.seconds == 0.0 and slow.enc.model.getStatus() == "unknown"
-    cut = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, None, comp,
-                       len(start[1]), cutoff=paper.objective)  # a proof's model: the solve holds its incumbent
+    # a proof's model: the solve holds its incumbent
+    cut = models.run(ctx, spec, time.perf_counter() - 0.1, Guide(cutoff=paper.objective))
     assert cut.enc.unfinished and cut.objective is None and cut.seconds == 0.0
-    bare = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() - 0.1, None, comp,
-                        len(start[1]))
-    assert not bare.enc.unfinished and bare.seconds > 0.0 and bare.objective is not None
+    bare = models.run(ctx, spec, time.perf_counter() - 0.1)
+    # built whole and handed to SCIP for its least second (whether it finds a plan in it depends on the machine)
+    assert not bare.enc.unfinished and bare.seconds > 0.0
 
 
 def test_a_start_that_misses_a_row_by_solver_tolerance_is_repaired_when_it_is_the_answer():
@@ -827,15 +803,13 @@ def test_a_start_that_misses_a_row_by_solver_tolerance_is_repaired_when_it_is_th
     order search's plan read back from its model, put two boxes 0.499999 apart (separation 0.5, SCIP's
     1e-6 tolerance).  A start returned as the answer is repaired as the model's own plan is.  Here the
     two-box optimum (its boxes 0.5 apart) with one placement moved 2e-6 towards the other."""
-    import time
-
     from gtpmip.solve.model.compress import expand, start_cost
     from gtpmip.solve.plan.plan import build_plan
     from gtpmip.solve.policy.answer import plan_of_start
 
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    states, runs = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp,
-                                len(start[1])).enc.read_runs()
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
+    task = ctx.task
+    states, runs = models.run(ctx, spec, None, Guide(start=start)).enc.read_runs()
     place = next(r for r, (_, a, _, _) in enumerate(runs) if task.actions[a].name == "place(b1)")
     level, a, U, k = runs[place]
     runs = [*runs[:place], (level, a, U + [0.0, 2e-6], k), *runs[place + 1:]]  # b1 is placed below b2
@@ -843,8 +817,7 @@ def test_a_start_that_misses_a_row_by_solver_tolerance_is_repaired_when_it_is_th
     cost = start_cost(task, (states, runs))
     check = validate(problem.ir, build_plan(task, x, steps, status="feasible", objective=cost))
     assert [e.split(" are ")[0] for e in check.errors] == ["final state: separation 'b1' and 'b2'"]
-    plan = plan_of_start(task, problem.ir, (states, runs), "time_limit", None, "test", {}, time.perf_counter(), [],
-                         "the start")
+    plan = plan_of_start(ctx, (states, runs), "time_limit", None, "test", "the start")
     assert plan.valid and plan.checks["repaired"] == list(check.errors) and plan.message == "the start"
     assert plan.objective == pytest.approx(cost, rel=1e-4)
 
@@ -855,28 +828,25 @@ def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypat
     start's cost reads back paper mode's plan (11.50, the start 7.50): the start is the answer, with
     the run's status and bound; a model declared infeasible although it holds its start (numerically
     off) answers with the start as a feasible plan, no bound."""
-    import dataclasses
-    import time
-
     from gtpmip.solve.model.compress import expand, start_cost
-    from gtpmip.solve.policy import runs as solver
 
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
-    held = scip_run.run(task, graph, T, "problem", options.Options(), None, start, comp, len(start[1]))
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
+    task = ctx.task
+    held = models.run(ctx, spec, None, Guide(start=start))
     best = held.enc.read_runs()
     cost = start_cost(task, best)
     assert cost < paper.objective * 0.9
     monkeypatch.setattr(held.enc, "read", lambda: expand(task, start[0][0], start[1]))  # paper mode's plan
     for status in ("time_limit", "optimal"):
         run = dataclasses.replace(held, status=status, objective=cost * (1 - 1e-7), bound=cost * (1 - 1e-6))
-        plan = solver._answer(task, problem.ir, options.Options(), best, run, T, "test", {}, time.perf_counter())
+        plan = _answer(ctx, best, run, T, "test")
         assert plan.valid and plan.objective == pytest.approx(cost, rel=1e-9) and plan.status == status
         assert plan.bound == pytest.approx(cost * (1 - 1e-6)) and "as read back and validated" in plan.message
     run = dataclasses.replace(held, status="time_limit", objective=paper.objective * 0.5)  # its plan is read
-    assert solver._answer(task, problem.ir, options.Options(), None, run, T, "test", {}, 0.0).objective == \
+    assert _answer(ctx, None, run, T, "test").objective == \
         pytest.approx(paper.objective, rel=1e-6)  # no start: SCIP's plan, whatever its value said
     run = dataclasses.replace(held, status="infeasible", objective=None, bound=None)
-    plan = solver._answer(task, problem.ir, options.Options(), best, run, T, "test", {}, time.perf_counter())
+    plan = _answer(ctx, best, run, T, "test")
     assert plan.valid and plan.status == "feasible" and plan.bound is None and "numerically off" in plan.message
 
 
@@ -887,9 +857,7 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     ``BUILD_GRACE`` is not solved and the answer is its start; one built fast still is."""
     import time
 
-    from gtpmip.solve.policy import runs as solver
-
-    problem, paper, task, comp, start, T, graph = _two_boxes_from_paper_mode()
+    problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
     solved = []
     real = scip_run.optimize
 
@@ -901,15 +869,13 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
 
     monkeypatch.setattr(scip_run, "optimize", twin_out_of_time)
     fast = _slow_builds(monkeypatch)
-    slow = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
-                        len(start[1]))
+    slow = models.run(ctx, spec, time.perf_counter() + 60, Guide(start=start))
     assert len(solved) == 1 and solved[0].getStatus() == "timelimit" and solved[0].getNSols() == 0
     assert slow.status == "time_limit" and slow.objective is None and slow.completed is None
-    assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > scip_run.BUILD_GRACE
-    plan = solver._answer(task, problem.ir, options.Options(), start, slow, T, "test", {}, time.perf_counter())
+    assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > BUILD_GRACE
+    plan = _answer(ctx, start, slow, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
-    monkeypatch.setattr(scip_run, "Encoding", fast)
+    monkeypatch.setattr(ModelSpec, "encoding", fast)
     solved.clear()
-    quick = scip_run.run(task, graph, T, "problem", options.Options(), time.perf_counter() + 60, start, comp,
-                         len(start[1]))
+    quick = models.run(ctx, spec, time.perf_counter() + 60, Guide(start=start))
     assert len(solved) == 2 and quick.seconds > 0.0 and quick.objective is not None

@@ -333,7 +333,7 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     goal = goal_sets(task)
     first = np.array([min(chains.length((start, p)) for p in firsts[a]) for a in group])
     deleters = _deleters(task, pivot)
-    legs = (functools.partial(_legs, task, group, objects, firsts, goal, cells, pieces, reads, chains, d)
+    legs = (functools.partial(_legs, task, group, objects, _Places(firsts, goal, cells, pieces), reads, chains, d)
             if deleters <= set(group) and set(adders) <= set().union(*follow.values()) else None)
     if len(group) > MAX_OBJECTS:
         priced = None if legs is None else legs(deadline)
@@ -353,8 +353,21 @@ def transitions(task: GroundTask, comp: Compression, deadline: float | None = No
     return Transitions(group, first, W, unpriced=legs)
 
 
-def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal: list, cells: list, pieces: dict,
-          reads: list[int], chains: Chains, d: float, deadline: float | None):
+@dataclass(frozen=True)
+class _Places:
+    """The sets the legs apart run between (:func:`_legs`), as :func:`transitions` finds them, passed
+    as one: ``firsts[a]`` the sets of landmark ``a``'s first time, ``goal`` the goal's, and from
+    :func:`_pieces` the ``cells`` (each one's closed box) and ``pieces[a]`` (one list per set of
+    ``a``'s adders of ``(cell, the set with its placement in that cell)``)."""
+
+    firsts: dict
+    goal: list
+    cells: list
+    pieces: dict
+
+
+def _legs(task: GroundTask, group: list[int], objects: dict, places: _Places, reads: list[int], chains: Chains,
+          d: float, deadline: float | None):
     """``(out, into, home, moved)`` of :class:`Transitions` (None when the deadline passes first).
 
     An adder's set with a cell has the same distances for every object whose columns it renames
@@ -362,6 +375,7 @@ def _legs(task: GroundTask, group: list[int], objects: dict, firsts: dict, goal:
     each such set once per landmark, and the legs of a re-handle once per kind of landmark (thirty
     boxes: the whole bound in 3.7 s; six: 2-3 s, as long as the rest of the transitions, which is
     why they wait for the searches, :func:`_searched`)."""
+    firsts, goal, cells, pieces = places.firsts, places.goal, places.cells, places.pieces
     n, m = len(group), len(cells)
     out, into = np.full((n, m), math.inf), np.full((n, m), math.inf)
     shared: dict[tuple, tuple[list, set]] = {}  # a part's key -> (the part, the landmarks whose part it is)

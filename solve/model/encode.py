@@ -75,6 +75,24 @@ def _is_var(v) -> bool:
 
 
 @dataclass
+class _Disjunct:
+    """One disjunct of a group level's hull (:meth:`Encoding._hull_guards`): what its copies are made from.
+
+    Level ``t``, action ``a``, the disjunct's binary ``w`` (the action's, or one region's), the
+    action's ``z = [x_t, u_a,t]`` with its box ``lo, hi`` (:meth:`Encoding._z`), and ``copies``: each
+    column's copy made so far (column -> its variable), shared by the disjunct's constraints and effects.
+    """
+
+    t: int
+    a: int
+    w: object
+    zs: list
+    lo: np.ndarray
+    hi: np.ndarray
+    copies: dict[int, object] = field(default_factory=dict)
+
+
+@dataclass
 class Encoding:
     """The pyscipopt model of a task at horizon ``T`` and the variables needed to read a plan back."""
 
@@ -280,133 +298,176 @@ class Encoding:
 
     # ------------------------------------------------------------------ the model
     def _build(self) -> None:
-        task, g, m = self.task, self.graph, self.model
-        n = task.n_state
+        """The whole model: the start, then level by level its actions, atoms, states and guards, then
+        the rows over all levels (:meth:`_across_levels`), the goal and the objective."""
+        task, g = self.task, self.graph
         missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
         if missing:
             raise EncodingError(f"problem '{task.problem.name}': no initial value for {', '.join(missing)}")
         self.x.append([float(v) for v in task.init_state])
         self.p.append([1.0 if b else 0.0 for b in task.init_atoms])
-        setters = [set() for _ in range(n)]  # filled per step
+        # which actions of a step set each state entry: one buffer, refilled per step (:meth:`_states`)
+        setters = [set() for _ in range(task.n_state)]
         marks = action_landmarks(task)
         self._once, never = self._counted_groups(set(marks))
         for t in range(self.L):
+            # checked per level, as the levels are most of a large model's build time
             if self.deadline is not None and time.perf_counter() > self.deadline:
                 self.unfinished = True
                 return
             lvl, nxt = g.level(t), g.level(t + 1)
-            acts = [int(a) for a in lvl.actions]
-            if self.skeleton is not None:
-                acts = [a for a in self._skeleton_level(t, acts) if a not in never]
-            required = self.skeleton is not None and self.skeleton[t][1]
-            forced = required and len(acts) == 1  # its one action's binary is fixed to 1
-            qt = {a: m.addVar(vtype="B", lb=1.0 if forced else 0.0, name=f"q_{t}_{a}") for a in acts}
-            self.q.append(qt)
-            if qt:  # a required group takes one of its actions; a single required one has its bound
-                m.addCons(quicksum(qt.values()) == 1 if required and len(qt) > 1 else quicksum(qt.values()) <= 1)
-            self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
-                               for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
-                           for a in acts})
-            self._durations(t, qt)
-            # ---- symbolic: preconditions, effects, frame
-            pt = self.p[t]
-            for a, qa in qt.items():
-                act = task.actions[a]
-                for f in act.pre_pos:
-                    if _is_var(pt[f]):
-                        m.addCons(qa <= pt[f])
-                    elif pt[f] == 0.0:
-                        m.addCons(qa == 0)
-                for f in act.pre_neg:
-                    if _is_var(pt[f]):
-                        m.addCons(qa <= 1 - pt[f])
-                    elif pt[f] == 1.0:
-                        m.addCons(qa == 0)
-            adds: dict[int, list] = {}
-            dels: dict[int, list] = {}
-            for a, qa in qt.items():
-                act = task.actions[a]
-                for f in act.add:
-                    adds.setdefault(int(f), []).append(qa)
-                for f in act.delete:
-                    if f not in act.add:
-                        dels.setdefault(int(f), []).append(qa)
-            p_next = list(pt)
-            for f in sorted(set(adds) | set(dels)):
-                if f not in adds and not _is_var(pt[f]) and pt[f] == 0.0:
-                    continue  # deleting an atom that is false: it stays false
-                # Where the next value is known, it is a constant, as the rows below would force it: a
-                # forced action's effects, or an atom true that only an add touches (a motion that keeps
-                # its precondition).  A skeleton's atoms are then all constants, and its mutex cuts
-                # (pairs with a variable) are none: 30 boxes of task 2 had 41,500 of its 49,000 rows
-                if forced or (f not in dels and not _is_var(pt[f]) and pt[f] == 1.0):
-                    p_next[f] = 1.0 if f in adds else 0.0
-                    continue
-                v = m.addVar(vtype="B", name=f"p_{t + 1}_{f}")
-                p_next[f] = v
-                m.addCons(v <= pt[f] + quicksum(adds.get(f, [])))
-                m.addCons(v >= pt[f] - quicksum(dels.get(f, [])))
-                for qa in adds.get(f, []):
-                    m.addCons(v >= qa)
-                for qa in dels.get(f, []):
-                    m.addCons(v <= 1 - qa)
-            self.p.append(p_next)
-            # ---- continuous: effects and frame
-            for s in setters:
-                s.clear()
-            for a in acts:
-                for col, _ in task.actions[a].effects:
-                    setters[col].add(a)
-            x_next = list(self.x[t])
-            for i in range(n):
-                if setters[i]:
-                    x_next[i] = m.addVar(lb=_fin(nxt.lower[i]), ub=_fin(nxt.upper[i]), name=f"x_{t + 1}_{i}")
-            self.x.append(x_next)
-            for a, qa in qt.items():
-                zs, lo, hi = self._z(t, a)
-                for col, eff in task.actions[a].effects:
-                    e_lo, e_hi = _form(eff).range(lo, hi)
-                    diff = x_next[col] - self._affine(eff, zs)
-                    self._switch_linear(diff, nxt.lower[col] - e_hi, nxt.upper[col] - e_lo, "==", qa)
-            for i in range(n):
-                if not setters[i]:
-                    continue
-                moved = quicksum(qt[a] for a in setters[i])
-                up = nxt.upper[i] - lvl.lower[i]
-                down = lvl.upper[i] - nxt.lower[i]
-                if np.isfinite(up) and np.isfinite(down):
-                    m.addCons(x_next[i] - self.x[t][i] <= up * moved)
-                    m.addCons(self.x[t][i] - x_next[i] <= down * moved)
-                else:
-                    still = m.addVar(vtype="B", name=f"still_{t}_{i}")
-                    m.addCons(still + moved == 1)
-                    m.addConsIndicator(x_next[i] - self.x[t][i] <= 0, still)
-                    m.addConsIndicator(self.x[t][i] - x_next[i] <= 0, still)
-            # ---- guards and action-conditioned task constraints
-            disjuncts = {}  # action -> [(its binary or a region's, the constraints that then hold)]
-            for a, qa in qt.items():
-                act = task.actions[a]
-                zs, lo, hi = self._z(t, a)
-                where = f"step {t} {act.name}"
-                plain = []
-                for gc in act.guards:
-                    if a in self.k[t] and is_control_guard(gc, n):
-                        self._mean_control_guard(gc, zs, self.k[t][a])
-                    else:
-                        self._add_switched(gc, zs, (lo, hi), qa, where)
-                        plain.append(gc)
-                split = None
-                for union in act.conditioned:
-                    picks = self._union(union, zs, (lo, hi), qa, where)
-                    if picks is None:
-                        plain.extend(union[0])
-                    elif split is None:  # the first union of several regions splits the disjunct
-                        split = [(pick, list(region)) for pick, region in zip(picks, union)]
-                disjuncts[a] = [(pick, plain + region) for pick, region in split] if split else [(qa, plain)]
-                if act.cost is not None:
-                    self._action_cost(act.cost, zs, (lo, hi), qa)
+            qt, forced = self._actions(t, lvl, never)
+            self._atoms(t, qt, forced)
+            x_next = self._states(t, qt, lvl, nxt, setters)
+            disjuncts = self._guards(t, qt)
             if self.hull and self.skeleton is not None and self.skeleton[t][1] and len(qt) > 1:
                 self._hull_guards(t, qt, disjuncts, x_next, nxt)
+        self._across_levels(marks)
+
+    def _actions(self, t: int, lvl, never: set[int]) -> tuple[dict, bool]:
+        """Level t's action binaries ``q[t]``, their controls ``u[t]`` and run lengths; with whether the
+        level is *forced* (a skeleton's required level with one action: its binary is fixed to 1)."""
+        m = self.model
+        acts = [int(a) for a in lvl.actions]
+        if self.skeleton is not None:
+            acts = [a for a in self._skeleton_level(t, acts) if a not in never]
+        required = self.skeleton is not None and self.skeleton[t][1]
+        forced = required and len(acts) == 1  # its one action's binary is fixed to 1
+        qt = {a: m.addVar(vtype="B", lb=1.0 if forced else 0.0, name=f"q_{t}_{a}") for a in acts}
+        self.q.append(qt)
+        if qt:  # a required group takes one of its actions; a single required one has its bound
+            m.addCons(quicksum(qt.values()) == 1 if required and len(qt) > 1 else quicksum(qt.values()) <= 1)
+        self.u.append({a: [m.addVar(lb=_fin(lo), ub=_fin(hi), name=f"u_{t}_{a}_{k}")
+                           for k, (lo, hi) in enumerate(zip(lvl.control_lower[a], lvl.control_upper[a]))]
+                       for a in acts})
+        self._durations(t, qt)
+        return qt, forced
+
+    def _atoms(self, t: int, qt: dict, forced: bool) -> None:
+        """The symbolic part of step t: preconditions on ``p[t]``, then ``p[t + 1]`` from the adds and
+        deletes (a new binary only where an atom may change; elsewhere the frame keeps ``p[t]``'s)."""
+        task, m = self.task, self.model
+        pt = self.p[t]
+        # preconditions: a constant atom either allows the action or rules it out (no row with a constant)
+        for a, qa in qt.items():
+            act = task.actions[a]
+            for f in act.pre_pos:
+                if _is_var(pt[f]):
+                    m.addCons(qa <= pt[f])
+                elif pt[f] == 0.0:
+                    m.addCons(qa == 0)
+            for f in act.pre_neg:
+                if _is_var(pt[f]):
+                    m.addCons(qa <= 1 - pt[f])
+                elif pt[f] == 1.0:
+                    m.addCons(qa == 0)
+        # the binaries that add / delete each atom (an atom both deleted and added by one action is added)
+        adds: dict[int, list] = {}
+        dels: dict[int, list] = {}
+        for a, qa in qt.items():
+            act = task.actions[a]
+            for f in act.add:
+                adds.setdefault(int(f), []).append(qa)
+            for f in act.delete:
+                if f not in act.add:
+                    dels.setdefault(int(f), []).append(qa)
+        p_next = list(pt)
+        for f in sorted(set(adds) | set(dels)):
+            if f not in adds and not _is_var(pt[f]) and pt[f] == 0.0:
+                continue  # deleting an atom that is false: it stays false
+            # Where the next value is known, it is a constant, as the rows below would force it: a
+            # forced action's effects, or an atom true that only an add touches (a motion that keeps
+            # its precondition).  A skeleton's atoms are then all constants, and its mutex cuts
+            # (pairs with a variable) are none: 30 boxes of task 2 had 41,500 of its 49,000 rows
+            if forced or (f not in dels and not _is_var(pt[f]) and pt[f] == 1.0):
+                p_next[f] = 1.0 if f in adds else 0.0
+                continue
+            v = m.addVar(vtype="B", name=f"p_{t + 1}_{f}")
+            p_next[f] = v
+            m.addCons(v <= pt[f] + quicksum(adds.get(f, [])))
+            m.addCons(v >= pt[f] - quicksum(dels.get(f, [])))
+            for qa in adds.get(f, []):
+                m.addCons(v >= qa)
+            for qa in dels.get(f, []):
+                m.addCons(v <= 1 - qa)
+        self.p.append(p_next)
+
+    def _states(self, t: int, qt: dict, lvl, nxt, setters: list[set]) -> list:
+        """The continuous part of step t: ``x[t + 1]`` (a new variable only where an action of the step
+        sets the entry: elsewhere it *is* ``x[t]``'s, the frame axiom for free), the switched effects,
+        and the frame rows that hold an entry still when none of its setters is taken."""
+        task, m = self.task, self.model
+        for s in setters:
+            s.clear()
+        for a in qt:
+            for col, _ in task.actions[a].effects:
+                setters[col].add(a)
+        x_next = list(self.x[t])
+        for i in range(task.n_state):
+            if setters[i]:
+                x_next[i] = m.addVar(lb=_fin(nxt.lower[i]), ub=_fin(nxt.upper[i]), name=f"x_{t + 1}_{i}")
+        self.x.append(x_next)
+        # effects: big-M with M the range of x_next - effect on the two levels' boxes
+        for a, qa in qt.items():
+            zs, lo, hi = self._z(t, a)
+            for col, eff in task.actions[a].effects:
+                e_lo, e_hi = _form(eff).range(lo, hi)
+                diff = x_next[col] - self._affine(eff, zs)
+                self._switch_linear(diff, nxt.lower[col] - e_hi, nxt.upper[col] - e_lo, "==", qa)
+        # frame: an entry moves only when one of its setters is taken (indicators where the boxes are unbounded)
+        for i in range(task.n_state):
+            if not setters[i]:
+                continue
+            moved = quicksum(qt[a] for a in setters[i])
+            up = nxt.upper[i] - lvl.lower[i]
+            down = lvl.upper[i] - nxt.lower[i]
+            if np.isfinite(up) and np.isfinite(down):
+                m.addCons(x_next[i] - self.x[t][i] <= up * moved)
+                m.addCons(self.x[t][i] - x_next[i] <= down * moved)
+            else:
+                still = m.addVar(vtype="B", name=f"still_{t}_{i}")
+                m.addCons(still + moved == 1)
+                m.addConsIndicator(x_next[i] - self.x[t][i] <= 0, still)
+                m.addConsIndicator(self.x[t][i] - x_next[i] <= 0, still)
+        return x_next
+
+    def _guards(self, t: int, qt: dict) -> dict:
+        """Step t's guards, action-conditioned task constraints and action costs, switched by the binaries.
+
+        Returns each action's disjuncts for :meth:`_hull_guards`: ``[(its binary, or a region's of its
+        first union of several regions, the constraints that then hold)]``.
+        """
+        task, n = self.task, self.task.n_state
+        disjuncts = {}
+        for a, qa in qt.items():
+            act = task.actions[a]
+            zs, lo, hi = self._z(t, a)
+            where = f"step {t} {act.name}"
+            plain = []
+            for gc in act.guards:
+                # a run's control guard holds on its mean control (no switching needed), not in the hull
+                if a in self.k[t] and is_control_guard(gc, n):
+                    self._mean_control_guard(gc, zs, self.k[t][a])
+                else:
+                    self._add_switched(gc, zs, (lo, hi), qa, where)
+                    plain.append(gc)
+            split = None
+            for union in act.conditioned:
+                picks = self._union(union, zs, (lo, hi), qa, where)
+                if picks is None:
+                    plain.extend(union[0])
+                elif split is None:  # the first union of several regions splits the disjunct
+                    split = [(pick, list(region)) for pick, region in zip(picks, union)]
+            disjuncts[a] = [(pick, plain + region) for pick, region in split] if split else [(qa, plain)]
+            if act.cost is not None:
+                self._action_cost(act.cost, zs, (lo, hi), qa)
+        return disjuncts
+
+    def _across_levels(self, marks: list[int]) -> None:
+        """The rows that tie the levels together (after all of them are built, as they read every
+        level's binaries): the runs' total duration, counted and landmark actions, the landmarks'
+        orders, the always-constraints and mutexes of each level, the goal and the objective."""
+        m = self.model
         if self.compression is not None:
             m.addCons(quicksum(self.dur) <= self.T)
         for a in self._once:
@@ -457,13 +518,13 @@ class Encoding:
             zs, lo, hi = self._z(t, a)
             for w, constraints in parts:
                 weights.append(w)
-                copies: dict[int, object] = {}
+                d = _Disjunct(t, a, w, zs, lo, hi)  # its copies start afresh: each disjunct has its own
                 for gc in constraints:
                     low = gc.lowered
                     form = _form(low)
                     if low.norms or form.concave:
                         continue
-                    ys = [self._hull_copy(t, zs, lo, hi, int(k), w, copies, users, a) for k in form.cols]
+                    ys = [self._hull_copy(d, int(k), users) for k in form.cols]
                     lin = quicksum(float(c) * y for c, y in zip(form.n, ys) if c)
                     if low.is_affine:
                         e = form.c * w + lin
@@ -478,7 +539,7 @@ class Encoding:
                     m.addCons(slack == -(form.c * w + lin))
                     m.addCons(quicksum(e * e for e in squares) <= w * slack)
                 if self.compression is None:
-                    self._hull_effects(t, a, w, zs, lo, hi, copies, users, x_next, nxt)
+                    self._hull_effects(d, users, x_next, nxt)
         for var, used in users.values():
             mine = {id(w) for w, *_ in used}
             rest = quicksum(w for w in weights if id(w) not in mine)
@@ -486,8 +547,7 @@ class Encoding:
             m.addCons(e <= max(hi for *_, hi in used) * rest)
             m.addCons(e >= min(lo for *_, lo, _ in used) * rest)
 
-    def _hull_effects(self, t: int, a: int, w, zs: list, lo, hi, copies: dict, users: dict, x_next: list,
-                      nxt) -> None:
+    def _hull_effects(self, d: _Disjunct, users: dict, x_next: list, nxt) -> None:
         """A disjunct's affine effects in the hull: the next state's copy ``y = c w + sum n_k y_k``.
 
         Without them only the guards hold on the copies, and the next state follows from the big-M
@@ -497,13 +557,14 @@ class Encoding:
         the warehouse's bounds did not move (three and four boxes: the same times), and two boxes' optimum
         came out 1.7e-5 below the unit-step model's (a binary at its integrality tolerance lets the
         next state off by that share of its box)."""
-        for col, eff in self.task.actions[a].effects:
+        w, lo, hi = d.w, d.lo, d.hi
+        for col, eff in self.task.actions[d.a].effects:
             b_lo, b_hi = float(nxt.lower[col]), float(nxt.upper[col])
             if not (eff.is_affine and _is_var(x_next[col]) and np.isfinite(b_lo) and np.isfinite(b_hi)
                     and all(np.isfinite(lo[k]) and np.isfinite(hi[k]) for k in eff.cols)):
                 continue
-            ys = [self._hull_copy(t, zs, lo, hi, int(k), w, copies, users, a) for k in eff.cols]
-            y = self.model.addVar(lb=None, ub=None, name=f"hull_n_{t}_{col}")
+            ys = [self._hull_copy(d, int(k), users) for k in eff.cols]
+            y = self.model.addVar(lb=None, ub=None, name=f"hull_n_{d.t}_{col}")
             self.model.addCons(y == float(eff.const) * w + quicksum(float(c) * v for c, v in zip(eff.lin, ys) if c))
             self.model.addCons(y <= b_hi * w)
             self.model.addCons(y >= b_lo * w)
@@ -539,14 +600,18 @@ class Encoding:
             self._untouched_of[a] = untouched_before(self.task, a)
         return self._untouched_of[a]
 
-    def _hull_copy(self, t: int, zs: list, lo, hi, k: int, w, copies: dict, users: dict, a: int):
-        """Column k of a disjunct (binary ``w``) of action ``a`` in the hull: ``w`` times a constant, or its copy."""
-        if k < self.task.n_state and a in self._once and k in self._untouched(a):
+    def _hull_copy(self, d: _Disjunct, k: int, users: dict):
+        """Column k of a disjunct (binary ``w``) of action ``a`` in the hull: ``w`` times a constant, or its copy.
+
+        A new copy is registered in ``users`` (the level's columns and their copies) for the sum rows
+        of :meth:`_hull_guards`."""
+        zs, lo, hi, w, copies = d.zs, d.lo, d.hi, d.w, d.copies
+        if k < self.task.n_state and d.a in self._once and k in self._untouched(d.a):
             return float(self.task.init_state[k]) * w
         if not _is_var(zs[k]):
             return float(zs[k]) * w
         if k not in copies:
-            y = self.model.addVar(lb=None, ub=None, name=f"hull_{t}_{k}")
+            y = self.model.addVar(lb=None, ub=None, name=f"hull_{d.t}_{k}")
             self.model.addCons(y <= float(hi[k]) * w)
             self.model.addCons(y >= float(lo[k]) * w)
             copies[k] = y

@@ -1,4 +1,4 @@
-"""The graphs a solve builds beside the unit one: the backend by size, and the compressed graphs, one per run length."""
+"""The graphs a solve builds beside the unit one: the backend by size, and the graph of runs of up to K steps."""
 
 from __future__ import annotations
 
@@ -23,13 +23,9 @@ def backend_for(task: GroundTask, backend: str) -> str:
     return "jax" if len(task.actions) * max(1, task.n_state) > JAX_ABOVE else "numpy"
 
 
-def compressed_graph(task, comp: Compression, K: int, opts: Options, timing: dict):
-    """The graph of runs of up to K unit steps, built once per K in a solve (the policy asks for the
-    goal-by-goal plan's length, then for the horizon, often the same)."""
-    built = task.__dict__.setdefault("_compressed_graphs", {})
-    if K not in built:
-        built[K] = build_graph(compressed_task(task, comp, K), max_levels=opts.max_levels,
-                               backend=backend_for(task, opts.backend))
-        timing["graph"] = timing.get("graph", 0.0) + built[K].seconds
-        log.info("compressed graph (runs of up to %d steps): first goal level %s", K, built[K].first_goal_level)
-    return built[K]
+
+def compressed_graph(task: GroundTask, comp: Compression, K: int, opts: Options):
+    """The graph of the compressed task whose runs take up to K unit steps (a solve keeps one per K:
+    :meth:`gtpmip.solve.policy.context.SolveContext.compressed_graph`)."""
+    return build_graph(compressed_task(task, comp, K), max_levels=opts.max_levels,
+                       backend=backend_for(task, opts.backend))

@@ -6,7 +6,6 @@ one that fails is a bug, raised loudly); a start returned as the answer is re-va
 
 from __future__ import annotations
 
-import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -16,12 +15,15 @@ from gtpmip.dsl.ir import ProblemIR
 from gtpmip.hfg.ground import GroundTask
 from gtpmip.logs import logger
 from gtpmip.solve.model.compress import expand, steps_cost
-from gtpmip.solve.options import OPTIMALITY_GAP, Options
+from gtpmip.solve.options import OPTIMALITY_GAP
 from gtpmip.solve.plan.plan import Plan, build_plan, gap_of
 from gtpmip.solve.plan.validate import read_steps, validate
+from gtpmip.solve.status import Status
+
+from .context import SolveContext
 
 if TYPE_CHECKING:
-    from gtpmip.solve.backend.scip_run import Run
+    from .models import Run
 
 log = logger(__name__)
 
@@ -41,18 +43,6 @@ def _trim(states: np.ndarray, steps: list, idle_free: bool) -> tuple[np.ndarray,
     return states[:T + 1], T
 
 
-def add_runs(timing: dict[str, float], runs: list) -> dict[str, float]:
-    timing["encode"] = timing.get("encode", 0.0) + sum(r.encode_seconds for r in runs)
-    timing["solve"] = timing.get("solve", 0.0) + sum(r.seconds for r in runs)
-    return timing
-
-
-def timing_with_total(timing: dict[str, float], t_start: float) -> dict[str, float]:
-    out = {k: round(v, 4) for k, v in timing.items()}
-    out["total"] = round(time.perf_counter() - t_start, 4)
-    return out
-
-
 def record_check(plan: Plan, check, what: str = "the solver's plan") -> None:
     """Keep the validator's verdict on the plan; a plan that fails it is a bug, raised loudly."""
     plan.validation = {"valid": check.valid, "errors": list(check.errors)}
@@ -60,16 +50,15 @@ def record_check(plan: Plan, check, what: str = "the solver's plan") -> None:
         raise SolverError(f"{what} does not validate:\n  " + "\n  ".join(check.errors))
 
 
-def finish(task: GroundTask, run: Run, reason: str, timing, t_start, opts: Options, ir) -> Plan:
-    add_runs(timing, [run])
+def finish(ctx: SolveContext, run: Run, reason: str) -> Plan:
+    """The model's own plan (validated, repaired, cross-checked), or its lack of one, as the answer."""
+    task, ir = ctx.task, ctx.ir
     T = run.enc.T
     size = run.size
-    base = dict(domain=ir.domain.name, problem=ir.name)
     if run.objective is None:
         msg = run.enc.infeasible_reason or f"the MICP at horizon {T} is {run.status}"
-        return Plan(**base, status=run.status, objective=None, bound=run.bound, gap=None, horizon=T,
-                    timing_s=timing_with_total(timing, t_start), model=size, message=f"no plan: {msg}",
-                    horizon_reason=reason)
+        return Plan(**ctx.names, status=run.status, objective=None, bound=run.bound, gap=None, horizon=T,
+                    timing_s=ctx.timing_s(), model=size, message=f"no plan: {msg}", horizon_reason=reason)
     states, steps = run.enc.read()
     states, horizon = _trim(states, steps, run.enc._idle_is_free())
     # the reported cost is that of the returned trajectory (SCIP's value can differ in the 7th digit)
@@ -81,16 +70,17 @@ def finish(task: GroundTask, run: Run, reason: str, timing, t_start, opts: Optio
         plan, check = _repair(task, ir, plan, check)
     record_check(plan, check)
     plan.checks.update(root_bound=run.root_bound, first_incumbent_s=run.first_incumbent_s)
-    plan = polished(task, ir, plan, opts)
-    plan.timing_s = timing_with_total(timing, t_start)
+    plan = polished(ctx, plan)
+    plan.timing_s = ctx.timing_s()
     return plan
 
 
-def polished(task: GroundTask, ir, plan: Plan, opts: Options) -> Plan:
+def polished(ctx: SolveContext, plan: Plan) -> Plan:
     """An optimal plan with cvxpy's cross-check (:func:`cross_check`), where it has a continuous part
     to re-solve exactly (with ``disc_sides`` its guards are polygons: :func:`exact_guards` does it)."""
-    if opts.polish and plan.status == "optimal" and plan.steps and task.n_state and not opts.disc_sides:
-        return cross_check(task, ir, plan)
+    opts = ctx.opts
+    if opts.polish and plan.status == Status.OPTIMAL and plan.steps and ctx.task.n_state and not opts.disc_sides:
+        return cross_check(ctx.task, ctx.ir, plan)
     return plan
 
 
@@ -118,7 +108,7 @@ def _reoptimised(task: GroundTask, ir, plan: Plan, status: str, bound: float | N
     from gtpmip.solve.plan.polish import polish_plan
 
     pol = polish_plan(task, plan) if pol is None else pol
-    if pol.status != "optimal":
+    if pol.status != Status.OPTIMAL:
         return None
     read, _ = read_steps(task, plan)
     sequence = [(s.t, s.action.index) for s in read.steps]
@@ -142,7 +132,7 @@ def cross_check(task: GroundTask, ir, plan: Plan) -> Plan:
     from gtpmip.solve.plan.polish import polish_plan
 
     pol = polish_plan(task, plan)
-    if pol.status != "optimal":
+    if pol.status != Status.OPTIMAL:
         plan.checks["polish_status"] = pol.status
         return plan
     diff = (pol.objective - plan.objective) / max(1.0, abs(plan.objective))
@@ -175,44 +165,43 @@ def exact_guards(ir: ProblemIR, task: GroundTask, plan: Plan, sides: int) -> Pla
     plan's when it validates (never dearer: the polygon plan is feasible for the exact problem).
     """
     inner = dict(sides=sides, status=plan.status, objective=plan.objective, bound=plan.bound)
-    got = _reoptimised(task, ir, plan, status="feasible", bound=None)
+    got = _reoptimised(task, ir, plan, status=Status.FEASIBLE, bound=None)
     if got is not None and got[1].valid and got[0].objective < plan.objective:
         better = got[0]
         better.validation = {"valid": True, "errors": []}
         better.timing_s, better.checks = plan.timing_s, dict(plan.checks)
         plan = better
-    plan.status = "feasible" if plan.status == "optimal" else plan.status
+    plan.status = Status.FEASIBLE if plan.status == Status.OPTIMAL else plan.status
     plan.bound = plan.gap = None
     plan.checks["polygon"] = inner
     return plan
 
 
-def plan_of_start(task, ir, start: tuple, status: str, bound: float | None, reason: str, timing, t_start,
-                  runs: list, message: str, size: dict | None = None) -> Plan:
+def plan_of_start(ctx: SolveContext, start: tuple, status: Status, bound: float | None, reason: str, message: str,
+                  size: dict | None = None) -> Plan:
     """A plan (level states, runs) as the answer, re-validated, with a bound where one is known.
 
     A start read back from a model meets its rows only to SCIP's tolerance, as the model's own plan
     does, and is repaired as that one is (:func:`_repair`): 19 boxes of task 1 at ``time_limit=10``
     from paper mode's plan ended in an error, its search's plan missing a separation by 1e-6."""
-    add_runs(timing, runs)
+    task, ir = ctx.task, ctx.ir
     x, steps = expand(task, start[0][0], start[1])
     objective = steps_cost(task, x, steps)
     if bound is not None and not -1e19 < bound < 1e19:
         bound = None
     elif bound is not None and bound > objective + 1e-9:  # a proof reaches past the plan's own cost
-        bound = objective if status == "optimal" else None  # within tolerances; else it is not this plan's
+        bound = objective if status == Status.OPTIMAL else None  # within tolerances; else it is not this plan's
     plan = build_plan(task, x, steps, status=status, objective=objective, bound=bound, model=size or {},
                       horizon_reason=reason, message=message)
     check = validate(ir, plan)
     if not check.valid:
         plan, check = _repair(task, ir, plan, check)
     record_check(plan, check, "the start plan")
-    plan.timing_s = timing_with_total(timing, t_start)
+    plan.timing_s = ctx.timing_s()
     return plan
 
 
-def plan_of_runs(task, ir, start: tuple, run: Run, reason: str, timing, t_start,
-                 read_back: float | None = None) -> Plan:
+def plan_of_runs(ctx: SolveContext, start: tuple, run: Run, reason: str, read_back: float | None = None) -> Plan:
     """The start itself, when SCIP stopped before it had a solution of its own, or with a dearer one
     (by its value, or ``read_back``: the cost of its plan as read back and validated).
 
@@ -227,27 +216,27 @@ def plan_of_runs(task, ir, start: tuple, run: Run, reason: str, timing, t_start,
     if run.objective is not None:
         found = f"{run.objective:.6g}" if read_back is None else f"{read_back:.6g}, as read back and validated"
         why = f"SCIP's best plan ({found}) is dearer than its start"
-        status = run.status if run.status in ("optimal", "feasible") else "time_limit"
-    elif run.status == "infeasible":
-        why, status = "SCIP declared the model infeasible, numerically off: its start is a plan of it", "feasible"
+        status = run.status if run.status in (Status.OPTIMAL, Status.FEASIBLE) else Status.TIME_LIMIT
+    elif run.status == Status.INFEASIBLE:
+        why = "SCIP declared the model infeasible, numerically off: its start is a plan of it"
+        status = Status.FEASIBLE
     else:
-        why, status = "SCIP found no plan of its own within the time limit", "time_limit"
-    plan = plan_of_start(task, ir, start, status, None if run.status == "infeasible" else run.bound,
-                         reason, timing, t_start, [run], f"{why}: the start plan is returned", run.size)
+        why, status = "SCIP found no plan of its own within the time limit", Status.TIME_LIMIT
+    plan = plan_of_start(ctx, start, status, None if run.status == Status.INFEASIBLE else run.bound,
+                         reason, f"{why}: the start plan is returned", run.size)
     plan.checks["root_bound"] = run.root_bound
     return plan
 
 
-def rounded_answer(plan: Plan, count: Run, reason: str, timing, t_start) -> Plan:
+def rounded_answer(ctx: SolveContext, plan: Plan, count: Run, reason: str) -> Plan:
     """The rounded plan (validated), where the count model found none in the time left (or was
     stopped): status 'time_limit', no bound."""
-    add_runs(timing, [count])
-    plan.status = "time_limit"
+    plan.status = Status.TIME_LIMIT
     plan.horizon_reason = f"{reason}: not found in time; {plan.horizon_reason}"
     plan.message = ("time limit reached before the count model found a plan: the plan of the run lengths "
                     "relaxed and rounded up is returned")
     plan.model = count.size
-    plan.timing_s = timing_with_total(timing, t_start)
+    plan.timing_s = ctx.timing_s()
     return plan
 
 
@@ -259,4 +248,4 @@ def lift_bound(plan: Plan, bound: float) -> None:
     plan.bound = min(bound, plan.objective)
     plan.gap = gap_of(plan.objective, plan.bound)
     if plan.gap <= OPTIMALITY_GAP:
-        plan.status = "optimal"
+        plan.status = Status.OPTIMAL

@@ -13,31 +13,32 @@ import os
 import threading
 import time
 
+from dataclasses import dataclass
+
 from gtpmip.logs import logger
-from gtpmip.solve.backend import scip_run  # scip_run.run: called through its module, one name to wrap for every model
 from gtpmip.solve.backend.scip_run import Incumbent
 from gtpmip.solve.backend.stderr_filter import soplex_filtered
 from gtpmip.solve.bounds.order_bound import OrderBound
 from gtpmip.solve.bounds.path_bound import PathBound, path_bound
-from gtpmip.solve.model.compress import Compression, expand, runs_of, start_cost, steps_cost
-from gtpmip.solve.model.graphs import compressed_graph
+from gtpmip.solve.model.compress import expand, runs_of, start_cost, steps_cost
 from gtpmip.solve.model.skeleton import skeleton_along
 from gtpmip.solve.options import OPTIMALITY_GAP, Options
 from gtpmip.solve.plan.plan import Plan
+from gtpmip.solve.status import Status
 
+from . import models  # models.run: called through its module, one name to wrap for every model
 from .answer import lift_bound
-from .order_search import search_from_each, sequence_of, windowed
+from .context import SolveContext
+from .models import Guide, ModelSpec
+from .order_search import SearchLimits, Sequence, search_from_each, sequence_of, windowed
 
 log = logger(__name__)
 
 
-ORDER_BOUND_SHARE = 0.1  # of the time left, at most, for the order bound (six boxes: about 2 s)
-
-
-def path_floor(task, comp: Compression, objective: str, opts: Options, T: int) -> PathBound | None:
+def path_floor(ctx: SolveContext, T: int) -> PathBound | None:
     """The path bound at horizon T (:mod:`gtpmip.solve.bounds.path_bound`) for a free order's own objective (paper
     mode's relaxation needs no help: its order fixes which box each step handles)."""
-    return path_bound(task, comp, T) if objective == "problem" and opts.order == "free" else None
+    return path_bound(ctx.task, ctx.comp, T) if ctx.objective == "problem" and ctx.opts.order == "free" else None
 
 
 def with_floor(plan: Plan, floor: PathBound | None) -> Plan:
@@ -53,18 +54,28 @@ def with_floor(plan: Plan, floor: PathBound | None) -> Plan:
     return plan
 
 
-def with_proofs(plan: Plan, record: dict | None, proof: dict | None, floor: PathBound | None,
-                searched: dict | None) -> Plan:
-    """The plan with what the order search, the schema skeleton and the proof by lengths found in its
-    checks, its bound lifted to the proof's, then to the path bound (:func:`with_floor`)."""
-    if searched is not None:
-        plan.checks["order_search"] = searched
-    if record is not None:
-        plan.checks["schema_skeleton"] = record
-    if proof is not None:
-        plan.checks["by_lengths"] = proof
-        lift_bound(plan, proof["bound"])
-    return with_floor(plan, floor)
+@dataclass
+class Proofs:
+    """What a free order's models found on the way to the answer: the path bound (``floor``), the
+    order search's record (``searched``), the shortest schema skeleton's (``record``) and the proof by
+    lengths (``proof``); each None where it did not run."""
+
+    floor: PathBound | None = None
+    searched: dict | None = None
+    record: dict | None = None
+    proof: dict | None = None
+
+    def applied(self, plan: Plan) -> Plan:
+        """The plan with what they found in its checks, its bound lifted to the proof's, then to the
+        path bound (:func:`with_floor`)."""
+        if self.searched is not None:
+            plan.checks["order_search"] = self.searched
+        if self.record is not None:
+            plan.checks["schema_skeleton"] = self.record
+        if self.proof is not None:
+            plan.checks["by_lengths"] = self.proof
+            lift_bound(plan, self.proof["bound"])
+        return with_floor(plan, self.floor)
 
 
 def provable(sks: dict | None, floor: PathBound | None) -> bool:
@@ -72,11 +83,8 @@ def provable(sks: dict | None, floor: PathBound | None) -> bool:
     return bool(sks) and floor is not None and floor.all_still
 
 
-LENGTH_SHARE = 0.5  # of the time left, for each longer skeleton's model with the incumbent as cutoff
-
-
-def skeletons_solved(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                     start: tuple, spent: list, sks: dict, floor: PathBound | None, runner_up: tuple | None = None):
+def skeletons_solved(ctx: SolveContext, T: int, start: tuple, sks: dict, proofs: Proofs,
+                     runner_up: tuple | None = None) -> tuple[tuple, tuple | None]:
     """The search over orders (:func:`_order_searched`, from ``start``, then from ``runner_up`` if
     time is left), the shortest schema skeleton's model (:func:`_by_schemas`), then the start's own
     sequence (:func:`sequence_optimised`), unless the start is still the search's plan, whose own
@@ -91,32 +99,30 @@ def skeletons_solved(task, comp: Compression, objective: str, opts: Options, dea
     nothing, beside the cutoff model's 40.  Both models' levels come from one graph, which is why
     :meth:`gtpmip.hfg.graph.HybridFunnelGraph.level` extends it under a lock.  Returns the start, the
     search's and the schema model's records and the cutoff models' outcome (None where they did
-    not run, :func:`by_lengths` then runs them in turn).
+    not run, :func:`by_lengths` then runs them in turn); the records go in ``proofs``.
     """
+    task, opts, floor = ctx.task, ctx.opts, proofs.floor
     live = Incumbent(start_cost(task, start), opts.stop)
     beside = (opts.jobs or min(2, os.cpu_count() or 1)) > 1 and provable(sks, floor)
     if beside:  # built here, once, before two threads would build it at once
-        compressed_graph(task, comp, T, opts, timing)
+        ctx.compressed_graph(T)
     with soplex_filtered(opts.filter_stderr and not opts.verbose):  # one filter for both threads: fd 2 is the process's
-        lengths = _Beside(lambda: _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor,
-                                                 live, spent, True)) if beside else None
+        lengths = _Beside(lambda: _cutoff_models(ctx, T, sks, floor, live, True)) if beside else None
         try:
-            start, searched = _order_searched(task, comp, objective, opts, deadline, timing, T, start, spent, live,
-                                              floor, runner_up)
-            settled = start if searched is not None and searched["own_sequence"] else None
+            start, proofs.searched = _order_searched(ctx, T, start, live, floor, runner_up)
+            settled = start if proofs.searched is not None and proofs.searched["own_sequence"] else None
             live.offer(start_cost(task, start))
-            start, record = _by_schemas(task, comp, objective, opts, deadline, timing, T, start, spent, sks,
-                                        floor, live)
+            start, proofs.record = _by_schemas(ctx, T, start, sks, floor, live)
             live.offer(start_cost(task, start))
             if start is not settled:  # else the search solved this very model (30 boxes of task 2: 37 s)
-                start = sequence_optimised(task, comp, objective, opts, deadline, timing, T, start, spent)
+                start = sequence_optimised(ctx, T, start)
             live.offer(start_cost(task, start))
         except BaseException:
             live.halt()  # the helper's model stops at its next LP or node instead of running to its limit
             raise
         finally:
-            models = lengths.result(opts.stop) if lengths is not None else None
-    return start, searched, record, models
+            beside_models = lengths.result(opts.stop) if lengths is not None else None
+    return start, beside_models
 
 
 class _Beside:
@@ -148,34 +154,33 @@ class _Beside:
         return self._out["value"]
 
 
-def by_lengths(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-               sks: dict, record: dict | None, floor: PathBound | None, spent: list,
-               models: tuple | None = None) -> tuple[tuple, dict | None]:
+def by_lengths(ctx: SolveContext, T: int, start: tuple, sks: dict, proofs: Proofs,
+               beside: tuple | None = None) -> tuple:
     """A bound for the whole problem: for each number L of non-motion actions, one bound over the
     plans that take L of them.
 
     Every plan of the horizon lies in the schema skeleton of its own L (``sks``).  The shortest one's
-    model was solved (``record``).  A plan with L non-motion actions that leave the robot where it is
+    model was solved (``proofs.record``).  A plan with L non-motion actions that leave the robot where it is
     moves in at most T - L steps, so it costs at least the path bound over T - L steps, and the
     order bound (:mod:`gtpmip.solve.bounds.order_bound`: the boxes apart, at most (L - 2n) / 2 of them handled
     twice) where it was found; :meth:`PathBound.floor_with` takes the least of the two's larger over
     every length from L on, so it grows with L: from the first L where that passes the incumbent's
     cost, no longer plan can be cheaper.  Each length in between has its skeleton's
-    model with the incumbent as cutoff (``models``, from :func:`_cutoff_models`, run here when
+    model with the incumbent as cutoff (``beside``, from :func:`_cutoff_models`, run here when
     they did not run beside the schema model); a cheaper plan found there becomes the start.
     Three boxes of task 2: the path bound over 35 - 8 steps is 69.4, above the 6-action optimum
-    67.96, so that optimum is the problem's.  Returns the start and ``{"bound", "lengths": [[L,
-    status, bound]], "exhaustive"}`` (every length had its model or the path bound), None where
-    the path bound or the shortest skeleton's bound is missing; ``"first_orders": [[L, k]]``: the
-    models that took only k orders of first times (:func:`_first_orders`).
+    67.96, so that optimum is the problem's.  Returns the start; ``proofs.proof`` becomes ``{"bound",
+    "lengths": [[L, status, bound]], "exhaustive"}`` (every length had its model or the path bound),
+    None where the path bound or the shortest skeleton's bound is missing; ``"first_orders": [[L, k]]``:
+    the models that took only k orders of first times (:func:`_first_orders`).
     """
+    task, floor, record = ctx.task, proofs.floor, proofs.record
     if not provable(sks, floor) or record is None or record["bound"] is None:
-        return start, None
-    if models is None:
-        live = Incumbent(start_cost(task, start), opts.stop)
-        models = _cutoff_models(task, comp, objective, opts, deadline, timing, T, sks, floor, live, spent,
-                                record["bound"] >= live.cost * (1 - OPTIMALITY_GAP))
-    modelled, exhaustive, better, narrowed = models
+        return start
+    if beside is None:
+        live = Incumbent(start_cost(task, start), ctx.stop)
+        beside = _cutoff_models(ctx, T, sks, floor, live, record["bound"] >= live.cost * (1 - OPTIMALITY_GAP))
+    modelled, exhaustive, better, narrowed = beside
     if better is not None and start_cost(task, better) < start_cost(task, start) - 1e-9:
         start = better
     cost = start_cost(task, start)
@@ -192,11 +197,12 @@ def by_lengths(task, comp: Compression, objective: str, opts: Options, deadline,
     if rest:  # the floor at the first length left holds for all of them (it is the least over longer ones)
         found.append([rest[0], floor.name, floor.floor_with(rest[0])])
         bounds.append(floor.floor_with(rest[0]))
-    return start, {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive, "first_orders": first_orders}
+    proofs.proof = {"bound": min(bounds), "lengths": found, "exhaustive": exhaustive, "first_orders": first_orders}
+    return start
 
 
-def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, sks: dict,
-                   floor: PathBound, live: Incumbent, spent: list, proven: bool) -> tuple[list, bool, tuple | None]:
+def _cutoff_models(ctx: SolveContext, T: int, sks: dict, floor: PathBound, live: Incumbent,
+                   proven: bool) -> tuple[list, bool, tuple | None, dict]:
     """The models of the skeletons longer than the shortest, in turn, with the incumbent as cutoff
     ('infeasible': nothing there is cheaper), up to the first length the path bound covers.
 
@@ -213,6 +219,7 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
     (``exhaustive``), the cheapest plan found below the cutoff, or None, and ``{L: orders}`` for
     the models restricted to some orders.
     """
+    task, opts = ctx.task, ctx.opts
     lengths = sorted(sks)
     found: list = []
     better = None
@@ -228,35 +235,33 @@ def _cutoff_models(task, comp: Compression, objective: str, opts: Options, deadl
                 return found, False, better, narrowed
             if not proven:
                 return found, False, better, narrowed  # a length is unproven: the full model's time
-            share = deadline_share(deadline, LENGTH_SHARE, _last_modelled(floor, longer, cost))
+            share = ctx.budget.share(ctx.budget.LENGTH, _last_modelled(floor, longer, cost))
             levels = sks[L].levels
             covered = floor.floor_with(L)
             # after a restart, the orders left at a cost at or above this one: still every one below it
             orders = restart if restart is not None else _first_orders(floor, opts, L, T, cost)
-            graph = compressed_graph(task, comp, T, opts, timing)
-            run = scip_run.run(task, graph, T, objective, opts, share, None, comp, len(levels), levels,
-                               cutoff=cost, live=live,
-                               extend=lambda c, longer=longer: deadline if _last_modelled(floor, longer, c) else None,
-                               covered=covered, first_orders=orders,
-                               narrower=lambda c, L=L, orders=orders: _narrower(floor, opts, L, T, c, orders))
-            spent.append(run)
+            spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, ctx.comp, len(levels), levels, orders)
+            guide = Guide(cutoff=cost, live=live, covered=covered,
+                          extend=lambda c, longer=longer: ctx.deadline if _last_modelled(floor, longer, c) else None,
+                          narrower=lambda c, L=L, orders=orders: _narrower(floor, opts, L, T, c, orders))
+            run = models.run(ctx, spec, share, guide)
             restart = run.restart
             if restart is None:
                 break
         if orders is not None:
             narrowed[L] = len(orders)
-        if covered >= live.cost and run.status != "infeasible":
+        if covered >= live.cost and run.status != Status.INFEASIBLE:
             return found, True, better, narrowed  # a cheaper incumbent came while it solved: the path bound covers it
         status = run.status
         if run.objective is not None:
             x, steps = run.enc.read()
             found_cost = steps_cost(task, x, steps)
             if found_cost < live.cost - 1e-9:
-                better = runs_of(task, comp, x[0], steps)
+                better = runs_of(task, ctx.comp, x[0], steps)
                 live.offer(found_cost)
-            elif status == "optimal" and run.objective >= run.cutoff:
-                status = "infeasible"  # its plan came before a tighter cutoff: nothing is below that one
-        bound = run.cutoff if status == "infeasible" else run.bound
+            elif status == Status.OPTIMAL and run.objective >= run.cutoff:
+                status = Status.INFEASIBLE  # its plan came before a tighter cutoff: nothing is below that one
+        bound = run.cutoff if status == Status.INFEASIBLE else run.bound
         if orders is not None and bound is not None:
             bound = min(bound, cost)  # the orders left out cost at least the cost they were cut at
         found.append([L, status, bound])
@@ -293,18 +298,7 @@ def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> b
     return floor is not None and floor.all_still and (not longer or floor.floor_with(longer[0]) >= cost)
 
 
-def deadline_share(deadline: float | None, share: float, last: bool) -> float | None:
-    """A model's deadline: ``share`` of the time left, or all of it for the last model the proof needs."""
-    if deadline is None or last:
-        return deadline
-    return time.perf_counter() + share * (deadline - time.perf_counter())
-
-
-SCHEMA_SHARE = 0.5  # of the time left, for the shortest schema skeleton's model
-
-
-def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int, start: tuple,
-                spent: list, sks: dict, floor: PathBound | None,
+def _by_schemas(ctx: SolveContext, T: int, start: tuple, sks: dict, floor: PathBound | None,
                 live: Incumbent | None = None) -> tuple[tuple, dict | None]:
     """The shortest schema skeleton (:func:`gtpmip.solve.model.skeleton.schema_skeletons`, ``sks``) solved from the
     start: a better start, and what it proved.
@@ -322,16 +316,17 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     """
     if not sks:
         return start, None
+    task, comp = ctx.task, ctx.comp
     lengths = sorted(sks)
     shortest = sks[lengths[0]]
     cost = start_cost(task, start)
-    share = deadline_share(deadline, SCHEMA_SHARE, _last_modelled(floor, lengths[1:], cost))
+    share = ctx.budget.share(ctx.budget.SCHEMA, _last_modelled(floor, lengths[1:], cost))
     laid = shortest.place(*start)
     # the start's own order is one of these (its bound is below its cost): the class's optimum stays
-    orders = _first_orders(floor, opts, lengths[0], T, cost) if laid is not None else None
-    run = scip_run.run(task, compressed_graph(task, comp, T, opts, timing), T, objective, opts, share, laid, comp,
-                       len(shortest.levels), shortest.levels, live=live, first_orders=orders)
-    spent.append(run)
+    orders = _first_orders(floor, ctx.opts, lengths[0], T, cost) if laid is not None else None
+    spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, comp, len(shortest.levels), shortest.levels,
+                     orders)
+    run = models.run(ctx, spec, share, Guide(start=laid, live=live))
     record = {"non_motion_actions": lengths[0], "status": run.status, "objective": None, "bound": None,
               "root_bound": run.root_bound, "first_orders": None if orders is None else len(orders)}
     if run.objective is None:  # e.g. SCIP ended 'infeasible' although the start lies in the model
@@ -346,39 +341,34 @@ def _by_schemas(task, comp: Compression, objective: str, opts: Options, deadline
     return better, {**record, "objective": found, "bound": None if run.bound is None else min(run.bound, cost)}
 
 
-SEQUENCE_SHARE = 0.25  # of the time left, for re-optimising the start's own sequence
-
-
-def sequence_optimised(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                       start: tuple, spent: list) -> tuple:
+def sequence_optimised(ctx: SolveContext, T: int, start: tuple) -> tuple:
     """The start's own sequence of non-motion actions, everything else free, at horizon T.
 
     With a free order the start (the goal-by-goal plan, or paper mode's) fixes which object comes
     next, and stage by stage where the robot stands and where each object goes.  The model of its
-    sequence alone (:func:`_sequence_model`), with its disjunctions (which segment of the letter,
+    sequence alone (:func:`sequence_model`), with its disjunctions (which segment of the letter,
     which side of each other two boxes keep) fixed to the start's, leaves only the run lengths
     integer: it re-optimises the timing and every continuous choice jointly, in seconds, where the
     full model at 19 or 30 boxes does not finish presolving.  Its plan is never dearer than the
     start (its MIP start) and becomes the full model's start; it proves nothing about the full
     problem, whose bound stays the full model's.
     """
-    better = _sequence_model(task, comp, objective, opts, timing, T, spent, sequence_of(comp, start), start, start,
-                             deadline_share(deadline, SEQUENCE_SHARE, False))
+    along = Sequence(sequence_of(ctx.comp, start), around=start, start=start)
+    better = sequence_model(ctx, T, along, ctx.budget.share(ctx.budget.SEQUENCE))
     if better is None:
         return start
-    before, after = start_cost(task, start), start_cost(task, better)
+    before, after = start_cost(ctx.task, start), start_cost(ctx.task, better)
     if after >= before - 1e-9:
         return start
     log.info("the start's own sequence re-optimised at horizon %d: cost %.6g -> %.6g", T, before, after)
     return better
 
 
-def _sequence_model(task, comp: Compression, objective: str, opts: Options, timing, T: int, spent: list,
-                    actions: list[int], around: tuple | None, start: tuple | None, deadline,
-                    live: Incumbent | None = None, below: float | None = None,
-                    window: tuple[int, int, set[int]] | None = None) -> tuple | None:
-    """The plan of the model of one sequence of non-motion actions (:func:`gtpmip.solve.model.skeleton.skeleton_along`)
-    at horizon T, as level states and runs; None where there is none (or no such model).
+def sequence_model(ctx: SolveContext, T: int, along: Sequence, deadline: float | None,
+                   live: Incumbent | None = None) -> tuple | None:
+    """The plan of the model of one sequence of non-motion actions (``along.actions``,
+    :func:`gtpmip.solve.model.skeleton.skeleton_along`) at horizon T, as level states and runs; None
+    where there is none (or no such model).
 
     ``around``: a solution whose disjunctions the model keeps (:meth:`Encoding.fix_choices`; it need
     not be a plan: :mod:`gtpmip.solve.policy.order_search` passes a renamed one), None to leave them free;
@@ -392,21 +382,22 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     their disjunctions free, the rest kept as ``around`` has them, but the state ``columns`` after
     them (:meth:`Encoding.fix_outside`).
     """
-    sk = skeleton_along(task, comp, actions)
+    task, comp = ctx.task, ctx.comp
+    sk = skeleton_along(task, comp, along.actions)
     if sk is None:
         return None
-    fixed = None if around is None else sk.place(*around)
-    first = None if start is None else sk.place(*start)
-    if (around is not None and fixed is None) or (start is not None and first is None):
+    fixed = None if along.around is None else sk.place(*along.around)
+    first = None if along.start is None else sk.place(*along.start)
+    if (along.around is not None and fixed is None) or (along.start is not None and first is None):
         return None
     levels = None
-    if window is not None:
-        i, j, columns = window
+    if along.window is not None:
+        i, j, columns = along.window
         placed = [t for t, *_ in fixed[1]]
         levels = (range(placed[i] + 1 if i >= 0 else 0, placed[j] if j < len(placed) else len(sk.levels)), columns)
-    run = scip_run.run(task, compressed_graph(task, comp, T, opts, timing), T, objective, opts, deadline, first, comp,
-                       len(sk.levels), sk.levels, around=fixed, live=live, below=below, window=levels)
-    spent.append(run)
+    spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, comp, len(sk.levels), sk.levels)
+    run = models.run(ctx, spec, deadline, Guide(start=first, around=fixed, live=live, below=along.below,
+                                                window=levels))
     got = run.enc.read_runs() if run.objective is not None else run.completed
     if got is None:
         return None
@@ -415,15 +406,10 @@ def _sequence_model(task, comp: Compression, objective: str, opts: Options, timi
     return runs_of(task, comp, x[0], steps)  # the empty optional levels dropped
 
 
-ORDER_SHARE = 0.3  # of the time left, for the search over orders from each start (it ends sooner at a local optimum)
-# and where its moves are windowed (WINDOW_FROM objects or more): the models after it gave 19 and 30 boxes
-# of task 2 no plan and no bound (the full model, 123k rows at 19 boxes, ran its 190 s with neither)
-WINDOWED_ORDER_SHARE = 0.8
 FREE_CHOICES_LIMIT = 60.0  # s, the most for one of its models with free disjunctions (six boxes: about 15 s)
 
 
-def _order_searched(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-                    start: tuple, spent: list, live: Incumbent, floor: PathBound | None,
+def _order_searched(ctx: SolveContext, T: int, start: tuple, live: Incumbent, floor: PathBound | None,
                     runner_up: tuple | None = None) -> tuple[tuple, dict | None]:
     """The start improved by :func:`gtpmip.solve.policy.order_search.search_from_each` (a free order's own
     objective, ``order_search`` on; from ``runner_up`` too, with its own share of the time then
@@ -431,22 +417,21 @@ def _order_searched(task, comp: Compression, objective: str, opts: Options, dead
     ``(start, None)`` where it does not run.  Its models' plans go to ``live`` as they come: the
     cutoff models beside follow them.  With the order bound (and ``first_orders`` on), moves into a
     sequence it bounds at the current cost are skipped."""
-    if not (opts.order_search and opts.order == "free" and objective == "problem"):
+    opts, task, comp = ctx.opts, ctx.task, ctx.comp
+    if not (opts.order_search and opts.order == "free" and ctx.objective == "problem"):
         return start, None
     t0 = time.perf_counter()
 
-    def model(actions, around, first, until, below=None, window=None):
-        return _sequence_model(task, comp, objective, opts, timing, T, spent, actions, around, first, until, live,
-                               below, window)
+    def model(along: Sequence, until: float | None) -> tuple | None:
+        return sequence_model(ctx, T, along, until, live)
 
     orders = _restricting(floor, opts)
     bound = None if orders is None else (lambda actions: orders.floor_of(actions, T))
     starts = [start] if runner_up is None else [start, runner_up]
-    share = WINDOWED_ORDER_SHARE if windowed(task, comp, start) else ORDER_SHARE
-    found, record = search_from_each(task, comp, starts, model, lambda s: start_cost(task, s),
-                                     lambda: deadline_share(deadline, share, False), opts.stop.is_set,
-                                     FREE_CHOICES_LIMIT, bound)
-    timing["order_search"] = time.perf_counter() - t0
+    share = ctx.budget.WINDOWED_ORDER if windowed(task, comp, start) else ctx.budget.ORDER
+    limits = SearchLimits(lambda: ctx.budget.share(share), opts.stop.is_set, FREE_CHOICES_LIMIT, bound)
+    found, record = search_from_each(task, comp, starts, model, lambda s: start_cost(task, s), limits)
+    ctx.timing["order_search"] = time.perf_counter() - t0
     log.info("order search: %.6g -> %.6g in %.1f s (%d moves tried, %d improvements)", record.start_cost, record.cost,
              record.seconds, record.moves_tried, record.improvements)
     return found, record.as_dict()

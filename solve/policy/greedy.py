@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,6 +68,7 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
     95 s past its 37 s share, and the free solve ended 83 s past its time limit).
     """
     goals = [int(f) for f in task.goal_pos if not task.init_atoms[f]]
+    stages = _Stages(task, comp, solve_stage)
     x, atoms = task.init_state.copy(), task.init_atoms.copy()
     states, steps = [x.copy()], []
     settled: set[str] = set()
@@ -104,7 +107,7 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
                 per_round = 1  # out of time for comparing: the cheapest at its last price, one a round
                 if best is not None:
                     break
-            found = _stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline)
+            found = _stage(stages, StageFrom(x, atoms, achieved, settled), g, deadline)
             durations.append(time.perf_counter() - now)
             if g is not None:
                 priced[g] = np.inf if found is None else found[0][2]
@@ -143,26 +146,52 @@ def _tried_within(mean: float, m: int, deadline: float | None) -> int:
     return next((c for c in range(CHEAPEST_TRIED, 0, -1) if now + _stages_left(m, c) * mean <= deadline), 0)
 
 
-def _stage(task, comp, solve_stage, x, atoms, achieved: list[int], g: int | None, settled: set, deadline):
+@dataclass
+class _Stages:
+    """What every stage of one goal-by-goal plan shares: the task, its compression, the solver of a
+    stage, and the objects each state entry belongs to (:func:`_owners`)."""
+
+    task: GroundTask
+    comp: Compression
+    solve_stage: Callable
+    owners: list[set] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.owners = _owners(self.task)
+
+
+@dataclass(frozen=True)
+class StageFrom:
+    """Where a stage starts: the state and atoms, the goal atoms achieved so far, the objects settled."""
+
+    x: np.ndarray
+    atoms: np.ndarray
+    achieved: list[int]
+    settled: set
+
+
+def _stage(stages: _Stages, at: StageFrom, g: int | None, deadline: float | None):
     """One stage towards goal atom ``g`` (None: the whole goal): (result, stage task, kept actions, g)."""
+    task = stages.task
     last = g is None
     objects = set() if last else set(task.atoms[g].args)
-    target = task.goal_pos if last else np.array(achieved + [g], dtype=np.int64)
+    target = task.goal_pos if last else np.array(at.achieved + [g], dtype=np.int64)
     for only_own in (True, False):
         kept = [a.index for a in task.actions if not only_own or set(a.args) <= objects]
-        sub, sub_comp = _stage_task(task, comp, x, atoms, target, settled | objects, last, kept)
+        sub, sub_comp = _stage_task(stages, at, target, at.settled | objects, kept, last)
         S = 2 * len(action_landmarks(sub)) + 1
         for extra in range(0, 2 * STAGE_TRIES, 2):
-            result = solve_stage(sub, sub_comp, S + extra, deadline)
+            result = stages.solve_stage(sub, sub_comp, S + extra, deadline)
             if result is not None:
                 return result, sub, kept, g
     return None
 
 
-def _stage_task(task: GroundTask, comp: Compression, x: np.ndarray, atoms: np.ndarray, target: np.ndarray,
-                settled: set, last: bool, kept: list[int]):
-    """The task of one stage: from ``(x, atoms)`` to ``target``, with only the ``kept`` actions."""
-    owners = _owners(task)
+def _stage_task(stages: _Stages, at: StageFrom, target: np.ndarray, settled: set, kept: list[int], last: bool):
+    """The task of one stage: from ``at`` to ``target`` (``last``: the whole goal), with only the ``kept``
+    actions, and the goal constraints and separations of the ``settled`` objects."""
+    task, comp, owners = stages.task, stages.comp, stages.owners
+    x, atoms = at.x, at.atoms
 
     def settled_cols(cols) -> bool:
         return all(owners[c] and owners[c] <= settled for c in cols)
@@ -190,13 +219,8 @@ def _owners(task: GroundTask) -> list[set]:
     whether the front end names it ``pose(b)`` or ``xb``; the robot, moved by every carry, belongs to
     none.  Entries no action changes belong to none.
     """
-    cached = getattr(task, "_owners", None)
-    if cached is not None:
-        return cached
     owners: list[set | None] = [None] * task.n_state
     for a in task.actions:
         for col, _ in a.effects:
             owners[col] = set(a.args) if owners[col] is None else owners[col] & set(a.args)
-    out = [o or set() for o in owners]
-    task._owners = out  # type: ignore[attr-defined]
-    return out
+    return [o or set() for o in owners]

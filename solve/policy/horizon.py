@@ -1,10 +1,11 @@
 """Solving: the horizon policy and the order of the models, from :func:`solve` to the returned plan.
 
-What it calls lives beside it: one SCIP solve of one model in :mod:`gtpmip.solve.backend.scip_run`, the first
-plans in :mod:`gtpmip.solve.policy.starts`, a free order's models before the full one in
-:mod:`gtpmip.solve.policy.free_order`, the returned plan (validation, repair, cvxpy cross-check) in
-:mod:`gtpmip.solve.policy.answer`, the compressed graphs in :mod:`gtpmip.solve.model.graphs`, the options in
-:mod:`gtpmip.solve.options`.
+What it calls lives beside it: the solve's context and time shares in :mod:`gtpmip.solve.policy.context`,
+one model built and solved in :mod:`gtpmip.solve.policy.models` (SCIP itself in
+:mod:`gtpmip.solve.backend.scip_run`), the first plans in :mod:`gtpmip.solve.policy.starts`, the
+policy of compressed runs in :mod:`gtpmip.solve.policy.runs`, a free order's models before the full
+one in :mod:`gtpmip.solve.policy.free_order`, the returned plan (validation, repair, cvxpy
+cross-check) in :mod:`gtpmip.solve.policy.answer`, the options in :mod:`gtpmip.solve.options`.
 
 Horizon policy (default).  Every model allows idle steps, so the model at
 horizon T contains every plan with at most T actions.  The graph's first goal
@@ -31,9 +32,9 @@ level T0 is a lower bound on the number of actions, so:
 lower a motion cost (more, shorter steps).  ``horizon=T`` skips the search.
 
 Compressed motion has its own policy (:func:`gtpmip.solve.policy.runs.solve_runs`; when the symbols
-force one action sequence, :func:`_solve_skeleton`), and so do pure STRIPS
+force one action sequence, :func:`gtpmip.solve.policy.runs.solve_skeleton`), and so do pure STRIPS
 tasks (:mod:`gtpmip.solve.strips.search`: ascending feasibility tests).  With a free order,
-:func:`_optimise` first solves the shortest schema skeleton, re-optimises the
+:func:`gtpmip.solve.policy.runs.optimise` first solves the shortest schema skeleton, re-optimises the
 start's own sequence, and tries to prove the incumbent by lengths (one bound
 per number of non-motion actions, :func:`gtpmip.solve.policy.free_order.by_lengths`; their
 cutoff models run meanwhile in a second thread,
@@ -56,7 +57,6 @@ from gtpmip.dsl.ir import ProblemIR
 from gtpmip.hfg.graph import build_graph
 from gtpmip.hfg.ground import GroundTask, ground
 from gtpmip.logs import logger
-from gtpmip.solve.backend import scip_run  # scip_run.run: called through its module, one name to wrap
 from gtpmip.solve.backend.interrupt import stop_on_ctrl_c
 from gtpmip.solve.model.compress import analyse
 from gtpmip.solve.model.graphs import backend_for
@@ -64,17 +64,14 @@ from gtpmip.solve.model.skeleton import Skeleton, fewest_actions_skeleton
 from gtpmip.solve.options import Options
 from gtpmip.solve.plan.plan import STOPPED, Plan, build_plan, read_plan_file
 from gtpmip.solve.plan.validate import validate
-from gtpmip.solve.status import AT_LIMIT, LARGER
+from gtpmip.solve.status import AT_LIMIT, LARGER, Status
 from gtpmip.solve.strips.search import is_strips
 from gtpmip.solve.strips.search import search as strips_search
 
-from .answer import (
-    add_runs,
-    exact_guards,
-    finish,
-    record_check,
-    timing_with_total,
-)
+from . import models  # models.run: called through its module, one name to wrap
+from .answer import exact_guards, finish, record_check
+from .context import SolveContext, solve_context
+from .models import Guide, ModelSpec, Run
 
 log = logger(__name__)
 
@@ -108,39 +105,51 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     if isinstance(opts.start, (str, os.PathLike)):  # read once, before anything is built
         opts.start = read_plan_file(opts.start)
     t_start = time.perf_counter() if started is None else started
-    task = ground(ir)
+    ctx = solve_context(ir, ground(ir), opts, t_start=t_start)
     with stop_on_ctrl_c(opts.stop, opts.handle_sigint):
-        plan = _solve(ir, task, opts, t_start)
+        plan = _solve(ctx)
     if opts.stop.is_set():  # what ended the solve (the models after the Ctrl-C were not solved)
         plan.checks["stopped"] = True
         plan.message = STOPPED + ": " + (
             "the best plan found by then" if plan.objective is not None else "no plan had been found by then")
-    return exact_guards(ir, task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
+    return exact_guards(ir, ctx.task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
 
 
-def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Plan:
-    deadline = t_start + opts.time_limit if opts.time_limit else None
-    timing: dict[str, float] = {"ground": task.seconds}
+def _solve(ctx: SolveContext) -> Plan:
+    """The horizon policy from the unit graph: STRIPS by feasibility tests, compressed motion by runs
+    (:func:`gtpmip.solve.policy.runs.solve_runs`), anything else one model at the fewest actions."""
+    task, opts = ctx.task, ctx.opts
+    ctx.timing["ground"] = task.seconds
     graph = build_graph(task, max_levels=opts.max_levels, backend=backend_for(task, opts.backend))
-    timing["graph"] = graph.seconds
+    ctx.timing["graph"] = graph.seconds
     log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
-    base = dict(domain=ir.domain.name, problem=ir.name)
     if opts.horizon is None and graph.first_goal_level is None:
-        return Plan(**base, status=_no_plan(graph), objective=None, bound=None, gap=None, horizon=0,
-                    timing_s=timing_with_total(timing, t_start), message=f"no plan: {graph.unsolvable_reason}",
+        return Plan(**ctx.names, status=_no_plan(graph), objective=None, bound=None, gap=None, horizon=0,
+                    timing_s=ctx.timing_s(), message=f"no plan: {graph.unsolvable_reason}",
                     validation={"valid": False, "errors": []})
     if is_strips(task) and opts.horizon is None and opts.extra_levels == 0:
-        return _solve_strips(task, graph, opts, deadline, timing, t_start, ir)
-    main_objective = "count" if ir.objective.stage is None and not _has_costs(task) else "problem"
+        return _solve_strips(ctx, graph)
+    ctx.objective = "count" if ctx.ir.objective.stage is None and not _has_costs(task) else "problem"
     comp, why = analyse(task) if opts.compress else (None, "compression turned off")
     if comp is not None:
         from .runs import solve_runs  # the free order's bounds (cvxpy, scipy.optimize) load only here
 
-        return solve_runs(task, graph, comp, main_objective, opts, deadline, timing, t_start, ir)
+        ctx.comp = comp
+        return solve_runs(ctx, graph)
     log.info("no compressed motion: %s", why)
     if opts.horizon is not None:
-        run = scip_run.run(task, graph, opts.horizon, main_objective, opts, deadline)
-        return finish(task, run, f"fixed by the caller (horizon={opts.horizon})", timing, t_start, opts, ir)
+        run = models.run(ctx, ModelSpec(task, graph, opts.horizon, ctx.objective), ctx.deadline)
+        return finish(ctx, run, f"fixed by the caller (horizon={opts.horizon})")
+    return _solve_unit(ctx, graph)
+
+
+def _solve_unit(ctx: SolveContext, graph) -> Plan:
+    """No compressed motion and no horizon given: the fewest actions, then the objective there.
+
+    The first model is at the graph's first goal level (or the fewest actions of any path over the
+    task's atoms, where that is more); where it is infeasible, count models grow the horizon until
+    one has a plan (:func:`_grow`), and the objective is minimised at its number of actions."""
+    task, opts = ctx.task, ctx.opts
     T0 = graph.first_goal_level
     T = T0 + opts.extra_levels
     tried = f"the graph's first goal level {T0}"
@@ -149,47 +158,42 @@ def _solve(ir: ProblemIR, task: GroundTask, opts: Options, t_start: float) -> Pl
         T = len(sk.levels)
         tried = f"{T} actions (the fewest of any path over the task's atoms; the graph's first goal level is {T0})"
     reason = tried + (f" + {opts.extra_levels} extra" if opts.extra_levels else "")
-    run = scip_run.run(task, graph, T, main_objective, opts, deadline, skeleton=sk.levels if sk else None)
+    run = models.run(ctx, ModelSpec(task, graph, T, ctx.objective, skeleton=sk.levels if sk else None), ctx.deadline)
     # a skeleton's model leaves out actions, so an entry it cannot change may still be changed: not permanent
-    if run.status != "infeasible" or (run.enc.permanent and sk is None):
-        return finish(task, run, reason, timing, t_start, opts, ir)
-    spent = [run]
-    grown, why = _grow(task, graph, T, opts, deadline, spent)
+    if run.status != Status.INFEASIBLE or (run.enc.permanent and sk is None):
+        return finish(ctx, run, reason)
+    grown, status, why = _grow(ctx, graph, T)
     if grown is None:
-        status = "error" if why.startswith(AT_LIMIT) else "infeasible" if why.startswith("infeasible") else \
-            "time_limit"
-        return Plan(**base, status=status, objective=None, bound=None, gap=None, horizon=T,
-                    timing_s=timing_with_total(add_runs(timing, spent), t_start),
-                    message=f"no plan: the MICP was {why}", horizon_reason=reason)
+        return Plan(**ctx.names, status=status, objective=None, bound=None, gap=None, horizon=T,
+                    timing_s=ctx.timing_s(), message=f"no plan: the MICP was {why}", horizon_reason=reason)
     states, runs = grown.enc.read_runs()
     k = len(runs)
-    proven = "the fewest" if grown.status == "optimal" else "at most"
+    proven = "the fewest" if grown.status == Status.OPTIMAL else "at most"
     reason = f"{tried} is infeasible; feasible at {grown.enc.T}, where {proven} actions is {k}"
-    if main_objective == "count" and opts.extra_levels == 0:
-        return finish(task, grown, reason, add_runs(timing, spent[:-1]), t_start, opts, ir)
+    if ctx.objective == "count" and opts.extra_levels == 0:
+        return finish(ctx, grown, reason)
     order = sorted(runs, key=lambda s: s[0])
     start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
     # fewer actions than k are proven none only where the count model is optimal; where the first walk of the
     # abstraction found no skeleton (too many atom sets, or the options), a second walk finds none either
-    sk = _fewest(task, opts, k, k) if grown.status == "optimal" and sk is not None else None
-    run = scip_run.run(task, graph, k + opts.extra_levels, main_objective, opts, deadline,
-                       start, skeleton=sk.levels if sk else None)
-    return finish(task, run, reason, add_runs(timing, spent), t_start, opts, ir)
+    sk = _fewest(task, opts, k, k) if grown.status == Status.OPTIMAL and sk is not None else None
+    spec = ModelSpec(task, graph, k + opts.extra_levels, ctx.objective, skeleton=sk.levels if sk else None)
+    return finish(ctx, models.run(ctx, spec, ctx.deadline, Guide(start=start)), reason)
 
 
-def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> Plan:
+def _solve_strips(ctx: SolveContext, graph) -> Plan:
     """Pure STRIPS tasks: ascending feasibility tests (:mod:`gtpmip.solve.strips.search`), the plan validated."""
-    found = strips_search(task, graph, deadline, opts.max_levels, opts.verbose)
-    timing["greedy"] = round(found.greedy_seconds, 4)
-    timing["encode"] = sum(t.encode_seconds for t in found.tests)
-    timing["solve"] = sum(t.solve_seconds for t in found.tests)
+    task, opts = ctx.task, ctx.opts
+    found = strips_search(task, graph, ctx.deadline, opts.max_levels, opts.verbose)
+    ctx.timing["greedy"] = round(found.greedy_seconds, 4)
+    ctx.timing["encode"] = sum(t.encode_seconds for t in found.tests)
+    ctx.timing["solve"] = sum(t.solve_seconds for t in found.tests)
     size = found.tests[-1].size if found.tests else None
     log.info("strips: %d feasibility tests, %s", len(found.tests), found.reason)
-    base = dict(domain=ir.domain.name, problem=ir.name)
     if found.actions is None:
-        return Plan(**base, status=found.status, objective=None, gap=None,
-                    bound=None if found.status == "infeasible" else float(found.lower),
-                    horizon=found.lower, timing_s=timing_with_total(timing, t_start), model=size,
+        return Plan(**ctx.names, status=found.status, objective=None, gap=None,
+                    bound=None if found.status == Status.INFEASIBLE else float(found.lower),
+                    horizon=found.lower, timing_s=ctx.timing_s(), model=size,
                     message=f"no plan: {found.reason}", horizon_reason=found.reason)
     T = len(found.actions)
     states = np.zeros((T + 1, 0))
@@ -197,8 +201,8 @@ def _solve_strips(task, graph, opts: Options, deadline, timing, t_start, ir) -> 
     plan = build_plan(task, states, steps, status=found.status, objective=float(T), bound=float(found.lower),
                       horizon=T, model=size, horizon_reason=found.reason)
     plan.checks["feasibility_tests"] = [[t.T, t.status] for t in found.tests]
-    record_check(plan, validate(ir, plan))
-    plan.timing_s = timing_with_total(timing, t_start)
+    record_check(plan, validate(ctx.ir, plan))
+    plan.timing_s = ctx.timing_s()
     return plan
 
 
@@ -216,20 +220,21 @@ def _no_plan(graph) -> str:
     return "error" if graph.at_level_limit else "infeasible"
 
 
-def _grow(task, graph, T: int, opts: Options, deadline, spent: list):
-    """Geometric growth of feasibility (fewest-actions) models until one has a plan."""
+def _grow(ctx: SolveContext, graph, T: int) -> tuple[Run | None, Status, str]:
+    """Geometric growth of feasibility (fewest-actions) models until one has a plan: that run, or None
+    with the status and the reason there is none (``error`` at the max_levels cap: not proven)."""
+    opts = ctx.opts
     while True:
         if T >= opts.max_levels:
-            return None, f"{AT_LIMIT} {opts.max_levels}{LARGER}"
+            return None, Status.ERROR, f"{AT_LIMIT} {opts.max_levels}{LARGER}"
         T = min(max(T + 1, math.ceil(T * 1.5)), opts.max_levels)  # the last try is max_levels itself
-        run = scip_run.run(task, graph, T, "count", opts, deadline)
-        spent.append(run)
+        run = models.run(ctx, ModelSpec(ctx.task, graph, T, "count"), ctx.deadline)
         if run.objective is not None:
-            return run, "feasible"
+            return run, Status.FEASIBLE, "feasible"
         if run.enc.permanent:
-            return None, f"infeasible: {run.enc.infeasible_reason}"
-        if run.status != "infeasible":
-            return None, f"not solved within the time limit at horizon {T}"
+            return None, Status.INFEASIBLE, f"infeasible: {run.enc.infeasible_reason}"
+        if run.status != Status.INFEASIBLE:
+            return None, Status.TIME_LIMIT, f"not solved within the time limit at horizon {T}"
 
 
 def _has_costs(task: GroundTask) -> bool:

@@ -29,7 +29,7 @@ choices kept, the start as MIP start):
   its plan is one of the problem.  30 boxes of task 2: about 1-2 s a move, not 10-17 s.  A move
   that did not improve is not solved again while the plan over its stretch is unchanged
   (:func:`_stretch_key`; an improvement elsewhere could make room for it, a risk the search
-  takes).  Such a search has most of the time (:data:`gtpmip.solve.policy.free_order.WINDOWED_ORDER_SHARE`): 19 boxes at 300 s
+  takes).  Such a search has most of the time (:attr:`gtpmip.solve.policy.context.Budget.WINDOWED_ORDER`): 19 boxes at 300 s
   end at 301.01, where whole moves in 0.3 of the time reached 329.27;
 - when no move improves, the sequence's model with its disjunctions free (the current plan as MIP
   start) may place the objects better; if it does, the moves go on from there.
@@ -69,10 +69,37 @@ WINDOW_FROM = 9
 IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times the current cost
 
 Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
-# the model of one sequence: (actions, choices fixed as this solution meets them or None, MIP start or
-# None, deadline[, only plans cheaper than this][, window=the stretch solved, :func:`_kept_outside`]) -> the plan
-# it found or None
-SolveSequence = Callable[..., "Start | None"]
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """The model of one sequence of non-motion actions, as the search asks for it
+    (:func:`gtpmip.solve.policy.free_order.sequence_model` solves it): its ``actions``, the solution
+    whose choices it keeps (``around``, None: free), its MIP ``start``, only plans cheaper than
+    ``below``, and the stretch solved (``window``, :func:`_kept_outside`; None: the whole sequence)."""
+
+    actions: list[int]
+    around: Start | None = None
+    start: Start | None = None
+    below: float | None = None
+    window: tuple[int, int, set[int]] | None = None
+
+
+# the model of one sequence solved by a deadline: the plan it found, or None
+SolveSequence = Callable[[Sequence, "float | None"], "Start | None"]
+
+
+@dataclass(frozen=True)
+class SearchLimits:
+    """When the search stops and what it may skip: each search's deadline (``deadline_of()``, called
+    as it begins), the solve's stop, the most seconds for one model with free disjunctions (a heuristic
+    step: its proof is not needed), and a lower bound on the plans of a sequence of non-motion actions
+    (``floor``), if one is known."""
+
+    deadline_of: Callable[[], float | None]
+    stopped: Callable[[], bool]
+    free_limit: float
+    floor: Callable[[list[int]], float] | None = None
 
 
 @dataclass
@@ -132,13 +159,12 @@ def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
 
 
 def search_orders(task: GroundTask, comp: Compression, start: Start, solve_sequence: SolveSequence,
-                  cost: Callable[[Start], float], deadline: float | None, stopped: Callable[[], bool],
-                  free_limit: float, floor: Callable[[list[int]], float] | None = None) -> tuple[Start, SearchRecord]:
+                  cost: Callable[[Start], float], limits: SearchLimits,
+                  deadline: float | None) -> tuple[Start, SearchRecord]:
     """The cheapest plan the moves and the free-choice models reach from ``start`` (see the module
-    docstring) by ``deadline``, and what the search did.  ``free_limit``: the most seconds for one
-    model with free disjunctions (it is a heuristic step: its proof is not needed); ``floor``: a
-    lower bound on the plans of a sequence of non-motion actions, if one is known."""
+    docstring) by ``deadline``, and what the search did, within ``limits``."""
     t0 = time.perf_counter()
+    stopped, floor = limits.stopped, limits.floor
     rename = _Renamer(task)
     best, best_cost = start, cost(start)
     record = SearchRecord(best_cost, best_cost)
@@ -150,7 +176,7 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
         return got is not None and cost(got) < best_cost * (1 - IMPROVEMENT)
 
     if not over():  # the start's own sequence first, its choices kept: the moves compare with its best timing
-        got = solve_sequence(sequence_of(comp, best), best, best, deadline)
+        got = solve_sequence(Sequence(sequence_of(comp, best), around=best, start=best), deadline)
         record.own_sequence = got is not None  # the start was its MIP start: what it returns is at least as cheap
         if cheaper(got):
             best, best_cost = got, cost(got)
@@ -181,7 +207,8 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
                     record.moves_known += 1
                     continue
             record.moves_tried += 1
-            got = solve_sequence(actions, moved, None, deadline, best_cost * (1 - IMPROVEMENT), window=window)
+            got = solve_sequence(Sequence(actions, around=moved, below=best_cost * (1 - IMPROVEMENT), window=window),
+                                 deadline)
             if cheaper(got):
                 found = got
                 break
@@ -189,8 +216,9 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
                 failed.add(key)
         if found is None and not over():
             record.free_choice_solves += 1
-            limit = time.perf_counter() + free_limit
-            got = solve_sequence(sequence_of(comp, best), None, best, limit if deadline is None else min(deadline, limit))
+            limit = time.perf_counter() + limits.free_limit
+            got = solve_sequence(Sequence(sequence_of(comp, best), start=best),
+                                 limit if deadline is None else min(deadline, limit))
             if cheaper(got):
                 found = got
         if found is None:
@@ -205,11 +233,9 @@ def search_orders(task: GroundTask, comp: Compression, start: Start, solve_seque
 
 
 def search_from_each(task: GroundTask, comp: Compression, starts: list[Start], solve_sequence: SolveSequence,
-                     cost: Callable[[Start], float], deadline_of: Callable[[], float | None],
-                     stopped: Callable[[], bool], free_limit: float,
-                     floor: Callable[[list[int]], float] | None = None) -> tuple[Start, SearchRecord]:
+                     cost: Callable[[Start], float], limits: SearchLimits) -> tuple[Start, SearchRecord]:
     """:func:`search_orders` from each start in turn, and the cheapest plan found, with its search's
-    record (the others' in ``record.others``).  Each search has ``deadline_of()`` (called as it
+    record (the others' in ``record.others``).  Each search has ``limits.deadline_of()`` (called as it
     begins) as its deadline, and the next start is searched from only where one ends before its
     own, at a local optimum.
 
@@ -221,9 +247,9 @@ def search_from_each(task: GroundTask, comp: Compression, starts: list[Start], s
     for start in starts:
         if searched:
             log.info("order search: again, from the other start (%.6g)", cost(start))
-        deadline = deadline_of()
-        searched.append(search_orders(task, comp, start, solve_sequence, cost, deadline, stopped, free_limit, floor))
-        if stopped() or (deadline is not None and time.perf_counter() >= deadline):
+        deadline = limits.deadline_of()
+        searched.append(search_orders(task, comp, start, solve_sequence, cost, limits, deadline))
+        if limits.stopped() or (deadline is not None and time.perf_counter() >= deadline):
             break
     best = searched[0]
     for got in searched[1:]:
@@ -265,7 +291,7 @@ def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start
                   renamed: set[str]) -> tuple[Start, tuple[int, int, set[int]]]:
     """A windowed move: the renamed solution with ``best``'s states up to its stretch (from the motion
     before the first action that takes a renamed object to the motion after the last), and the
-    window ``(i, j, columns)`` for :func:`gtpmip.solve.policy.free_order._sequence_model`: runs i and j bound the
+    window ``(i, j, columns)`` for :func:`gtpmip.solve.policy.free_order.sequence_model`: runs i and j bound the
     stretch, and the renamed objects' state columns stay free after it.  Before the stretch the renamed
     solution is not a plan (it swaps where the objects start), ``best`` is; after it, the renamed
     solution is, with the renamed objects where the stretch leaves them."""

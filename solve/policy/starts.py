@@ -7,52 +7,45 @@ it is cheaper, and the order search goes on from the other where time is left (:
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 from gtpmip.dsl.errors import GtpmipError
 from gtpmip.hfg.graph import build_graph
 from gtpmip.logs import logger, quiet
-from gtpmip.solve.backend import scip_run  # scip_run.run: called through its module, one name to wrap for every model
-from gtpmip.solve.backend.scip_run import complete_start
 from gtpmip.solve.model.compress import Compression, compressed_task, expand, length, runs_of, start_cost, steps_cost
-from gtpmip.solve.model.graphs import compressed_graph
 from gtpmip.solve.model.skeleton import skeleton_along
-from gtpmip.solve.options import Options
 from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.plan.validate import read_steps, validate_read
 
+from . import models  # models.run: called through its module, one name to wrap for every model
+from .context import SolveContext
 from .greedy import greedy_plan
+from .models import Guide, ModelSpec, complete_start
 from .order_search import sequence_of
 
 log = logger(__name__)
 
 
-# of the time left, for the goal-by-goal plan: the cheapest-next plan of 30 boxes of task 2 takes
-# 34-43 s; from it (738.99) a 300 s solve reaches 600.34, from paper mode's plan alone 803.35
-GREEDY_SHARE = 0.5
-
-
-def goal_by_goal(task, comp: Compression, objective: str, opts: Options, deadline, timing: dict, cheapest=False,
-                 finish=True):
+def goal_by_goal(ctx: SolveContext, deadline: float | None, cheapest: bool = False, finish: bool = True):
     """The goal-by-goal plan (:mod:`gtpmip.solve.policy.greedy`) as level states and runs, or None (``finish`` False:
-    also when its time share ends first)."""
+    also when its time share, ``Budget.GREEDY`` of the time left before ``deadline``, ends first)."""
+    task, comp = ctx.task, ctx.comp
     t0 = time.perf_counter()
-    g_deadline = None if deadline is None else t0 + GREEDY_SHARE * (deadline - t0)
+    g_deadline = ctx.budget.share(ctx.budget.GREEDY, of=deadline)
     with quiet():
-        result = greedy_plan(task, comp, lambda sub, sc, S, dl: solve_stage(sub, sc, S, dl, objective, opts),
+        result = greedy_plan(task, comp, lambda sub, sc, S, dl: solve_stage(ctx, sub, sc, S, dl),
                              g_deadline, cheapest, finish)
     key = "greedy_cheapest" if cheapest else "greedy"
-    timing[key] = time.perf_counter() - t0
+    ctx.timing[key] = time.perf_counter() - t0
     if result is None:
         return None
     log.info("feasible first: a plan of %d unit steps built goal by goal (%s) in %.2f s, cost %.6g",
-             len(result[1]), "cheapest next" if cheapest else "listed order", timing[key],
+             len(result[1]), "cheapest next" if cheapest else "listed order", ctx.timing[key],
              steps_cost(task, *result))
     return runs_of(task, comp, result[0][0], result[1])
 
 
-def better_start(task, comp, objective, opts, deadline, timing, start: tuple | None, T: int,
+def better_start(ctx: SolveContext, start: tuple | None, T: int,
                  retime: bool = False) -> tuple[tuple | None, tuple | None]:
     """With a free order, the start and the runner-up: the cheapest-next goal-by-goal plan replaces
     ``start`` when it fits T and costs less.  With ``retime`` (T is the horizon, not a cap) it is
@@ -68,9 +61,10 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     from it reaches 336.98, from paper mode's plan 395.37; six boxes of task 2's (133.27 in 65)
     re-timed is 114.85, paper mode's 128.14 in 70, and the search from the first ends at 114.04,
     from the second at 111.66."""
+    task, opts = ctx.task, ctx.opts
     if opts.order != "free" or not opts.greedy_free:
         return start, None
-    alt = goal_by_goal(task, comp, objective, opts, deadline, timing, cheapest=True, finish=start is None)
+    alt = goal_by_goal(ctx, ctx.deadline, cheapest=True, finish=start is None)
     if alt is None:
         return start, None
 
@@ -81,8 +75,8 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     cheaper = fits and below_start(alt)
     # where it fits and is cheaper already it is the start either way, and the order search's first
     # model re-times it (30 boxes of task 2: re-timed here too, 8.7 s more for the same plan)
-    if retime and start is not None and objective == "problem" and not cheaper:
-        timed = _retimed(task, comp, objective, opts, deadline, timing, T, alt)
+    if retime and start is not None and ctx.objective == "problem" and not cheaper:
+        timed = _retimed(ctx, T, alt)
         if timed is not None:
             log.info("feasible first: the cheapest-next plan re-timed: %.6g in %d steps -> %.6g in %d, the start's "
                      "cost %.6g", start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]),
@@ -94,61 +88,60 @@ def better_start(task, comp, objective, opts, deadline, timing, start: tuple | N
     return start, alt if fits else None
 
 
-def _retimed(task, comp: Compression, objective: str, opts: Options, deadline, timing, T: int,
-             plan: tuple) -> tuple | None:
+def _retimed(ctx: SolveContext, T: int, plan: tuple) -> tuple | None:
     """``plan`` re-timed at horizon T in its own sequence's model, its choices kept
-    (:func:`gtpmip.solve.backend.scip_run.complete_start`), or None.  The cheapest-next plan runs each stage in its fewest
+    (:func:`gtpmip.solve.policy.models.complete_start`), or None.  The cheapest-next plan runs each stage in its fewest
     steps, so its length says little of the horizon its order needs: four boxes of task 3 take 55
     steps goal by goal, and 54 re-timed (103.33, paper mode 112.81 at 54)."""
+    task, comp = ctx.task, ctx.comp
     sk = skeleton_along(task, comp, sequence_of(comp, plan))
     placed = None if sk is None else sk.place(*plan)
     if placed is None:
         return None
-    graph = compressed_graph(task, comp, T, opts, timing)
-    got, _ = complete_start(None, task, graph, T, objective, opts, deadline, comp, len(sk.levels), placed,
-                            sk.levels, placed)
+    spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, comp, len(sk.levels), sk.levels)
+    got, _ = complete_start(ctx, spec, None, placed, placed, ctx.deadline)
     if got is None:
         return None
     x, steps = expand(task, got[0][0], got[1])
     return runs_of(task, comp, x[0], steps)
 
 
-def solve_stage(sub, sub_comp, S: int, deadline, objective: str, opts: Options):
-    """One stage of the goal-by-goal plan: fewest unit steps, then the objective; unit (states, steps)."""
+def solve_stage(ctx: SolveContext, sub, sub_comp, S: int, deadline: float | None):
+    """One stage of the goal-by-goal plan (``sub``, a task of ``ctx.task``'s): fewest unit steps, then the
+    objective; unit (states, steps, cost)."""
+    opts = ctx.opts
     cg = build_graph(compressed_task(sub, sub_comp, opts.max_levels), max_levels=opts.max_levels, backend="numpy")
     if cg.first_goal_level is None:
         return None
     S = max(S, cg.first_goal_level)
-    run = scip_run.run(sub, cg, opts.max_levels, "count", opts, deadline, comp=sub_comp, slots=S, small=True)
+    run = models.run(ctx, ModelSpec(sub, cg, opts.max_levels, "count", sub_comp, S), deadline, Guide(small=True))
     if run.objective is None:
         return None
     T = length(run.enc.read_runs()[1])
-    if T == 0 or objective == "count":
+    if T == 0 or ctx.objective == "count":
         return (*run.enc.read(), run.objective)
     # No start: completing the count model's plan took most of the objective model's time, in a twin
-    # (:func:`gtpmip.solve.backend.scip_run.complete_start`) or in SCIP's completesol (0.45 of 0.61 s on a stage of 30 boxes of task
+    # (:func:`gtpmip.solve.policy.models.complete_start`) or in SCIP's completesol (0.45 of 0.61 s on a stage of 30 boxes of task
     # 2), and SCIP finds the optimum of so small a model without one (30 boxes: the stages' SCIP time
     # 4.9 s -> 3.1 s, the same plan)
     cg = build_graph(compressed_task(sub, sub_comp, T), max_levels=opts.max_levels, backend="numpy")
-    best = scip_run.run(sub, cg, T, objective, opts, deadline, None, sub_comp, min(S, T), small=True)
+    best = models.run(ctx, ModelSpec(sub, cg, T, ctx.objective, sub_comp, min(S, T)), deadline, Guide(small=True))
     best = best if best.objective is not None else run
     return (*best.enc.read(), best.objective)
 
 
-def feasible_first(task, cgraph, K: int, opts: Options, deadline, comp, S: int, spent: list):
+def feasible_first(ctx: SolveContext, cgraph, K: int, deadline: float | None, S: int):
     """A quick plan for the free-order count model: the same model with the goal's order fixed.
 
     Fixing the order in which goal atoms become true (paper mode) removes most of the search (which
     object next), so SCIP finds and proves it fast; its plan is feasible for the free model and is
-    given to it as a MIP start, so the free model always has an incumbent.
+    given to it as a MIP start, so the free model always has an incumbent.  It has ``Budget.FIXED_ORDER``
+    of the time left before ``deadline``.
     """
-    if opts.order != "free":
+    if ctx.opts.order != "free":
         return None
-    fixed = dataclasses.replace(opts, order="fixed")
-    fixed.stop = opts.stop  # the solve's own (replace makes a new one)
-    half = None if deadline is None else time.perf_counter() + 0.5 * (deadline - time.perf_counter())
-    run = scip_run.run(task, cgraph, K, "count", fixed, half, comp=comp, slots=S)
-    spent.append(run)
+    spec = ModelSpec(ctx.task, cgraph, K, "count", ctx.comp, S, order="fixed")
+    run = models.run(ctx, spec, ctx.budget.share(ctx.budget.FIXED_ORDER, of=deadline))
     if run.objective is None:
         return None
     log.info("feasible first: %d unit steps with the goal's order fixed", round(run.objective))
