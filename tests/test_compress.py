@@ -14,6 +14,7 @@ from gtpmip.solve import options, solve
 from gtpmip.solve.backend import scip_run
 from gtpmip.solve.model.compress import _budget_bounds, analyse, expand, length, runs_of, start_cost
 from gtpmip.solve.policy import starts
+from gtpmip.solve.policy.context import Budget, solve_context
 
 from .conftest import shared_path
 from .generators import compressible_seeds, random_hybrid
@@ -158,16 +159,16 @@ def test_goal_by_goal_plan_is_valid_and_fetches_the_boxes_in_order(monkeypatch):
 
     stages = []
 
-    def spy(sub, *args):
+    def spy(ctx, sub, *args):
         stages.append((len(sub.actions), len(sub.separations[0][0]) if sub.separations else 0))
-        return solve_stage(sub, *args)
+        return solve_stage(ctx, sub, *args)
 
     solve_stage = starts.solve_stage
     monkeypatch.setattr(starts, "solve_stage", spy)
     problem = letter_task("i4", paper_boxes(4), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    states, runs = starts.goal_by_goal(task, comp, "problem", options.Options(), None, {})
+    states, runs = starts.goal_by_goal(solve_context(problem.ir, task, options.Options(), comp=comp), None)
     x, steps = expand(task, states[0], runs)
     plan = build_plan(task, x, steps, status="feasible",
                       objective=objective_value(task, x, [(t, task.actions[a], u) for t, a, u in steps]))
@@ -181,19 +182,19 @@ def _seven_faked_boxes(monkeypatch, fails=lambda achieved, b: False, clock: list
     """Seven boxes of the I, the cheapest-next plan's stages faked: box i costs i + 1, and has no plan
     where ``fails(goal atoms achieved, i)``; each stage moves ``clock[0]`` on by a second.  Returns
     the task and the list of (goal atoms achieved, box priced or None for the last stage) it fills."""
-    from gtpmip.solve.policy import greedy as greedy
+    from gtpmip.solve.policy import greedy
 
     task = ground(letter_task("i7", paper_boxes(7), LETTER_I).ir)
     box = {int(f): int(task.atoms[f].args[0][1:]) for f in task.goal_pos if not task.init_atoms[f]}
     priced: list[tuple[int, int | None]] = []
 
-    def fake_stage(task, comp, solve_stage, x, atoms, achieved, g, settled, deadline):
+    def fake_stage(stages, at, g, deadline):
         if clock is not None:
             clock[0] += 1.0
-        priced.append((len(achieved), None if g is None else box[g]))
-        if g is not None and fails(len(achieved), box[g]):
+        priced.append((len(at.achieved), None if g is None else box[g]))
+        if g is not None and fails(len(at.achieved), box[g]):
             return None
-        return (np.array([x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
+        return (np.array([at.x]), [], 0.0 if g is None else box[g] + 1.0), None, [], g
 
     monkeypatch.setattr(greedy, "_stage", fake_stage)
     return task, priced
@@ -208,7 +209,7 @@ def test_the_cheapest_next_plan_prices_every_goal_atom_first_then_the_cheapest_f
     """Round one prices all seven boxes; each later round only the CHEAPEST_TRIED (5) cheapest when
     last priced, and more when none of those has a plan.  Stages are faked: box i costs i + 1 each
     time, except that in round two the four cheapest left have no plan."""
-    from gtpmip.solve.policy import greedy as greedy
+    from gtpmip.solve.policy import greedy
 
     task, priced = _seven_faked_boxes(monkeypatch, lambda achieved, b: achieved == 1 and b <= 5)
     greedy.greedy_plan(task, None, None, None, cheapest=True)
@@ -246,7 +247,7 @@ def test_the_cheapest_next_plan_prices_fewer_a_round_to_end_by_its_deadline(monk
     With the deadline at 11 s (13.2 s) a caller with a start gives it up there; one without goes on."""
     import types
 
-    from gtpmip.solve.policy import greedy as greedy
+    from gtpmip.solve.policy import greedy
 
     clock = [0.0]
     task, priced = _seven_faked_boxes(monkeypatch, clock=clock)
@@ -288,7 +289,8 @@ def test_goal_by_goal_stages_stop_at_the_stage_gap(monkeypatch):
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    found = starts.goal_by_goal(task, comp, "problem", options.Options(gap=0.0), None, {}, cheapest=True)
+    found = starts.goal_by_goal(solve_context(problem.ir, task, options.Options(gap=0.0), comp=comp), None,
+                                cheapest=True)
     assert gaps and set(gaps) == {scip_run.STAGE_GAP}, gaps
     x, steps = expand(task, found[0][0], found[1])
     plan = build_plan(task, x, steps, status="feasible", objective=start_cost(task, found))
@@ -310,12 +312,14 @@ def test_the_cheapest_next_plan_is_given_up_at_its_deadline_only_where_a_start_e
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = goal_by_goal(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(solve_context(problem.ir, task, Options(), comp=comp), None)
     over = time.perf_counter() - 1.0  # the deadline (and so the share) has passed
-    assert goal_by_goal(task, comp, "problem", Options(), over, {}, cheapest=True, finish=False) is None
-    kept, runner_up = better_start(task, comp, "problem", Options(), over, {}, start, 10_000)
+    late = solve_context(problem.ir, task, Options(), comp=comp)
+    late.budget = Budget(over)
+    assert goal_by_goal(late, over, cheapest=True, finish=False) is None
+    kept, runner_up = better_start(late, start, 10_000)
     assert kept is start and runner_up is None
-    finished, runner_up = better_start(task, comp, "problem", Options(), over, {}, None, 10_000)
+    finished, runner_up = better_start(late, None, 10_000)
     assert finished is not None and runner_up is None
     x, steps = expand(task, finished[0][0], finished[1])
     plan = build_plan(task, x, steps, status="feasible", objective=start_cost(task, finished))
@@ -339,9 +343,9 @@ def test_a_cheapest_next_plan_too_long_for_the_horizon_is_re_timed_into_it():
     task = ground(problem.ir)
     comp, _ = analyse(task)
     start, T = read_start(task, comp, paper)
-    alt = goal_by_goal(task, comp, "problem", Options(), None, {}, cheapest=True)
+    alt = goal_by_goal(solve_context(problem.ir, task, Options(), comp=comp), None, cheapest=True)
     assert length(alt[1]) > T
-    got, runner_up = better_start(task, comp, "problem", Options(), None, {}, start, T, retime=True)
+    got, runner_up = better_start(solve_context(problem.ir, task, Options(), comp=comp), start, T, retime=True)
     assert got is not start and length(got[1]) <= T
     assert runner_up is start  # the order search goes on from paper mode's plan where time is left
     assert sequence_of(comp, got) == sequence_of(comp, alt)
@@ -362,7 +366,7 @@ def test_dsl_and_hpd_task3_build_the_same_goal_by_goal_plan():
     for ir in (paper_task(3).ir, gtpmip.load(str(folder / "domain.hpd"), str(folder / "problem.hpd"))):
         task = ground(ir)
         comp, _ = analyse(task)
-        start = goal_by_goal(task, comp, "problem", Options(), None, {})
+        start = goal_by_goal(solve_context(ir, task, Options(), comp=comp), None)
         costs.append((length(start[1]), start_cost(task, start)))
     assert costs[0][0] == costs[1][0]
     assert _rel(costs[0][1], costs[1][1]) <= 1e-6, costs

@@ -8,7 +8,6 @@ from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, 
 from gtpmip.hfg.graph import build_graph
 from gtpmip.hfg.ground import ground
 from gtpmip.solve import solve
-from gtpmip.solve.backend import scip_run
 from gtpmip.solve.backend.scip import SCIP_PARAMSETTING
 from gtpmip.solve.model.compress import analyse
 from gtpmip.solve.model.encode import Encoding
@@ -90,15 +89,16 @@ def test_start_sequence_is_reoptimised_never_dearer_and_keeps_its_actions():
     from gtpmip.solve.options import Options
     from gtpmip.solve.plan.plan import build_plan
     from gtpmip.solve.plan.validate import validate
+    from gtpmip.solve.policy.context import solve_context
     from gtpmip.solve.policy.free_order import sequence_optimised
     from gtpmip.solve.policy.starts import goal_by_goal
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = goal_by_goal(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(solve_context(problem.ir, task, Options(), comp=comp), None)
     T = sum(k for *_, k in start[1])
-    better = sequence_optimised(task, comp, "problem", Options(), None, {}, T, start, [])
+    better = sequence_optimised(solve_context(problem.ir, task, Options(), comp=comp), T, start)
     assert start_cost(task, better) < start_cost(task, start) - 1e-6
 
     def sequence(runs):
@@ -151,7 +151,7 @@ def _skeleton_model(task, comp, T, levels, **kw):
     from gtpmip.solve.model.graphs import compressed_graph
     from gtpmip.solve.options import Options
 
-    graph = compressed_graph(task, comp, T, Options(max_levels=12, backend="numpy"), {})
+    graph = compressed_graph(task, comp, T, Options(max_levels=12, backend="numpy"))
     return Encoding(task, graph, T, "problem", comp, len(levels), "free", None, levels, **kw)
 
 
@@ -203,16 +203,18 @@ def test_paper_mode_returns_the_count_models_plan_when_no_time_is_left_for_the_o
     30 boxes at time_limit=10 spent 8.5 s more on it and then returned the count model's plan anyway.
     (Without the rounded plan or the goal-by-goal one, either of which would otherwise be the answer
     before the count model is solved.)"""
+    from gtpmip.solve.policy import models
     from gtpmip.solve.policy import runs as solver
+    from gtpmip.solve.policy.models import Guide
 
     objectives = []
 
-    def spy(*args, **kwargs):
-        objectives.append(args[3])
-        return run(*args, **kwargs)
+    def spy(ctx, spec, deadline, guide=None):
+        objectives.append(spec.objective)
+        return run(ctx, spec, deadline, Guide() if guide is None else guide)
 
-    run = scip_run.run
-    monkeypatch.setattr(scip_run, "run", spy)
+    run = models.run
+    monkeypatch.setattr(models, "run", spy)
     monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
     monkeypatch.setattr(solver.starts, "goal_by_goal", lambda *args: None)
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=True)
@@ -231,20 +233,22 @@ def test_without_a_rounded_plan_the_goal_by_goal_plan_starts_the_count_model(fix
     to is still a choice there), the goal-by-goal plan is the first plan, and the count model is built
     again with it as its start; the answer is the same optimum as without that start, at the same
     horizon (30 boxes of task 2, slots free, had no plan at all at ``time_limit=60``)."""
+    from gtpmip.solve.policy import models
     from gtpmip.solve.policy import runs as solver
+    from gtpmip.solve.policy.models import Guide
 
     problem = letter_task("i3", paper_boxes(3), LETTER_I, fixed_slots=fixed_slots)
     plain = solve(problem, order="fixed", time_limit=60)
     calls = []
 
-    def spy(*args, **kwargs):
-        if not kwargs.get("small"):  # not a goal-by-goal stage
-            start = args[6] if len(args) > 6 else kwargs.get("start")
-            calls.append((args[3], start is not None))
-        return run(*args, **kwargs)
+    def spy(ctx, spec, deadline, guide=None):
+        guide = Guide() if guide is None else guide
+        if not guide.small:  # not a goal-by-goal stage
+            calls.append((spec.objective, guide.start is not None))
+        return run(ctx, spec, deadline, guide)
 
-    run = scip_run.run
-    monkeypatch.setattr(scip_run, "run", spy)
+    run = models.run
+    monkeypatch.setattr(models, "run", spy)
     monkeypatch.setattr(solver, "rounded_plan", lambda *args: None)
     plan = solve(problem, order="fixed", time_limit=60)
     assert calls[:2] == [("count", False), ("count", True)] and calls[2][1], calls

@@ -26,7 +26,7 @@ from gtpmip.robots.digit.check import check_plan
 def plan_task(name: str, time_limit: float = 120.0):
     """Solve a task and IK-check the plan; returns (plan, IK check).  The plan carries both in ``checks``."""
     task = TASKS[name]()
-    plan = task.problem.solve(time_limit=time_limit)
+    plan = task.problem.solve(time_limit=time_limit, handle_sigint=True, filter_stderr=True)
     ik = check_plan(plan) if plan.steps else None
     plan.checks["scene"] = task.digit.scene.to_dict()
     if ik is not None:

@@ -27,6 +27,8 @@ from gtpmip.examples.warehouse.tasks import PAPER_TASKS, paper_task, serve, two_
 from gtpmip.robots.warehouse.cli import execute_and_draw
 
 OTHER_TASKS = {"two_boxes": two_boxes, "serve": serve}
+# as `gtpmip solve` does: a Ctrl-C ends a solve with its best plan, SoPlex's tolerance complaints are dropped
+AS_A_COMMAND = {"handle_sigint": True, "filter_stderr": True}
 
 
 def _report(label: str, plan) -> None:
@@ -61,19 +63,19 @@ def main(argv: list[str] | None = None) -> int:
     left = lambda: max(1.0, args.time_limit - (time.perf_counter() - t0))  # noqa: E731
     letter = None
     if args.task in OTHER_TASKS:
-        plan = OTHER_TASKS[args.task]().solve(time_limit=args.time_limit)
+        plan = OTHER_TASKS[args.task]().solve(time_limit=args.time_limit, **AS_A_COMMAND)
         _report(args.task, plan)
     else:
         number = int(args.task)
         letter = PAPER_TASKS[number][1]
         paper = None
         if mode in ("both", "paper"):
-            paper = paper_task(number, args.boxes, fixed_slots=True).solve(order="fixed", time_limit=left())
+            paper = paper_task(number, args.boxes, fixed_slots=True).solve(order="fixed", time_limit=left(), **AS_A_COMMAND)
             _report("paper mode", paper)
         plan = paper
         if mode == "free" or (mode == "both" and paper is not None and paper.objective is not None
                                    and not paper.stopped):  # the user's Ctrl-C stops the whole run
-            plan = paper_task(number, args.boxes).solve(start=paper, time_limit=left())
+            plan = paper_task(number, args.boxes).solve(start=paper, time_limit=left(), **AS_A_COMMAND)
             _report("free order", plan)
             if paper is not None and paper.objective is not None:
                 print(f"free order {plan.objective:.6g} against paper mode {paper.objective:.6g} "

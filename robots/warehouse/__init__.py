@@ -9,10 +9,20 @@ does all three from the command line.  Only the plan JSON is read: this
 package does not know how the plan was found.
 """
 
-from .execute import DEFAULT_TOLERANCE, BoxReport, ExecutionFailed, ExecutionReport, execute
-from .plan import PlanFormatError, WarehousePlan, read_plan
-from .trajectory import Trajectory
-from .world import SimConfig
+import importlib
 
-__all__ = ["DEFAULT_TOLERANCE", "BoxReport", "ExecutionFailed", "ExecutionReport", "execute",
-           "PlanFormatError", "WarehousePlan", "read_plan", "Trajectory", "SimConfig"]
+# each public name and the module that holds it, imported when first asked for: ``gtpmip solve`` loads
+# this package for its --execute option, and pays for pymunk only when the plan is executed
+_HOME = {"DEFAULT_TOLERANCE": "executor", "BoxReport": "executor", "ExecutionFailed": "executor",
+         "ExecutionReport": "executor", "execute": "executor", "PlanFormatError": "plan", "WarehousePlan": "plan",
+         "read_plan": "plan", "Trajectory": "trajectory", "SimConfig": "world"}
+
+__all__ = list(_HOME)
+
+
+def __getattr__(name: str):
+    if name not in _HOME:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+    globals()[name] = value  # looked up once
+    return value

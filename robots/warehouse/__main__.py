@@ -11,7 +11,7 @@ import sys
 
 from gtpmip.dsl.errors import GtpmipError
 
-from .execute import DEFAULT_TOLERANCE, execute
+from .executor import DEFAULT_TOLERANCE, execute
 from .letter import load_letter
 from .render import DEFAULT_FPS, MAX_FRAMES, render_gif, render_png
 from .world import SimConfig

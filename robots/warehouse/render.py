@@ -27,7 +27,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from .execute import ExecutionReport  # noqa: E402
+from .executor import ExecutionReport  # noqa: E402
 from .letter import Row, is_thin, parse_letter, segment_polygon, thin_ends  # noqa: E402
 from .trajectory import Trajectory  # noqa: E402
 from .world import HELD, STATUS_NAMES  # noqa: E402

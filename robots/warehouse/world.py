@@ -129,7 +129,7 @@ class Gripper:
 
 
 class World:
-    """The bodies and the gripper; :mod:`gtpmip.robots.warehouse.execute` drives it through a plan."""
+    """The bodies and the gripper; :mod:`gtpmip.robots.warehouse.executor` drives it through a plan."""
 
     def __init__(self, robot_xy: np.ndarray, boxes_xy: np.ndarray, config: SimConfig, box_side: float):
         self.config = config

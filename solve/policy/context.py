@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 from gtpmip.dsl.ir import ProblemIR
 from gtpmip.hfg.ground import GroundTask
@@ -18,9 +17,6 @@ from gtpmip.logs import logger
 from gtpmip.solve.model.compress import Compression
 from gtpmip.solve.model.graphs import compressed_graph
 from gtpmip.solve.options import Options
-
-if TYPE_CHECKING:
-    from .models import Run
 
 log = logger(__name__)
 
@@ -91,7 +87,7 @@ class SolveContext:
     t_start: float
     budget: Budget
     timing: dict[str, float] = field(default_factory=dict)
-    ledger: list[Run] = field(default_factory=list)
+    ledger: list = field(default_factory=list)  # of gtpmip.solve.policy.models.Run
     comp: Compression | None = None
     objective: str = "problem"  # "problem" (the task's objective) or "count" (the number of actions)
     _graphs: dict[int, object] = field(default_factory=dict, repr=False)
@@ -111,7 +107,7 @@ class SolveContext:
         """The domain and problem names every plan of this solve carries."""
         return dict(domain=self.ir.domain.name, problem=self.ir.name)
 
-    def spend(self, run: Run) -> Run:
+    def spend(self, run):
         """Record a model run in the ledger (its seconds count in the plan's timing) and return it."""
         self.ledger.append(run)
         return run

@@ -12,7 +12,6 @@ import math
 import os
 import threading
 import time
-
 from dataclasses import dataclass
 
 from gtpmip.logs import logger
