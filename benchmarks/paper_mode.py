@@ -5,7 +5,7 @@
 Paper mode is the authors' setting: boxes fetched in the order b1, b2, ...,
 box i onto slot i of the letter (``order="fixed"``, ``fixed_slots=True``).
 Its symbols force one sequence (pick b1, place b1, pick b2, ...), so the
-solver builds the model of that sequence alone (``solve/skeleton.py``): the
+solver builds the model of that sequence alone (``solve/model/skeleton.py``): the
 fewest unit steps, then the squared-step objective at that horizon.  The
 baseline is the same problem with ``skeleton=False`` (the full compressed
 model, every action binary at every level), measured in the same run.

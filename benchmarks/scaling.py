@@ -17,11 +17,11 @@ HPD file) onto its letter M.  Per size:
 
 Columns: horizon, paper mode's objective and time, the time to the first
 valid plan (paper mode's first: its forced sequence's count model with the
-run lengths relaxed and rounded up, ``solve/rounding.py``, else that model's
-own plan, ``solve/skeleton.py``, or else the goal-by-goal plan,
-``solve/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
-(``solve/path_bound.py``: valid for every plan of the horizon), the path and order bounds together
-(``solve/order_bound.py``: the boxes kept apart; for each number of non-motion actions the larger of
+run lengths relaxed and rounded up, ``solve/policy/rounding.py``, else that model's
+own plan, ``solve/model/skeleton.py``, or else the goal-by-goal plan,
+``solve/policy/greedy.py``), free's time to proven optimum (or the limit), objective, the ratio free / paper, the path bound
+(``solve/bounds/path_bound.py``: valid for every plan of the horizon), the path and order bounds together
+(``solve/bounds/order_bound.py``: the boxes kept apart; for each number of non-motion actions the larger of
 the two, the least over them: ``PathBound.floor``) and the order bound's median seconds; past
 ``MAX_OBJECTS`` boxes the order bound is its legs apart alone, with no search), SCIP's root bound of the full model
 ("-" where the skeletons left it nothing to do) and the final bound (the largest of SCIP's, the path
@@ -31,7 +31,7 @@ the path and order bounds; "over k orders": its model took only the k orders of 
 order bound leaves below the incumbent), and the schema skeleton's result (free order: each box picked and placed
 once, in any order, ``solve/skeleton.schema_skeletons``): its status, objective, bound and SCIP's root
 bound, a certificate over those plans only; last, the plan the order search found before those models
-ran (``solve/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
+ran (``solve/policy/order_search.py``) and its median seconds.  ``--no-order-search`` measures the free
 solve without it, the search's baseline; ``--no-order-bound`` without the order bound, its baseline;
 ``--no-first-orders`` with the order bound but every model over every order, the restriction's baseline;
 ``--no-start`` the free solve as a user calls it, with no start: its first plan is its goal-by-goal
@@ -129,9 +129,9 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=None,
                         help="models solved at once by the free solve (default: the solver's, two on two cores)")
     parser.add_argument("--no-order-search", action="store_true",
-                        help="the free solve without its search over orders (the baseline of solve/order_search.py)")
+                        help="the free solve without its search over orders (the baseline of solve/policy/order_search.py)")
     parser.add_argument("--no-order-bound", action="store_true",
-                        help="the free solve without the bound over orders (the baseline of solve/order_bound.py)")
+                        help="the free solve without the bound over orders (the baseline of solve/bounds/order_bound.py)")
     parser.add_argument("--paper-only", action="store_true",
                         help="paper mode alone: its objective, times and the time to the first plan")
     parser.add_argument("--no-start", action="store_true",

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -159,8 +160,39 @@ def ground(problem: ProblemIR) -> GroundTask:
     t0 = time.perf_counter()
     dom = problem.domain
     objects = problem.all_objects()
+    state_syms, state_names, lower, upper = _state_vector(dom, objects)
+    state_index = {s: i for i, s in enumerate(state_syms)}
+    n = len(state_syms)
+    state_col = _state_columns(problem, state_index, n)
+    init_state = np.full(n, np.nan)
+    for s, v in problem.init_values.items():
+        init_state[state_col(s)] = v
 
-    # ---- state vector
+    # an atom is fluent when some action adds or deletes its predicate; the others are static facts
+    fluent_preds = {a.predicate for sch in dom.actions for a in sch.add + sch.delete}
+    static_facts = {a for a in problem.init_atoms if a.predicate not in fluent_preds}
+    atoms, atom_id, intern = _atom_table(problem, fluent_preds)
+    goal_pos, goal_neg = _goal_atoms(problem, fluent_preds, static_facts, intern)
+    actions = _ground_actions(problem, objects, fluent_preds, _static_test(static_facts), intern, state_col, n)
+
+    goal_cons, always, final = _task_constraints(problem, state_col)
+    separations = _separations(problem, state_col)
+    stage = problem.objective.stage.lower(state_col) if problem.objective.stage is not None else None
+    masks, init_atoms = _atom_masks(problem, actions, atom_id)
+    return GroundTask(
+        problem, atoms, atom_id, static_facts, state_syms, state_names, state_index,
+        np.asarray(lower, dtype=float), np.asarray(upper, dtype=float), init_state, init_atoms,
+        np.asarray(goal_pos, dtype=np.int64), np.asarray(goal_neg, dtype=np.int64), goal_cons, always, final,
+        separations, stage, problem.objective.count_actions, actions, *masks,
+        seconds=time.perf_counter() - t0)
+
+
+def _state_vector(dom, objects: dict[str, str]) -> tuple[list[Sym], list[str], list[float], list[float]]:
+    """The state vector ``x``: ``(syms, names, lower, upper)``, one entry per variable, object tuple and component.
+
+    Ordered by variable, then object tuple, then component: the columns of
+    every lowered expression follow this order.
+    """
     state_syms: list[Sym] = []
     state_names: list[str] = []
     lower, upper = [], []
@@ -171,8 +203,15 @@ def ground(problem: ProblemIR) -> GroundTask:
                 state_names.append(vdef.entry_name(args, i))
                 lower.append(vdef.lower)
                 upper.append(vdef.upper)
-    state_index = {s: i for i, s in enumerate(state_syms)}
-    n = len(state_syms)
+    return state_syms, state_names, lower, upper
+
+
+def _state_columns(problem: ProblemIR, state_index: dict[Sym, int], n: int) -> Callable[[Sym], int]:
+    """The column of a state entry in ``[x, delta]``: a step increment ``delta(s)`` is ``n`` after ``s``.
+
+    A closure rather than a method: it is called once per leaf of every
+    lowered expression, and free variables are the cheapest lookups.
+    """
 
     def state_col(s: Sym) -> int:
         key = Sym(s.kind if s.kind != "delta" else "state", s.name, s.args, s.index)
@@ -181,13 +220,16 @@ def ground(problem: ProblemIR) -> GroundTask:
                                    problem.location)
         return state_index[key] + (n if s.kind == "delta" else 0)
 
-    init_state = np.full(n, np.nan)
-    for s, v in problem.init_values.items():
-        init_state[state_col(s)] = v
+    return state_col
 
-    # ---- static facts and atoms
-    fluent_preds = {a.predicate for sch in dom.actions for a in sch.add + sch.delete}
-    static_facts = {a for a in problem.init_atoms if a.predicate not in fluent_preds}
+
+def _atom_table(problem: ProblemIR, fluent_preds: set) -> tuple[list[Atom], dict[Atom, int], Callable[[Atom], int]]:
+    """The fluent atoms of the initial state, numbered, and ``intern``: an atom's id, numbering it if new.
+
+    The initial atoms come first, sorted by name, so that ids do not depend
+    on the order the problem lists them in; grounding adds the rest as it
+    meets them.
+    """
     atoms: list[Atom] = []
     atom_id: dict[Atom, int] = {}
 
@@ -199,6 +241,17 @@ def ground(problem: ProblemIR) -> GroundTask:
 
     for a in sorted((a for a in problem.init_atoms if a.predicate in fluent_preds), key=str):
         intern(a)
+    return atoms, atom_id, intern
+
+
+def _goal_atoms(problem: ProblemIR, fluent_preds: set, static_facts: set[Atom],
+                intern: Callable[[Atom], int]) -> tuple[list[int], list[int]]:
+    """The goal's positive and negated atoms, as ids.
+
+    A static goal atom that already holds (or a negated one that does not)
+    is left out: it holds in every state.  One that cannot hold is kept as
+    an atom no action adds, and ``problem.notes`` says that no plan exists.
+    """
     goal_pos = [intern(a) for a in problem.goal_pos if a.predicate in fluent_preds]
     goal_neg = [intern(a) for a in problem.goal_neg if a.predicate in fluent_preds]
     for a in problem.goal_pos:
@@ -209,19 +262,33 @@ def ground(problem: ProblemIR) -> GroundTask:
         if a.predicate not in fluent_preds and a in static_facts:
             problem.notes.append(f"the goal (not {a}) negates a static atom that is true: no plan exists")
             goal_neg.append(intern(a))
+    return goal_pos, goal_neg
+
+
+def _static_test(static_facts: set[Atom]) -> Callable[[Atom], bool]:
+    """Whether a ground static atom holds: PDDL's ``=`` by its arguments, the others in the initial state."""
 
     def static_true(a: Atom) -> bool:
         if a.predicate == EQUALITY:
             return a.args[0] == a.args[1]
         return a in static_facts
 
-    # ---- action-conditioned task constraints, by schema
-    conditioned = {}
+    return static_true
+
+
+def _ground_actions(problem: ProblemIR, objects: dict[str, str], fluent_preds: set,
+                    static_true: Callable[[Atom], bool], intern: Callable[[Atom], int],
+                    state_col: Callable[[Sym], int], n: int) -> list[GroundAction]:
+    """Every schema's groundings whose static preconditions hold, numbered in schema order.
+
+    ``n`` is the size of the state vector: an action's own controls are
+    the columns after it in ``z = [x, u]``.
+    """
+    dom = problem.domain
+    conditioned = {}  # the action-conditioned task constraints, by schema
     for tc in problem.task_constraints:
         if tc.when == "action":
             conditioned.setdefault(tc.action, []).append(tc)
-
-    # ---- ground actions
     actions: list[GroundAction] = []
     for schema in dom.actions:
         static_pos = [a for a in schema.pre_pos if a.predicate not in fluent_preds]
@@ -229,7 +296,15 @@ def ground(problem: ProblemIR) -> GroundTask:
         for binding in _bindings(schema, objects, dom, static_pos, static_neg, static_true):
             actions.append(_ground_action(len(actions), schema, binding, fluent_preds, intern,
                                           state_col, n, conditioned.get(schema.name, [])))
+    return actions
 
+
+def _task_constraints(problem: ProblemIR, state_col: Callable[[Sym], int]) -> tuple[list, list, list]:
+    """The goal constraints and the 'always' and 'final' unions, lowered over ``x``.
+
+    Returns ``(goal constraints, always, final)``.  A control in them is an
+    error: no action's controls exist outside that action.
+    """
     def x_col(s: Sym) -> int:
         if s.kind == "control":
             raise DslError(f"control '{s.name}' is used outside its action", problem.location)
@@ -240,6 +315,12 @@ def ground(problem: ProblemIR) -> GroundTask:
               for tc in problem.task_constraints if tc.when == "always"]
     final = [[[_lower(c, x_col) for c in reg] for reg in tc.regions]
              for tc in problem.task_constraints if tc.when == "final"]
+    return goal_cons, always, final
+
+
+def _separations(problem: ProblemIR, state_col: Callable[[Sym], int]) -> list[tuple[np.ndarray, float]]:
+    """Each separation as (objects x dims) state columns and its minimum distance."""
+    dom = problem.domain
     separations = []
     for sep in problem.separations:
         cols = []
@@ -251,21 +332,24 @@ def ground(problem: ProblemIR) -> GroundTask:
             cols.append(row)
         dims = sum(dom.variables[vname].shape for vname in sep.variables)  # (0, dims) with no objects: no pairs
         separations.append((np.asarray(cols, dtype=np.int64).reshape(len(cols), dims), sep.min_distance))
-    stage = problem.objective.stage.lower(state_col) if problem.objective.stage is not None else None
+    return separations
 
-    A, m = len(actions), len(atoms)
+
+def _atom_masks(problem: ProblemIR, actions: list[GroundAction],
+                atom_id: dict[Atom, int]) -> tuple[list[np.ndarray], np.ndarray]:
+    """The (actions x atoms) bool masks of pre_pos, pre_neg, add and delete, and the initial atoms.
+
+    Dense masks beside the actions' id lists, for whole-array use (:mod:`gtpmip.hfg.pack` packs them
+    into bit words).
+    """
+    A, m = len(actions), len(atom_id)
     masks = [np.zeros((A, m), dtype=bool) for _ in range(4)]
     for a in actions:
         for mask, ids in zip(masks, (a.pre_pos, a.pre_neg, a.add, a.delete)):
             mask[a.index, ids] = True
     init_atoms = np.zeros(m, dtype=bool)
     init_atoms[[atom_id[a] for a in problem.init_atoms if a in atom_id]] = True
-    return GroundTask(
-        problem, atoms, atom_id, static_facts, state_syms, state_names, state_index,
-        np.asarray(lower, dtype=float), np.asarray(upper, dtype=float), init_state, init_atoms,
-        np.asarray(goal_pos, dtype=np.int64), np.asarray(goal_neg, dtype=np.int64), goal_cons, always, final,
-        separations, stage, problem.objective.count_actions, actions, *masks,
-        seconds=time.perf_counter() - t0)
+    return masks, init_atoms
 
 
 def _tuples(types, objects: dict[str, str], dom) -> list[tuple[str, ...]]:

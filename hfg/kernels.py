@@ -21,11 +21,31 @@ over the states of the level in which q holds.
 
 from __future__ import annotations
 
+from typing import Any, NamedTuple
+
 import numpy as np
 
 from .pack import LIN, NORM, SQ
 
-STATE = ("P", "N", "M", "lo", "hi", "Blo", "Bhi")  # a level's state, in :func:`step`'s argument order
+
+class LevelState(NamedTuple):
+    """A level's state (see the module docstring), the argument of :func:`step`.
+
+    A named tuple so that one argument carries the seven arrays: JAX traces a
+    named tuple as a pytree of its fields, so it passes through ``jax.jit``
+    like the arrays themselves.  Fields are numpy or JAX arrays.
+    """
+
+    P: Any  # (m_pad,) bool: atoms that may hold
+    N: Any  # (m_pad,) bool: atoms that may be false
+    M: Any  # (m_pad, m_pad / 32) uint32: the mutex matrix as packed rows
+    lo: Any  # (n_pad,) the level box over the state entries
+    hi: Any
+    Blo: Any  # (pairs,) the atom-conditioned boxes
+    Bhi: Any
+
+
+STATE = LevelState._fields  # a level's state, in :class:`LevelState`'s field order
 SWEEPS = 4  # bound-propagation sweeps per branch: enough for guard <-> region <-> state chains
 INF = np.inf
 
@@ -241,8 +261,8 @@ def applicable_symbolic(xp, pk, P, N, M):
     return pk["fvalid"] & pos_ok & neg_ok & ~mutex
 
 
-def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
-    """Level t -> level t+1 for all funnels at once.
+def step(xp, ops, pk, state: LevelState):
+    """Level t -> level t+1 for all funnels at once, from level t's ``state``.
 
     (a) symbolic applicability, (b) continuous applicability and tightened
     input boxes (the level box intersected with the atom-conditioned boxes
@@ -253,6 +273,7 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     atom-conditioned boxes and its goal test.  ``M`` is the mutex matrix as
     packed rows (m, m/32) of uint32.  Returns a dict (see the end).
     """
+    P, N, M, lo, hi, Blo, Bhi = state
     cd = pk["cond"]
     sym = applicable_symbolic(xp, pk, P, N, M)
     bs = pk["funnels"]
@@ -304,6 +325,38 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
     #  - the whole level box of x_j when a taken funnel adds q without reading or writing x_j;
     # a funnel that keeps q and leaves x_j alone leaves x_j in B[(q, j)] (the idle term).
     rq, rj = cd["rq"], cd["rj"]
+    Blo2, Bhi2 = _written_boxes(xp, ops, pk, E, out_lo, out_hi, Blo, Bhi)
+    f_r, f_a, f_l = cd["f_r"], cd["f_a"], cd["f_l"]
+    live_f = app[f_a]
+    Blo2 = ops.scatter_min(Blo2, f_r, xp.where(live_f, flo[f_a, f_l], INF))
+    Bhi2 = ops.scatter_max(Bhi2, f_r, xp.where(live_f, fhi[f_a, f_l], -INF))
+    n_adders = ops.scatter_add(xp.zeros(m, dtype=np.int32), pk["pair_atom"], adding.astype(np.int32))
+    n_cover = ops.scatter_add(xp.zeros(Blo.shape[0], dtype=np.int32), cd["c_r"], app[cd["c_a"]].astype(np.int32))
+    blind = n_adders[rq] > n_cover
+    Blo2 = xp.where(blind, xp.minimum(Blo2, lo[rj]), Blo2)
+    Bhi2 = xp.where(blind, xp.maximum(Bhi2, hi[rj]), Bhi2)
+    Blo2, Bhi2 = xp.maximum(Blo2, lo2[rj]), xp.minimum(Bhi2, hi2[rj])
+    last = xp.arange(Blo.shape[0]) == Blo.shape[0] - 1  # the dummy pair: no information
+    Blo2, Bhi2 = xp.where(last, -INF, Blo2), xp.where(last, INF, Bhi2)
+
+    glo, ghi = goal_box(xp, ops, pk, lo2, hi2, Blo2, Bhi2)
+    goal_ok = goal_test(xp, ops, pk, glo, ghi)
+    return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, Blo=Blo2, Bhi=Bhi2,
+                goal_ok=goal_ok, goal_mutex=goal_mutex, glo=glo, ghi=ghi)
+
+
+def _written_boxes(xp, ops, pk, E, out_lo, out_hi, Blo, Bhi):
+    """The conditioned boxes ``Blo, Bhi`` grown by the writers' images (the first term in :func:`step`).
+
+    ``B[(q, j)]`` takes in the image ``out_lo, out_hi`` of ``x_j`` under each
+    taken funnel that writes ``x_j`` and after which q may hold (bit q of its
+    row of ``E``).  The writer tables come in two layouts (see
+    :func:`gtpmip.hfg.pack._writer_classes`): sparse ones test one bit per pair
+    and writer, dense ones every atom's bit at once.
+    """
+    cd = pk["cond"]
+    rq = cd["rq"]
+    m = 32 * E.shape[1]  # E's rows are packed words over all m_pad atoms
     Blo2, Bhi2 = Blo, Bhi
     for w in cd["w"]:  # per state entry: its writers (n, K) against its pairs (n, Q)
         wa, q = w["a"], rq[w["r"]]
@@ -324,23 +377,7 @@ def step(xp, ops, pk, P, N, M, lo, hi, Blo, Bhi):
         best_hi = xp.take_along_axis(best_hi, q, axis=1)
         Blo2 = ops.scatter_min(Blo2, w["r"].reshape(-1), best_lo.reshape(-1))
         Bhi2 = ops.scatter_max(Bhi2, w["r"].reshape(-1), best_hi.reshape(-1))
-    f_r, f_a, f_l = cd["f_r"], cd["f_a"], cd["f_l"]
-    live_f = app[f_a]
-    Blo2 = ops.scatter_min(Blo2, f_r, xp.where(live_f, flo[f_a, f_l], INF))
-    Bhi2 = ops.scatter_max(Bhi2, f_r, xp.where(live_f, fhi[f_a, f_l], -INF))
-    n_adders = ops.scatter_add(xp.zeros(m, dtype=np.int32), pk["pair_atom"], adding.astype(np.int32))
-    n_cover = ops.scatter_add(xp.zeros(Blo.shape[0], dtype=np.int32), cd["c_r"], app[cd["c_a"]].astype(np.int32))
-    blind = n_adders[rq] > n_cover
-    Blo2 = xp.where(blind, xp.minimum(Blo2, lo[rj]), Blo2)
-    Bhi2 = xp.where(blind, xp.maximum(Bhi2, hi[rj]), Bhi2)
-    Blo2, Bhi2 = xp.maximum(Blo2, lo2[rj]), xp.minimum(Bhi2, hi2[rj])
-    last = xp.arange(Blo.shape[0]) == Blo.shape[0] - 1  # the dummy pair: no information
-    Blo2, Bhi2 = xp.where(last, -INF, Blo2), xp.where(last, INF, Bhi2)
-
-    glo, ghi = goal_box(xp, ops, pk, lo2, hi2, Blo2, Bhi2)
-    goal_ok = goal_test(xp, ops, pk, glo, ghi)
-    return dict(app=app, flo=flo, fhi=fhi, P=P2, N=N2, M=M2, lo=lo2, hi=hi2, Blo=Blo2, Bhi=Bhi2,
-                goal_ok=goal_ok, goal_mutex=goal_mutex, glo=glo, ghi=ghi)
+    return Blo2, Bhi2
 
 
 def goal_box(xp, ops, pk, lo, hi, Blo, Bhi):

@@ -54,7 +54,7 @@ class JaxOps:
 
 def _step(pk, *state):
     COMPILES["step"] += 1  # runs at trace time only
-    return kernels.step(jnp, JaxOps, pk, *state)
+    return kernels.step(jnp, JaxOps, pk, kernels.LevelState(*state))
 
 
 _step_jit = jax.jit(_step)

@@ -75,5 +75,5 @@ class NumpyEngine:
 
     def step(self, state) -> tuple[dict, tuple]:
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            out = kernels.step(np, self.ops, self.pk, *state)
+            out = kernels.step(np, self.ops, self.pk, kernels.LevelState(*state))
         return out, tuple(out[k] for k in kernels.STATE)

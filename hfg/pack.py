@@ -62,7 +62,7 @@ import numpy as np
 from gtpmip.dsl.expr import Lowered
 from gtpmip.logs import logger
 
-from .ground import GroundConstraint, GroundTask, UnionOfRegions
+from .ground import GroundAction, GroundConstraint, GroundTask, UnionOfRegions
 from .intervals import IntervalForm
 
 log = logger(__name__)
@@ -336,42 +336,117 @@ def _words(mask: np.ndarray) -> np.ndarray:
     return np.packbits(mask, axis=-1, bitorder="little").view("<u4").astype(np.uint32)
 
 
+@dataclass
+class _Layout:
+    """What every part of :func:`pack` shares: the task, its row cache and the padded sizes.
+
+    One object instead of the same eight numbers passed to every helper; the
+    helpers copy the fields they use into locals before their loops.
+    """
+
+    task: GroundTask
+    rm: RowMaker
+    n: int  # state entries
+    m: int  # atoms
+    A: int  # real funnels (ground actions)
+    n_pad: int
+    m_pad: int
+    F: int  # padded funnels
+    nc_pad: int  # padded control block: every action's controls, one after the other
+    ctrl_off: np.ndarray  # (A + 1,) where each action's controls start in the control block
+
+    @classmethod
+    def of(cls, task: GroundTask) -> _Layout:
+        """The sizes of ``task``, each with one spare entry for the dummy (see the module docstring)."""
+        n, m, A = task.n_state, len(task.atoms), len(task.actions)
+        nc_list = [a.n_controls for a in task.actions]
+        return cls(task, RowMaker(), n, m, A, bucket(n + 1, MIN["n"]), bucket(m + 1, MIN["m"]),
+                   bucket(A + 1, MIN["F"]), bucket(sum(nc_list) + 1, MIN["nc"]),
+                   np.concatenate([[0], np.cumsum(nc_list)]).astype(np.int64))
+
+    @property
+    def dummy_state(self) -> int:
+        """The spare state entry (fixed at 0) that padded slots and effects point at."""
+        return self.n_pad - 1
+
+
 def pack(task: GroundTask) -> Packed:
     """Pack ``task`` (see the module docstring)."""
-    n, m, A = task.n_state, len(task.atoms), len(task.actions)
-    n_pad, m_pad, F = bucket(n + 1, MIN["n"]), bucket(m + 1, MIN["m"]), bucket(A + 1, MIN["F"])
-    nc_list = [a.n_controls for a in task.actions]
-    nc_pad = bucket(sum(nc_list) + 1, MIN["nc"])
-    ctrl_off = np.concatenate([[0], np.cumsum(nc_list)]).astype(np.int64)
-    dummy_state = n_pad - 1
-    rm = RowMaker()
+    lay = _Layout.of(task)
+    specs, ctrl_slot, n_controls = _funnel_specs(lay)
+    funnels = _branch_set(specs, lay.F, lay.dummy_state)
+    L = funnels["fcol"].shape[1]
+    adders = _adders(task)  # shared by the conditioned boxes and the mutex update
+    effects = _effects(lay, specs, L)
+    cond = _cond(lay, specs, L, adders)
+    symbolic = _symbolic(lay, adders)
+    bounds = _bounds(lay)
+    # after the funnels: the order of rm's calls decides the order of rm.dropped (and of its warnings)
+    always, goal = _task_funnels(lay)
+    arrays = {"funnels": funnels, "always": always, "goal": goal, "cond": cond, **effects, **symbolic, **bounds}
+    rm = lay.rm
+    if rm.dropped:
+        log.info("graph: %d constraint(s) not used for pruning: %s", len(rm.dropped), "; ".join(rm.dropped[:3]))
+    return Packed(arrays, lay.n, lay.m, lay.A, lay.n_pad, lay.m_pad, lay.F, ctrl_slot, n_controls, rm.dropped)
 
-    # ---- funnels
+
+# --------------------------------------------------------------------------- pack: funnels and effects
+
+
+def _funnel_specs(lay: _Layout) -> tuple[list[FunnelSpec], np.ndarray, np.ndarray]:
+    """Every ground action's :class:`FunnelSpec`, and where each funnel keeps its controls.
+
+    Returns ``(specs, ctrl_slot, n_controls)``: ``ctrl_slot[f, k]`` is the
+    local slot of control ``k`` of funnel ``f`` (-1 pad), which the host uses
+    to read a level's tightened control bounds back out of the funnel boxes.
+    """
+    task, n, F = lay.task, lay.n, lay.F
     specs = []
-    Kc = max(nc_list + [1])
+    Kc = max([a.n_controls for a in task.actions] + [1])
     ctrl_slot = np.full((F, Kc), -1, dtype=np.int64)
     n_controls = np.zeros(F, dtype=np.int64)
     for a in task.actions:
-        cons = list(a.guards) + [c for u in a.conditioned for reg in u for c in reg]
-        zcols = _cols_of(cons, [c for _, e in a.effects for c in e.cols.tolist()])
-        zcols |= {n + k for k in range(a.n_controls)}
-        state_cols = sorted(c for c in zcols if c < n)
-        ctrl_cols = sorted(c for c in zcols if c >= n)
-        order = state_cols + ctrl_cols
-        ext = state_cols + [n_pad + int(ctrl_off[a.index]) + (c - n) for c in ctrl_cols]
-        spec = FunnelSpec(ext, [], {c: i for i, c in enumerate(order)})
-        base = [row for g in a.guards for row in rm.rows(g)]
-        spec.groups = _union_groups(rm, a.conditioned, base) if a.conditioned else [[base]]
+        spec = _funnel_spec(lay, a)
         specs.append(spec)
         n_controls[a.index] = a.n_controls
         for k in range(a.n_controls):
             ctrl_slot[a.index, k] = spec.slot[n + k]
-    funnels = _branch_set(specs, F, dummy_state)
-    L = funnels["fcol"].shape[1]
+    return specs, ctrl_slot, n_controls
 
-    # ---- effects
+
+def _funnel_spec(lay: _Layout, a: GroundAction) -> FunnelSpec:
+    """One action's funnel: its local slots and its groups of branches of :class:`Row`.
+
+    The slots are every column its guards, conditioned unions and effects
+    read, plus all its own controls (a control no constraint mentions still
+    has bounds to report), state entries first.  A state slot names its entry
+    of ``x``; a control slot names the action's own column of the control
+    block, which starts at ``n_pad`` in the extended vector.
+    """
+    n, n_pad, rm = lay.n, lay.n_pad, lay.rm
+    cons = list(a.guards) + [c for u in a.conditioned for reg in u for c in reg]
+    zcols = _cols_of(cons, [c for _, e in a.effects for c in e.cols.tolist()])
+    zcols |= {n + k for k in range(a.n_controls)}
+    state_cols = sorted(c for c in zcols if c < n)
+    ctrl_cols = sorted(c for c in zcols if c >= n)
+    order = state_cols + ctrl_cols
+    ext = state_cols + [n_pad + int(lay.ctrl_off[a.index]) + (c - n) for c in ctrl_cols]
+    spec = FunnelSpec(ext, [], {c: i for i, c in enumerate(order)})
+    base = [row for g in a.guards for row in rm.rows(g)]
+    # the guards are part of every branch; without a union they are the one branch of the one group
+    spec.groups = _union_groups(rm, a.conditioned, base) if a.conditioned else [[base]]
+    return spec
+
+
+def _effects(lay: _Layout, specs: list[FunnelSpec], L: int) -> dict[str, np.ndarray]:
+    """Each funnel's continuous effects as affine rows over its local slots: ``x[etgt] = econst + ecoef . z``.
+
+    ``evalid`` marks the real effects (padding writes nothing); ``efree``
+    marks an effect that is not affine, whose target is then unbounded.
+    """
+    task, F = lay.task, lay.F
     E = bucket(max([len(a.effects) for a in task.actions] + [1]), MIN["E"])
-    etgt = np.full((F, E), dummy_state, dtype=np.int32)
+    etgt = np.full((F, E), lay.dummy_state, dtype=np.int32)
     ecoef = np.zeros((F, E, L))
     econst = np.zeros((F, E))
     evalid = np.zeros((F, E), dtype=bool)
@@ -388,41 +463,101 @@ def pack(task: GroundTask) -> Packed:
                 e_idx.append((a.index, e, spec.slot[c]))
                 e_val.append(v)
             econst[a.index, e] = low.const
-    if e_idx:
+    if e_idx:  # one vectorised assignment (per-element numpy writes dominate packing otherwise)
         ecoef[tuple(np.asarray(e_idx).T)] = e_val
+    return {"etgt": etgt, "ecoef": ecoef, "econst": econst, "evalid": evalid, "efree": efree}
 
-    # ---- atom-conditioned boxes: B[(q, j)] bounds x_j over the states of the level where q holds
+
+# --------------------------------------------------------------------------- pack: atom-conditioned boxes
+
+
+def _cond(lay: _Layout, specs: list[FunnelSpec], L: int, adders: dict[int, set[int]]) -> dict:
+    """The atom-conditioned boxes: ``B[(q, j)]`` bounds ``x_j`` over the states of the level where q holds.
+
+    ``rq, rj`` name each pair's atom and entry, ``fin`` the pairs that bound
+    each funnel's input slots, ``w``/``wd`` the writers of each entry (sparse
+    and dense size classes), ``f_*`` the adders of q that read but do not
+    write ``x_j`` (their input slot grows the box), ``c_*`` the adders of q
+    that touch ``x_j`` at all (the others widen it to the level box), and
+    ``goal`` the pairs of goal atoms.
+    """
+    pair_id, fin_pair = _cond_pairs(lay, specs, L)
+    R = bucket(len(pair_id) + 1, MIN["pairs"])
+    rq = np.full(R, lay.m_pad - 1, dtype=np.int32)
+    rj = np.full(R, lay.dummy_state, dtype=np.int32)
+    for (q, j), r in pair_id.items():
+        rq[r], rj[r] = q, j
+    writes, readers = _writers_readers(lay, specs)
+    f_trip, c_pair, pairs_of_col = _growth(pair_id, writes, readers, adders)
+    wcls, wdense = _writer_classes(lay, writes, pairs_of_col, R)
+    F = lay.F
+    f_r, f_a, f_l = _pair_table(f_trip, 3, (R - 1, F - 1, 0))
+    c_r, c_a = _pair_table(c_pair, 2, (R - 1, F - 1))
+    goal_set = {int(g) for g in lay.task.goal_pos}
+    goal_pairs = np.asarray([r for (q, j), r in pair_id.items() if q in goal_set] + [R - 1], dtype=np.int32)
+    return dict(rq=rq, rj=rj, fin=fin_pair, w=wcls, wd=wdense, f_r=f_r, f_a=f_a, f_l=f_l,
+                c_r=c_r, c_a=c_a, goal=np.resize(goal_pairs, bucket(len(goal_pairs), MIN["pairs"])))
+
+
+def _cond_pairs(lay: _Layout, specs: list[FunnelSpec], L: int) -> tuple[dict[tuple[int, int], int], np.ndarray]:
+    """The relevant (atom, state entry) pairs, numbered, and ``fin``: which pairs bound each input slot.
+
+    A pair is relevant when some funnel has the atom as a positive
+    precondition and reads the entry: only there can the conditioned box
+    tighten an input.  ``fin[f, l, k]`` is the pair of funnel ``f``'s
+    ``k``-th precondition and slot ``l`` (the dummy pair elsewhere).
+    """
+    n_pad = lay.n_pad
     pair_id: dict[tuple[int, int], int] = {}
     fin = []  # (action, slot, k-th precondition, pair)
-    for a, spec in zip(task.actions, specs):
+    for a, spec in zip(lay.task.actions, specs):
         for l, col in enumerate(spec.cols):
             if col >= n_pad:
                 continue  # a control slot
             for k, q in enumerate(a.pre_pos):
                 fin.append((a.index, l, k, pair_id.setdefault((int(q), int(col)), len(pair_id))))
     R = bucket(len(pair_id) + 1, MIN["pairs"])
-    rq = np.full(R, m_pad - 1, dtype=np.int32)
-    rj = np.full(R, dummy_state, dtype=np.int32)
-    for (q, j), r in pair_id.items():
-        rq[r], rj[r] = q, j
-    fin_pair = np.full((F, L, Kp_of(task)), R - 1, dtype=np.int32)
+    fin_pair = np.full((lay.F, L, Kp_of(lay.task)), R - 1, dtype=np.int32)
     for a, l, k, r in fin:
         fin_pair[a, l, k] = r
+    return pair_id, fin_pair
+
+
+def _writers_readers(lay: _Layout, specs: list[FunnelSpec]) -> tuple[dict, dict]:
+    """Per state entry: its writers ``[(action, effect index)]`` and its readers ``{action: slot}``."""
+    n_pad = lay.n_pad
     writes: dict[int, list[tuple[int, int]]] = {}  # state col -> [(action, effect index)]
     readers: dict[int, dict[int, int]] = {}  # state col -> {action: slot}
-    for a, spec in zip(task.actions, specs):
+    for a, spec in zip(lay.task.actions, specs):
         for e, (col, _) in enumerate(a.effects):
             writes.setdefault(int(col), []).append((a.index, e))
         for l, col in enumerate(spec.cols):
             if col < n_pad:
                 readers.setdefault(int(col), {})[a.index] = l
+    return writes, readers
+
+
+def _adders(task: GroundTask) -> dict[int, set[int]]:
+    """Per atom, the actions that add it."""
     adders: dict[int, set[int]] = {}
     for a in task.actions:
         for q in a.add:
             adders.setdefault(int(q), set()).add(a.index)
+    return adders
+
+
+def _growth(pair_id: dict[tuple[int, int], int], writes: dict, readers: dict,
+            adders: dict[int, set[int]]) -> tuple[list, list, dict[int, list[int]]]:
+    """How a level's funnels grow each pair's box, as flat lists for :func:`_pair_table`.
+
+    Returns ``(f_trip, c_pair, pairs_of_col)``: ``(pair, action, slot)``
+    for each adder of the pair's atom that reads but does not write its
+    entry, ``(pair, action)`` for each adder that touches the entry at all,
+    and the pairs of each entry.
+    """
     f_trip, c_pair = [], []
     pairs_of_col: dict[int, list[int]] = {}
-    touch: dict[int, tuple[set[int], set[int]]] = {}
+    touch: dict[int, tuple[set[int], set[int]]] = {}  # entry -> (writers, writers and readers), built once
     for (q, j), r in sorted(pair_id.items(), key=lambda kv: kv[1]):
         pairs_of_col.setdefault(j, []).append(r)
         add_q = adders.get(q, set())
@@ -430,20 +565,30 @@ def pack(task: GroundTask) -> Packed:
             ws = {a for a, _ in writes.get(j, [])}
             touch[j] = (ws, ws | set(readers.get(j, {})))
         writer_set, touching = touch[j]
+        # sorted: the tables' order must not depend on the order of a set's iteration
         for a in sorted(add_q & touching if len(touching) < len(add_q) else (b for b in add_q if b in touching)):
             c_pair.append((r, a))
             if a not in writer_set:
                 f_trip.append((r, a, readers[j][a]))
+    return f_trip, c_pair, pairs_of_col
 
-    def table(rows, width, pad):
-        size = bucket(len(rows) + 1, MIN["pairs"])
-        out = np.tile(np.asarray(pad, dtype=np.int32), (size, 1))
-        if rows:
-            out[:len(rows)] = np.asarray(rows, dtype=np.int32).reshape(-1, width)
-        return out.T.copy()
 
-    # Writers of each state entry, against the pairs of that entry: dense tables, one per size
-    # class, so that a robot written by every move is not padded onto each box's entries.
+def _pair_table(rows: list[tuple], width: int, pad: tuple) -> np.ndarray:
+    """Rows of ``width`` ints as a padded table, transposed: one array per column (``pad`` fills the rest)."""
+    size = bucket(len(rows) + 1, MIN["pairs"])
+    out = np.tile(np.asarray(pad, dtype=np.int32), (size, 1))
+    if rows:
+        out[:len(rows)] = np.asarray(rows, dtype=np.int32).reshape(-1, width)
+    return out.T.copy()
+
+
+def _writer_classes(lay: _Layout, writes: dict, pairs_of_col: dict[int, list[int]], R: int) -> tuple[list, list]:
+    """The writers of each state entry against the pairs of that entry: ``(sparse classes, dense classes)``.
+
+    Dense tables, one per size class, so that a robot written by every move
+    is not padded onto each box's entries.
+    """
+    F, m_pad = lay.F, lay.m_pad
     classes: dict[tuple[int, int], list[int]] = {}
     for j, prs in pairs_of_col.items():
         if writes.get(j):
@@ -462,41 +607,67 @@ def pack(task: GroundTask) -> Packed:
         # many pairs per entry (a robot's position under every 'holding'): test all atoms' bits
         # at once (elementwise, fused) instead of gathering one bit per pair and writer
         (wdense if dense else wcls).append(dict(a=w_a, e=w_e, r=w_r))
-    f_r, f_a, f_l = table(f_trip, 3, (R - 1, F - 1, 0))
-    c_r, c_a = table(c_pair, 2, (R - 1, F - 1))
-    goal_set = {int(g) for g in task.goal_pos}
-    goal_pairs = np.asarray([r for (q, j), r in pair_id.items() if q in goal_set] + [R - 1], dtype=np.int32)
-    cond = dict(rq=rq, rj=rj, fin=fin_pair, w=wcls, wd=wdense, f_r=f_r, f_a=f_a, f_l=f_l,
-                c_r=c_r, c_a=c_a, goal=np.resize(goal_pairs, bucket(len(goal_pairs), MIN["pairs"])))
+    return wcls, wdense
 
-    # ---- symbolic
-    def pad_words(mask: np.ndarray) -> np.ndarray:
-        """(A, m) bool to (F, m_pad / 32) words, without building the padded bool matrix."""
-        out = np.zeros((F, m_pad // 8), dtype=np.uint8)
-        if A and m:
-            packed = np.packbits(mask, axis=-1, bitorder="little")
-            out[:A, :packed.shape[1]] = packed
-        return out.view("<u4").astype(np.uint32)
 
-    add_w, del_w, pre_pos_w, pre_neg_w = (pad_words(x) for x in (task.add_mask, task.del_mask,
-                                                                 task.pre_pos_mask, task.pre_neg_mask))
+# --------------------------------------------------------------------------- pack: symbolic part
+
+
+def _symbolic(lay: _Layout, adders: dict[int, set[int]]) -> dict:
+    """The atom arrays: bit-packed masks, precondition lists, (atom, action) pairs, the mutex tables."""
+    task, F, m_pad = lay.task, lay.F, lay.m_pad
+    add_w, del_w, pre_pos_w, pre_neg_w = (_pad_words(lay, x) for x in (task.add_mask, task.del_mask,
+                                                                        task.pre_pos_mask, task.pre_neg_mask))
     Kp = Kp_of(task)
     pre_list = np.full((F, Kp), m_pad - 1, dtype=np.int32)
     for a in task.actions:
         pre_list[a.index, :len(a.pre_pos)] = a.pre_pos
-    pairs = sorted((int(f), a.index) for a in task.actions for f in a.add)
+    pair_atom, pair_act, del_atom, del_act = _add_del_pairs(lay)
+    goal_atoms = np.full(bucket(len(task.goal_pos) + 1, 8), m_pad - 1, dtype=np.int32)
+    goal_atoms[:len(task.goal_pos)] = task.goal_pos
+    goal_mask = np.zeros(m_pad, dtype=bool)
+    goal_mask[task.goal_pos] = True
+    fvalid = np.zeros(F, dtype=bool)
+    fvalid[:lay.A] = True
+    return {"add_w": add_w, "del_w": del_w, "pre_neg_w": pre_neg_w, "pre_pos_w": pre_pos_w,
+            "add_cls": _adder_classes(lay, adders), "live_bits": _live_bits(m_pad), "goal_atoms": goal_atoms,
+            "goal_w": _words(goal_mask[None])[0], "pre_list": pre_list, "pair_atom": pair_atom,
+            "pair_act": pair_act, "del_atom": del_atom, "del_act": del_act, "fvalid": fvalid}
+
+
+def _pad_words(lay: _Layout, mask: np.ndarray) -> np.ndarray:
+    """(A, m) bool to (F, m_pad / 32) words, without building the padded bool matrix."""
+    out = np.zeros((lay.F, lay.m_pad // 8), dtype=np.uint8)
+    if lay.A and lay.m:
+        packed = np.packbits(mask, axis=-1, bitorder="little")
+        out[:lay.A, :packed.shape[1]] = packed
+    return out.view("<u4").astype(np.uint32)
+
+
+def _add_del_pairs(lay: _Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(pair_atom, pair_act, del_atom, del_act)``: the (atom, adder) and (atom, deleter) pairs, sorted.
+
+    A deleter that also adds the atom is left out: its atom may still hold after it.
+    """
+    F, m_pad, actions = lay.F, lay.m_pad, lay.task.actions
+    pairs = sorted((int(f), a.index) for a in actions for f in a.add)
     n_pairs = bucket(len(pairs) + 1, MIN["pairs"])
     pair_atom = np.full(n_pairs, m_pad - 1, dtype=np.int32)
     pair_act = np.full(n_pairs, F - 1, dtype=np.int32)
     if pairs:
         pair_atom[:len(pairs)], pair_act[:len(pairs)] = np.asarray(pairs, dtype=np.int32).T
-    dels = sorted((int(f), a.index) for a in task.actions for f in a.delete if f not in set(a.add.tolist()))
+    dels = sorted((int(f), a.index) for a in actions for f in a.delete if f not in set(a.add.tolist()))
     n_dels = bucket(len(dels) + 1, MIN["pairs"])
     del_atom = np.full(n_dels, m_pad - 1, dtype=np.int32)
     del_act = np.full(n_dels, F - 1, dtype=np.int32)
     if dels:
         del_atom[:len(dels)], del_act[:len(dels)] = np.asarray(dels, dtype=np.int32).T
-    # the adders of each atom, dense per size class (for OR-ing the rows of the mutex update)
+    return pair_atom, pair_act, del_atom, del_act
+
+
+def _adder_classes(lay: _Layout, adders: dict[int, set[int]]) -> list[dict[str, np.ndarray]]:
+    """The adders of each atom, dense per size class (for OR-ing the rows of the mutex update)."""
+    F, m_pad = lay.F, lay.m_pad
     by_count: dict[int, list[int]] = {}
     for q, acts in adders.items():
         by_count.setdefault(bucket(len(acts), 8), []).append(q)
@@ -509,30 +680,43 @@ def pack(task: GroundTask) -> Packed:
             c_p[i] = q
             c_a[i, :len(adders[q])] = sorted(adders[q])
         add_cls.append(dict(p=c_p, a=c_a))
-    # bits a mutex row may have: not itself, not the dummy atom; the dummy row has none
+    return add_cls
+
+
+def _live_bits(m_pad: int) -> np.ndarray:
+    """The bits a mutex row may have: not itself, not the dummy atom; the dummy row has none."""
     W = m_pad // 32
     live_bits = np.full((m_pad, W), 0xFFFFFFFF, dtype=np.uint32)
     rows_ = np.arange(m_pad)
     live_bits[rows_, rows_ // 32] &= ~(np.uint32(1) << (rows_ % 32).astype(np.uint32))
     live_bits[:, W - 1] &= np.uint32(0x7FFFFFFF)
     live_bits[m_pad - 1] = 0
-    goal_atoms = np.full(bucket(len(task.goal_pos) + 1, 8), m_pad - 1, dtype=np.int32)
-    goal_atoms[:len(task.goal_pos)] = task.goal_pos
-    goal_mask = np.zeros(m_pad, dtype=bool)
-    goal_mask[task.goal_pos] = True
-    fvalid = np.zeros(F, dtype=bool)
-    fvalid[:A] = True
+    return live_bits
 
-    # ---- controls and state bounds
-    ctrl_lo, ctrl_hi = np.zeros(nc_pad), np.zeros(nc_pad)
+
+# --------------------------------------------------------------------------- pack: bounds and task constraints
+
+
+def _bounds(lay: _Layout) -> dict[str, np.ndarray]:
+    """The controls' bounds (the control block) and the state's bounds (padding entries unbounded)."""
+    task, n = lay.task, lay.n
+    ctrl_lo, ctrl_hi = np.zeros(lay.nc_pad), np.zeros(lay.nc_pad)
     for a in task.actions:
-        o = int(ctrl_off[a.index])
+        o = int(lay.ctrl_off[a.index])
         ctrl_lo[o:o + a.n_controls] = a.control_lower
         ctrl_hi[o:o + a.n_controls] = a.control_upper
-    var_lo, var_hi = np.full(n_pad, -np.inf), np.full(n_pad, np.inf)
+    var_lo, var_hi = np.full(lay.n_pad, -np.inf), np.full(lay.n_pad, np.inf)
     var_lo[:n], var_hi[:n] = task.state_lower, task.state_upper
+    return {"ctrl_lo": ctrl_lo, "ctrl_hi": ctrl_hi, "var_lo": var_lo, "var_hi": var_hi}
 
-    # ---- task-level pseudo-funnels over x: 'always' (tightens every level) and the goal test
+
+def _task_funnels(lay: _Layout) -> tuple[dict | None, dict | None]:
+    """Task-level pseudo-funnels over x: 'always' (tightens every level) and the goal test.
+
+    Each is None when there is nothing to test: the kernels skip it at trace
+    time (a smaller compilation).
+    """
+    task, rm = lay.task, lay.rm
     always_cons = [c for u in task.always for reg in u for c in reg]
     acols = sorted(_cols_of(always_cons))
     aspec = FunnelSpec(acols, _union_groups(rm, task.always, []), {c: i for i, c in enumerate(acols)})
@@ -541,19 +725,6 @@ def pack(task: GroundTask) -> Packed:
     gspec = FunnelSpec(gcols, [], {c: i for i, c in enumerate(gcols)})
     goal_rows = [row for c in task.goal_constraints for row in rm.rows(c)]
     gspec.groups = ([[goal_rows]] if goal_rows else []) + _union_groups(rm, task.final, [])
-    # None when there is nothing to test: the kernels skip it at trace time (a smaller compilation)
-    always = _branch_set([aspec], 2, dummy_state) if aspec.groups else None
-    goal = _branch_set([gspec], 2, dummy_state) if gspec.groups else None
-
-    arrays = dict(
-        funnels=funnels, always=always, goal=goal, cond=cond,
-        etgt=etgt, ecoef=ecoef, econst=econst, evalid=evalid, efree=efree,
-        add_w=add_w, del_w=del_w, pre_neg_w=pre_neg_w, pre_pos_w=pre_pos_w,
-        add_cls=add_cls, live_bits=live_bits, goal_atoms=goal_atoms, goal_w=_words(goal_mask[None])[0],
-        pre_list=pre_list, pair_atom=pair_atom, pair_act=pair_act, del_atom=del_atom, del_act=del_act,
-        fvalid=fvalid,
-        ctrl_lo=ctrl_lo, ctrl_hi=ctrl_hi, var_lo=var_lo, var_hi=var_hi,
-    )
-    if rm.dropped:
-        log.info("graph: %d constraint(s) not used for pruning: %s", len(rm.dropped), "; ".join(rm.dropped[:3]))
-    return Packed(arrays, n, m, A, n_pad, m_pad, F, ctrl_slot, n_controls, rm.dropped)
+    always = _branch_set([aspec], 2, lay.dummy_state) if aspec.groups else None
+    goal = _branch_set([gspec], 2, lay.dummy_state) if gspec.groups else None
+    return always, goal

@@ -1,4 +1,4 @@
-"""The bound over orders with the objects kept apart (solve/order_bound.py): the search is exact on its
+"""The bound over orders with the objects kept apart (solve/bounds/order_bound.py): the search is exact on its
 relaxation, the relaxation is below every order's optimum and the brute force, and it refuses tasks
 where its argument does not hold."""
 
@@ -15,7 +15,6 @@ from gtpmip.examples.warehouse.domain import REACH, warehouse
 from gtpmip.examples.warehouse.tasks import LETTER_I, letter_task, paper_boxes, paper_task, segment
 from gtpmip.hfg.ground import ground
 from gtpmip.solve import solve
-from gtpmip.solve.backend import scip_run
 from gtpmip.solve.bounds import order_bound as ob
 from gtpmip.solve.bounds.chains import SLACK, least_cost
 from gtpmip.solve.bounds.order_bound import (
@@ -33,10 +32,13 @@ from gtpmip.solve.bounds.order_bound import (
 )
 from gtpmip.solve.bounds.path_bound import path_bound
 from gtpmip.solve.model.compress import analyse, start_cost
-from gtpmip.solve.model.graphs import compressed_graph
 from gtpmip.solve.model.skeleton import schema_skeletons
 from gtpmip.solve.options import Options
-from gtpmip.solve.policy.free_order import _sequence_model
+from gtpmip.solve.policy import models
+from gtpmip.solve.policy.context import solve_context
+from gtpmip.solve.policy.free_order import sequence_model
+from gtpmip.solve.policy.models import ModelSpec
+from gtpmip.solve.policy.order_search import Sequence
 from gtpmip.solve.policy.starts import read_start
 
 from .brute import brute_force
@@ -153,11 +155,12 @@ def test_a_model_over_one_order_takes_its_landmarks_first_in_that_order(seed):
     comp, _ = analyse(task)
     group = transitions(task, comp).group
     sk = min(schema_skeletons(task, comp, "free", T).items())[1]
-    graph = compressed_graph(task, comp, T, Options(), {})
+    ctx = solve_context(problem.ir, task, Options(), comp=comp)
+    graph = ctx.compressed_graph(T)
 
     def model(orders):
-        run = scip_run.run(task, graph, T, "problem", Options(), None, None, comp, len(sk.levels), sk.levels,
-                           first_orders=orders)
+        run = models.run(ctx, ModelSpec(task, graph, T, "problem", comp, len(sk.levels), sk.levels,
+                                        first_orders=orders), None)
         assert run.status == "optimal"
         _, steps = run.enc.read()
         return run.objective, tuple(sorted(group, key=lambda a: min(t for t, b, _ in steps if b == a)))
@@ -230,10 +233,11 @@ def test_each_order_of_three_boxes_costs_at_least_its_bound(three_i):
     names = [task.actions[a].name for a in found.group]
     assert names == ["pick(b1)", "pick(b2)", "pick(b3)"]
     ids = {a.name: a.index for a in task.actions}
+    ctx = solve_context(task.problem, task, Options(), comp=comp)
     costs = []
     for order in itertools.permutations(range(3)):
         seq = [ids[f"{s}(b{i + 1})"] for i in order for s in ("pick", "place")]
-        plan = _sequence_model(task, comp, "problem", Options(), {}, T, [], seq, None, None, None)
+        plan = sequence_model(ctx, T, Sequence(seq), None)
         costs.append(start_cost(task, plan))
         assert (1 - SLACK) * found.least_over(list(order)) ** 2 / (T - 6) <= costs[-1] * (1 + 1e-6)
     assert order_bound(task, comp).floor_at(6, T) <= min(costs) * (1 + 1e-6)
@@ -311,6 +315,7 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
     found.price_legs(None)
     assert found.out is not None
     ids = {a.name: a.index for a in task.actions}
+    ctx = solve_context(task.problem, task, Options(), comp=comp)
     floor = least_cost(_apart(found, 1), T - 8)
     costs = []
     for order in itertools.permutations(range(3)):
@@ -318,8 +323,7 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
         for k, i in enumerate(order):
             for gap in range(k + 1, 4):  # again after the first placement of the box in position ``gap - 1``
                 seq = names[:2 * gap] + [f"pick(b{i + 1})", f"place(b{i + 1})"] + names[2 * gap:]
-                plan = _sequence_model(task, comp, "problem", Options(), {}, T, [], [ids[x] for x in seq],
-                                       None, None, None)
+                plan = sequence_model(ctx, T, Sequence([ids[x] for x in seq]), None)
                 if plan is None:  # no plan of the horizon takes this sequence
                     continue
                 cost = start_cost(task, plan)
@@ -333,8 +337,7 @@ def test_plans_that_handle_a_box_twice_cost_at_least_the_legs_apart(three_i):
     for first, second in itertools.product(range(3), repeat=2):
         names = [f"{s}(b{i + 1})" for i in range(3) for s in ("pick", "place")]
         again = [f"{s}(b{j + 1})" for j in (first, second) for s in ("pick", "place")]
-        plan = _sequence_model(task, comp, "problem", Options(), {}, longer, [], [ids[x] for x in names + again],
-                               None, None, None)
+        plan = sequence_model(ctx, longer, Sequence([ids[x] for x in names + again]), None)
         if plan is not None:
             costs.append(start_cost(task, plan))
             assert twice <= costs[-1] * (1 + 1e-6)

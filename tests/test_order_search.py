@@ -1,4 +1,4 @@
-"""The local search over object orders (solve/order_search.py): moves, renaming, and what it finds."""
+"""The local search over object orders (solve/policy/order_search.py): moves, renaming, and what it finds."""
 
 from __future__ import annotations
 
@@ -15,8 +15,18 @@ from gtpmip.solve.model.skeleton import symbolically_valid
 from gtpmip.solve.options import Options
 from gtpmip.solve.plan.plan import build_plan
 from gtpmip.solve.plan.validate import validate
-from gtpmip.solve.policy.free_order import _sequence_model
-from gtpmip.solve.policy.order_search import _kept_outside, _moves, _objects, _Renamer, search_orders, sequence_of
+from gtpmip.solve.policy.context import solve_context
+from gtpmip.solve.policy.free_order import sequence_model
+from gtpmip.solve.policy.order_search import (
+    SearchLimits,
+    Sequence,
+    _kept_outside,
+    _moves,
+    _objects,
+    _Renamer,
+    search_orders,
+    sequence_of,
+)
 from gtpmip.solve.policy.starts import read_start
 
 
@@ -29,8 +39,14 @@ def _setup(problem, paper):
 
 
 def _model(task, comp, T):
-    return lambda actions, around, first, until, below=None, window=None: _sequence_model(
-        task, comp, "problem", Options(), {}, T, [], actions, around, first, until, below=below, window=window)
+    """The model of one sequence at horizon T (:func:`sequence_model`), as the search asks for it."""
+    ctx = solve_context(task.problem, task, Options(), comp=comp)
+    return lambda along, until: sequence_model(ctx, T, along, until)
+
+
+def _limits(stopped=lambda: False, deadline=None, floor=None):
+    """The search's limits: no deadline (or ``deadline``), 60 s for a free-choice model."""
+    return SearchLimits(lambda: deadline, stopped, 60.0, floor)
 
 
 def _valid(problem, task, found, T) -> bool:
@@ -92,9 +108,9 @@ def test_the_search_reaches_the_best_order_by_brute_force_and_returns_a_valid_pl
     is the brute force; the search (from paper mode's plan) reaches the cheapest of them."""
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
-    brute = min(start_cost(task, model(_order_ids(task, comp, o), None, None, None))
+    brute = min(start_cost(task, model(Sequence(_order_ids(task, comp, o)), None))
                 for o in itertools.permutations(["b1", "b2", "b3"]))
-    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), _limits(), None)
     assert start_cost(task, found) <= brute * (1 + 1e-5)
     assert record.cost == pytest.approx(start_cost(task, found))
     assert record.start_cost == pytest.approx(start_cost(task, start))
@@ -110,13 +126,13 @@ def test_the_order_bound_skips_moves_it_proves_dearer_and_the_search_still_reach
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
     orders = list(itertools.permutations(["b1", "b2", "b3"]))
-    costs = {o: start_cost(task, model(_order_ids(task, comp, o), None, None, None)) for o in orders}
+    costs = {o: start_cost(task, model(Sequence(_order_ids(task, comp, o)), None)) for o in orders}
     brute = min(costs.values())
     bound = order_bound(task, comp)
     for o in orders:  # each order's floor is below its own optimum
         assert 0 < bound.floor_of(_order_ids(task, comp, o), T) <= costs[o] * (1 + 1e-6)
-    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0,
-                                  lambda actions: bound.floor_of(actions, T))
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s),
+                                  _limits(floor=lambda actions: bound.floor_of(actions, T)), None)
     assert start_cost(task, found) <= brute * (1 + 1e-5) and record.moves_bounded >= 1
     assert bound.floor_of(_order_ids(task, comp, ["b1", "b2"]), T) == 0.0  # a box never handled: no bound
 
@@ -131,20 +147,20 @@ def test_a_move_looks_only_for_plans_cheaper_than_the_current_one(three_i):
     inner = _model(task, comp, T)
     seen = []
 
-    def model(actions, around, first, until, below=None, window=None):
-        got = inner(actions, around, first, until, below, window=window)
-        seen.append((first is None, below, got))
+    def model(along, until):
+        got = inner(along, until)
+        seen.append((along.start is None, along.below, got))
         return got
 
-    found, _ = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    found, _ = search_orders(task, comp, start, model, lambda s: start_cost(task, s), _limits(), None)
     moves = [(below, got) for is_move, below, got in seen if is_move]
     assert moves and all(below is not None and (got is None or start_cost(task, got) < below) for below, got in moves)
     assert all(below is None for is_move, below, _ in seen if not is_move)
-    own = inner(sequence_of(comp, found), found, None, None)
+    own = inner(Sequence(sequence_of(comp, found), around=found), None)
     cost = start_cost(task, own)
-    assert inner(sequence_of(comp, found), found, None, None, cost * (1 - 1e-4)) is None
-    assert start_cost(task, inner(sequence_of(comp, found), found, None, None, cost * (1 + 1e-4))) == pytest.approx(
-        cost, rel=1e-5)
+    assert inner(Sequence(sequence_of(comp, found), around=found, below=cost * (1 - 1e-4)), None) is None
+    assert start_cost(task, inner(Sequence(sequence_of(comp, found), around=found, below=cost * (1 + 1e-4)),
+                                  None)) == pytest.approx(cost, rel=1e-5)
 
 
 def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
@@ -155,7 +171,7 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     with nothing renamed, it finds the plan it keeps again."""
     problem, task, comp, start, T = three_i
     model = _model(task, comp, T)
-    best = model(sequence_of(comp, start), start, start, None)
+    best = model(Sequence(sequence_of(comp, start), around=start, start=start), None)
     rename = _Renamer(task)
     order = _objects(task, comp, best)
     pi = {order[1]: order[2], order[2]: order[1]}
@@ -167,8 +183,8 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     assert j == len(runs) and np.array_equal(kept[0][:i + 2], best[0][:i + 2])
     names = task.state_names
     assert sorted(names[c] for c in columns) == sorted(f"pose({b})[{k}]" for b in order[1:] for k in (0, 1))
-    got = model(sequence_of(comp, moved), kept, None, None, window=window)
-    whole = model(sequence_of(comp, moved), None, None, None)
+    got = model(Sequence(sequence_of(comp, moved), around=kept, window=window), None)
+    whole = model(Sequence(sequence_of(comp, moved)), None)
     assert got is not None and _valid(problem, task, got, T)
     assert start_cost(task, got) >= start_cost(task, whole) * (1 - 1e-6)
     assert np.allclose(got[0][:i + 2], best[0][:i + 2], atol=1e-6)  # the plan before the stretch is kept
@@ -176,7 +192,7 @@ def test_a_windowed_move_solves_only_the_stretch_its_objects_touch(three_i):
     assert np.allclose(got[0][j:, rest], moved[0][j:, rest], atol=1e-6)
     for b in order:
         kept, window = _kept_outside(task, comp, best, best, {b})
-        again = model(sequence_of(comp, best), kept, None, None, window=window)
+        again = model(Sequence(sequence_of(comp, best), around=kept, window=window), None)
         assert start_cost(task, again) == pytest.approx(start_cost(task, best), rel=1e-4)
 
 
@@ -191,11 +207,12 @@ def test_from_window_from_objects_on_each_move_is_windowed_and_nearer_moves_come
     inner = _model(task, comp, T)
     seen = []
 
-    def model(actions, around, first, until, below=None, window=None):
-        seen.append((first is None, window, _objects(task, comp, around) if around is not None else None))
-        return inner(actions, around, first, until, below, window=window)
+    def model(along, until):
+        around = along.around
+        seen.append((along.start is None, along.window, _objects(task, comp, around) if around is not None else None))
+        return inner(along, until)
 
-    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), None, lambda: False, 60.0)
+    found, record = search_orders(task, comp, start, model, lambda s: start_cost(task, s), _limits(), None)
     moves = [(window, objects) for is_move, window, objects in seen if is_move]
     assert record.windowed and moves and all(window is not None for window, _ in moves)
     assert all(window is None for is_move, window, _ in seen if not is_move)
@@ -216,10 +233,10 @@ def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_st
     costs = {id(start): 100.0}
     solved = []
 
-    def model(actions, around, first, until, below=None, window=None):
-        if window is None:
+    def model(along, until):
+        if along.window is None:
             return None  # the own sequence's and the free choices' models find nothing cheaper
-        solved.append(tuple(actions))
+        solved.append(tuple(along.actions))
         if len(solved) not in (2, 5):
             return None
         states, runs = current[0]
@@ -231,7 +248,7 @@ def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_st
         return better
 
     current = [start]
-    found, record = search_orders(task, comp, start, model, lambda s: costs[id(s)], None, lambda: False, 60.0)
+    found, record = search_orders(task, comp, start, model, lambda s: costs[id(s)], _limits(), None)
     order = _objects(task, comp, start)
     last_two = tuple(_order_ids(task, comp, [order[0], order[2], order[1]]))
     assert record.windowed and record.improvements == 2 and costs[id(found)] == 98.0
@@ -240,29 +257,30 @@ def test_a_windowed_move_that_did_not_improve_is_not_solved_again_on_the_same_st
 
 
 def test_a_windowed_search_gets_the_larger_share_of_the_time_left(three_i, monkeypatch):
-    """The search's deadline is ``ORDER_SHARE`` of the time left, and ``WINDOWED_ORDER_SHARE`` where
+    """The search's deadline is ``Budget.ORDER`` of the time left, and ``Budget.WINDOWED_ORDER`` where
     its moves are windowed (the models after it gave 19 and 30 boxes no plan and no bound)."""
     import time
 
     from gtpmip.solve.backend.scip_run import Incumbent
     from gtpmip.solve.policy import free_order, order_search
+    from gtpmip.solve.policy.context import Budget
 
     _, task, comp, start, T = three_i
     got = {}
 
-    def search(task, comp, starts, model, cost, deadline_of, *args):
-        got["share"] = (deadline_of() - time.perf_counter()) / (deadline - time.perf_counter())
+    def search(task, comp, starts, solve_sequence, cost, limits):
+        got["share"] = (limits.deadline_of() - time.perf_counter()) / (deadline - time.perf_counter())
         return starts[0], order_search.SearchRecord(1.0, 1.0)
 
     monkeypatch.setattr(free_order, "search_from_each", search)
-    opts = Options()
-    for window_from, share in ((4, free_order.ORDER_SHARE), (3, free_order.WINDOWED_ORDER_SHARE)):
+    ctx = solve_context(task.problem, task, Options(), comp=comp)
+    for window_from, share in ((4, ctx.budget.ORDER), (3, ctx.budget.WINDOWED_ORDER)):
         monkeypatch.setattr(order_search, "WINDOW_FROM", window_from)
         deadline = time.perf_counter() + 1000.0
-        free_order._order_searched(task, comp, "problem", opts, deadline, {}, T, start, [],
-                                   Incumbent(start_cost(task, start), opts.stop), None)
+        ctx.budget = Budget(deadline)
+        free_order._order_searched(ctx, T, start, Incumbent(start_cost(task, start), ctx.stop), None)
         assert got.pop("share") == pytest.approx(share, abs=1e-3)
-    assert free_order.WINDOWED_ORDER_SHARE > free_order.ORDER_SHARE
+    assert Budget.WINDOWED_ORDER > Budget.ORDER
 
 
 def test_the_search_goes_on_from_each_start_while_time_is_left_and_keeps_the_cheapest(monkeypatch):
@@ -281,12 +299,10 @@ def test_the_search_goes_on_from_each_start_while_time_is_left_and_keeps_the_che
     monkeypatch.setattr(order_search, "search_orders", search)
     for starts, kept, other in ((["a", "b"], "b'", 120.0), (["a", "c"], "a'", 130.0)):
         ran.clear()
-        found, record = order_search.search_from_each(None, None, starts, None, len, lambda: None, lambda: False,
-                                                      60.0)
+        found, record = order_search.search_from_each(None, None, starts, None, len, _limits())
         assert ran == starts and found == kept and [r["cost"] for r in record.others] == [other]
     ran.clear()
-    found, record = order_search.search_from_each(None, None, ["a", "b"], None, len, lambda: 0.0, lambda: False,
-                                                  60.0)
+    found, record = order_search.search_from_each(None, None, ["a", "b"], None, len, _limits(deadline=0.0))
     assert ran == ["a"] and found == "a'" and record.others == []
 
 
@@ -306,8 +322,8 @@ def test_a_free_solve_from_a_plan_searches_from_it_and_from_the_re_timed_cheapes
 
 def test_a_stopped_search_returns_its_start_untouched(three_i):
     _, task, comp, start, T = three_i
-    found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: start_cost(task, s), None,
-                                  lambda: True, 60.0)
+    found, record = search_orders(task, comp, start, _model(task, comp, T), lambda s: start_cost(task, s),
+                                  _limits(stopped=lambda: True), None)
     assert found is start and record.moves_tried == 0 and record.cost == record.start_cost
     assert not record.own_sequence  # so the solver re-optimises the start's own sequence itself
 
@@ -329,16 +345,19 @@ def test_free_order_solve_records_the_search_and_can_turn_it_off():
 def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_start():
     """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
     the start is the answer, validated, with SCIP's bound and a message saying so."""
-    from gtpmip.solve.backend.scip_run import Run
+    from gtpmip.solve.policy.models import Run
     from gtpmip.solve.policy.runs import _answer
+    from gtpmip.solve.status import Status
 
     problem = letter_task("i2", paper_boxes(2), LETTER_I)
     paper = solve(letter_task("i2", paper_boxes(2), LETTER_I, fixed_slots=True), order="fixed")
     task, comp, start, T = _setup(problem, paper)
     cost = start_cost(task, start)
-    for status, objective in (("time_limit", cost * 1.1), ("time_limit", None), ("feasible", cost * 1.1)):
+    ctx = solve_context(problem.ir, task, Options(), comp=comp)
+    for status, objective in ((Status.TIME_LIMIT, cost * 1.1), (Status.TIME_LIMIT, None),
+                              (Status.FEASIBLE, cost * 1.1)):
         run = Run(None, status, objective, cost * 0.5, 1.0, 0.0, {})
-        plan = _answer(task, problem.ir, Options(), start, run, T, "test", {}, 0.0)
+        plan = _answer(ctx, start, run, T, "test")
         assert plan.valid and plan.objective == pytest.approx(cost) and plan.bound == pytest.approx(cost * 0.5)
         assert plan.status == status and "the start plan is returned" in plan.message
         assert ("dearer than its start" in plan.message) == (objective is not None)

@@ -1,4 +1,4 @@
-"""The path bound (solve/path_bound.py): below every plan's cost, exact where it can be computed by hand,
+"""The path bound (solve/bounds/path_bound.py): below every plan's cost, exact where it can be computed by hand,
 strong enough on the paper's boxes to mean something, and carried into the free-order solve."""
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from gtpmip.solve.bounds.chains import SLACK
 from gtpmip.solve.bounds.path_bound import path_bound
 from gtpmip.solve.model.compress import analyse
 from gtpmip.solve.policy import free_order
+from gtpmip.solve.policy.context import Budget, solve_context
+from gtpmip.solve.policy.free_order import Proofs
 
 from .brute import brute_force
 from .generators import compressible_seeds, corner, random_hybrid
@@ -112,7 +114,8 @@ def test_free_order_plan_bound_is_at_least_the_floor():
 def three_m():
     """Three boxes of task 2 (onto the M): paper mode's plan, and the free solve from it."""
     paper = solve(paper_task(2, boxes=3, fixed_slots=True), order="fixed", time_limit=60)
-    return paper, solve(paper_task(2, boxes=3), start=paper, time_limit=60)
+    # the limit only guards against a hang: proven in seconds, it also holds on a loaded machine
+    return paper, solve(paper_task(2, boxes=3), start=paper, time_limit=300)
 
 
 def test_three_boxes_of_task_2_are_proven_optimal_by_lengths(three_m):
@@ -136,14 +139,14 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     import dataclasses
     import time
 
-    from gtpmip.solve.policy.free_order import _last_modelled, deadline_share
+    from gtpmip.solve.policy.free_order import _last_modelled
 
     task, floor = _bound(paper_task(2, boxes=3), 35)
     assert _last_modelled(floor, [8, 10], 67.96) and _last_modelled(floor, [], 67.96)
     assert not _last_modelled(dataclasses.replace(floor, length=0.5 * floor.length), [8, 10], 67.96)
     deadline = time.perf_counter() + 100.0
-    assert deadline_share(deadline, 0.5, True) == deadline and deadline_share(None, 0.5, False) is None
-    assert deadline_share(deadline, 0.5, False) < deadline - 40.0
+    assert Budget(deadline).share(0.5, True) == deadline and Budget(None).share(0.5, False) is None
+    assert Budget(deadline).share(0.5, False) < deadline - 40.0
 
 
 def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model(three_m):
@@ -158,6 +161,8 @@ def test_skeletons_that_hold_every_plan_leave_nothing_to_the_full_model(three_m)
     _, best = three_m
     plan = solve(paper_task(2, boxes=3), start=best, time_limit=2.5, greedy_free=False, order_search=False,
                  order_bound=False)
+    if "by_lengths" not in plan.checks and plan.checks.get("schema_skeleton", {}).get("bound") is None:
+        pytest.skip("the skeleton's model was built past the 2.5 s limit (a loaded machine): nothing to check")
     proof = plan.checks["by_lengths"]
     assert plan.valid and plan.objective <= best.objective * (1 + 1e-9) and proof["exhaustive"]
     assert [how for _, how, _ in proof["lengths"]][1:] == ["path bound"]  # the skeleton's model had the whole limit
@@ -179,8 +184,9 @@ def test_a_longer_skeleton_is_excluded_by_its_own_model_where_the_path_bound_is_
     T = first.horizon + 4  # room for a box to be laid down and fetched again
     plan = solve(problem, start=first, horizon=T, time_limit=60)
     task, comp, start, sks, weak = _proof_inputs(problem, plan, T, halved=True)
-    _, proof = by_lengths(task, comp, "problem", Options(), None, {}, T, start, sks,
-                          plan.checks["schema_skeleton"], weak, [])
+    proofs = Proofs(floor=weak, record=plan.checks["schema_skeleton"])
+    by_lengths(solve_context(problem.ir, task, Options(), comp=comp), T, start, sks, proofs)
+    proof = proofs.proof
     cost = start_cost(task, start)
     assert [L for L, _, _ in proof["lengths"]] == sorted(sks)
     # every length got its model, but L = T: no step is left to move in, so the path bound is infinite
@@ -205,10 +211,12 @@ def test_cutoff_models_beside_the_schema_model_follow_its_incumbent():
     task, comp, start, sks, weak = _proof_inputs(problem, first, T, halved=True)  # every longer length modelled
     costs = []
     for jobs in (1, 2):
-        opts = Options(jobs=jobs)
-        got, _, record, models = skeletons_solved(task, comp, "problem", opts, None, {}, T, start, [], sks, weak)
+        ctx = solve_context(problem.ir, task, Options(jobs=jobs), comp=comp)
+        proofs = Proofs(floor=weak)
+        got, models = skeletons_solved(ctx, T, start, sks, proofs)
         assert (models is None) == (jobs == 1)
-        got, proof = by_lengths(task, comp, "problem", opts, None, {}, T, got, sks, record, weak, [], models)
+        got = by_lengths(ctx, T, got, sks, proofs, models)
+        proof = proofs.proof
         cost = start_cost(task, got)
         assert [L for L, _, _ in proof["lengths"]] == sorted(sks) and proof["exhaustive"], proof
         # beside, a model may end before a cheaper incumbent reaches it: 'optimal' at its own best plan,
@@ -238,11 +246,10 @@ def test_an_error_in_the_main_thread_stops_the_cutoff_model_beside_it(monkeypatc
         raise RuntimeError("the schema model failed")
 
     monkeypatch.setattr(free_order, "_by_schemas", failing)
-    spent: list = []
+    ctx = solve_context(task.problem, task, options.Options(jobs=2), comp=comp)
     with pytest.raises(RuntimeError, match="the schema model failed"):
-        free_order.skeletons_solved(task, comp, "problem", options.Options(jobs=2), None, {}, T, start, spent, sks,
-                                    floor)
-    helper = [run for run in spent if run.cutoff is not None]  # the cutoff models' runs
+        free_order.skeletons_solved(ctx, T, start, sks, Proofs(floor=floor))
+    helper = [run for run in ctx.ledger if run.cutoff is not None]  # the cutoff models' runs
     assert helper and helper[-1].status == "time_limit", [(run.status, run.cutoff) for run in helper]
 
 

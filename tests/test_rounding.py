@@ -1,4 +1,4 @@
-"""Run lengths relaxed and rounded (solve/rounding.py): the whole lengths within a total, and a start re-timed."""
+"""Run lengths relaxed and rounded (solve/policy/rounding.py): the whole lengths within a total, and a start re-timed."""
 
 from __future__ import annotations
 
@@ -19,8 +19,10 @@ from gtpmip.solve.model.skeleton import skeleton_along
 from gtpmip.solve.options import Options
 from gtpmip.solve.plan.plan import build_plan
 from gtpmip.solve.plan.validate import validate
-from gtpmip.solve.policy.free_order import _sequence_model
-from gtpmip.solve.policy.order_search import sequence_of
+from gtpmip.solve.policy.context import solve_context
+from gtpmip.solve.policy.free_order import sequence_model
+from gtpmip.solve.policy.models import ModelSpec
+from gtpmip.solve.policy.order_search import Sequence, sequence_of
 from gtpmip.solve.policy.rounding import _allocate, retimed
 from gtpmip.solve.policy.starts import goal_by_goal
 
@@ -53,12 +55,13 @@ def _sequence_twin(task, comp, start, T):
     start laid out on its levels."""
     sk = skeleton_along(task, comp, sequence_of(comp, start))
     first = sk.place(*start)
-    graph = compressed_graph(task, comp, T, Options(), {})
+    graph = compressed_graph(task, comp, T, Options())
+    loose = ModelSpec(task, graph, T, "problem", comp, len(sk.levels), sk.levels).loose
 
     def twin():
         enc = Encoding(task, graph, T, "problem", comp, len(sk.levels), "free", None, sk.levels)
         enc.fix_choices(*first)
-        set_tolerances(enc.model, "problem", comp, sk.levels, twin=True)
+        set_tolerances(enc.model, loose, default_relax=True)  # a skeleton's twin
         return enc
     return twin, first
 
@@ -84,7 +87,7 @@ def test_a_start_re_timed_keeps_its_actions_fits_the_horizon_and_nears_their_bes
     problem = CASES[name]()
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = goal_by_goal(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(solve_context(problem.ir, task, Options(), comp=comp), None)
     T = length(start[1]) + 8
     twin, first = _sequence_twin(task, comp, start, T)
     got, relaxed = retimed(task, comp, twin, first, None, threading.Event())
@@ -112,12 +115,12 @@ def test_the_start_s_own_sequence_model_starts_from_its_re_timing(caplog):
     problem = paper_task(2, boxes=4)
     task = ground(problem.ir)
     comp, _ = analyse(task)
-    start = goal_by_goal(task, comp, "problem", Options(), None, {})
+    start = goal_by_goal(solve_context(problem.ir, task, Options(), comp=comp), None)
     T = length(start[1]) + 8
-    spent = []
+    ctx = solve_context(problem.ir, task, Options(), comp=comp)
     caplog.set_level("INFO", logger="gtpmip")
-    got = _sequence_model(task, comp, "problem", Options(), {}, T, spent, sequence_of(comp, start), start, start, None)
+    got = sequence_model(ctx, T, Sequence(sequence_of(comp, start), around=start, start=start), None)
     assert "the start re-timed" in caplog.text
-    completed = spent[-1].completed
+    completed = ctx.ledger[-1].completed
     assert completed is not None and start_cost(task, completed) < start_cost(task, start) - 1e-6
     assert start_cost(task, got) <= start_cost(task, completed) * (1 + 1e-6)

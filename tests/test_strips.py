@@ -1,4 +1,4 @@
-"""The pure STRIPS path (solve/strips.py): each horizon's model against exhaustive search, the policy."""
+"""The pure STRIPS path (solve/strips/search.py): each horizon's model against exhaustive search, the policy."""
 
 from __future__ import annotations
 

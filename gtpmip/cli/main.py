@@ -171,7 +171,7 @@ def _solve_parser(sub) -> argparse.ArgumentParser:
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand, the plugins' included (their hooks in ``after_solve``)."""
-    parser = argparse.ArgumentParser(prog="gtpmip", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="gtpmip", description="Optimal constrained task planning with mixed-integer convex programs (SCIP).")
     parser.add_argument("--log", default="WARNING", help="logging level (DEBUG, INFO, WARNING)")
     sub = parser.add_subparsers(dest="command", required=True)
     check = sub.add_parser("check", help="parse and ground a domain/problem pair and print a summary")

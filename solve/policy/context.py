@@ -54,14 +54,18 @@ class Budget:
     # each twin solve: a start's completion, or its re-timing
     TWIN = 0.2
 
-    def share(self, fraction: float, last: bool = False, of: float | None = None) -> float | None:
-        """A stage's deadline: ``fraction`` of the time left before ``of`` (default the solve's
-        deadline), or all of it for the ``last`` stage (the last model a proof needs)."""
-        end = self.deadline if of is None else of
-        if end is None or last:
-            return end
+    def share(self, fraction: float, last: bool = False) -> float | None:
+        """A stage's deadline: ``fraction`` of the time left before the solve's deadline, or all of it
+        for the ``last`` stage (the last model a proof needs)."""
+        return self.deadline if last else self.part(self.deadline, fraction)
+
+    @staticmethod
+    def part(deadline: float | None, fraction: float) -> float | None:
+        """``fraction`` of the time left before ``deadline`` (None: no limit, and none for the part)."""
+        if deadline is None:
+            return None
         now = time.perf_counter()
-        return now + fraction * (end - now)
+        return now + fraction * (deadline - now)
 
     def left(self) -> float:
         """Seconds left (infinite without a limit)."""

@@ -23,7 +23,7 @@ from gtpmip.solve.model.compress import Compression, start_cost
 from gtpmip.solve.model.encode import Encoding
 from gtpmip.solve.status import Status
 
-from .context import SolveContext
+from .context import Budget, SolveContext
 from .rounding import retimed
 
 log = logger(__name__)
@@ -236,7 +236,7 @@ def complete_start(ctx: SolveContext, spec: ModelSpec, enc: Encoding | None, sta
     if around is not None and spec.comp is not None and spec.objective != "count":
         with soplex_filtered(ctx.opts.filter_stderr):
             got = retimed(spec.task, spec.comp, lambda: twin.built(fixing), start,
-                          ctx.budget.share(ctx.budget.TWIN, of=deadline), ctx.stop)
+                          Budget.part(deadline, Budget.TWIN), ctx.stop)
         if got is not None:
             completed, _ = twin.completed(fixing, got[0])
             before = start_cost(spec.task, start)
@@ -290,7 +290,7 @@ class _Twin:
                 return None, True
             tw.fix_discrete(*start)
             tm = tw.model
-            share = self.ctx.budget.share(self.ctx.budget.TWIN, of=self.deadline)
+            share = Budget.part(self.deadline, Budget.TWIN)
             if not solve_twin(tm, share, self.ctx.stop, self.ctx.opts.filter_stderr,
                               TWIN_FEASTOL if tight else None):
                 return None, False  # the solve was stopped: its model will not start either

@@ -18,7 +18,7 @@ from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.plan.validate import read_steps, validate_read
 
 from . import models  # models.run: called through its module, one name to wrap for every model
-from .context import SolveContext
+from .context import Budget, SolveContext
 from .greedy import greedy_plan
 from .models import Guide, ModelSpec, complete_start
 from .order_search import sequence_of
@@ -31,7 +31,7 @@ def goal_by_goal(ctx: SolveContext, deadline: float | None, cheapest: bool = Fal
     also when its time share, ``Budget.GREEDY`` of the time left before ``deadline``, ends first)."""
     task, comp = ctx.task, ctx.comp
     t0 = time.perf_counter()
-    g_deadline = ctx.budget.share(ctx.budget.GREEDY, of=deadline)
+    g_deadline = Budget.part(deadline, Budget.GREEDY)
     with quiet():
         result = greedy_plan(task, comp, lambda sub, sc, S, dl: solve_stage(ctx, sub, sc, S, dl),
                              g_deadline, cheapest, finish)
@@ -141,7 +141,7 @@ def feasible_first(ctx: SolveContext, cgraph, K: int, deadline: float | None, S:
     if ctx.opts.order != "free":
         return None
     spec = ModelSpec(ctx.task, cgraph, K, "count", ctx.comp, S, order="fixed")
-    run = models.run(ctx, spec, ctx.budget.share(ctx.budget.FIXED_ORDER, of=deadline))
+    run = models.run(ctx, spec, Budget.part(deadline, Budget.FIXED_ORDER))
     if run.objective is None:
         return None
     log.info("feasible first: %d unit steps with the goal's order fixed", round(run.objective))
