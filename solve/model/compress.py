@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -225,7 +226,25 @@ def expand(task: GroundTask, x0: np.ndarray, runs: list[tuple[int, int, np.ndarr
     return np.array(states), steps
 
 
-def runs_of(task: GroundTask, comp: Compression, x0: np.ndarray, steps: list[tuple[int, int, np.ndarray]]):
+class RunStep(NamedTuple):
+    """One level of a compressed plan: ``action`` at ``level``, its total control ``U`` over ``k`` unit steps
+    (``k`` 1 for an action that does not compress)."""
+
+    level: int
+    action: int
+    U: np.ndarray
+    k: int
+
+
+class Start(NamedTuple):
+    """A plan of a compressed model, as the policy hands it from model to model (a MIP start): the state
+    after each level (``states[0]`` the initial state) and the levels' runs."""
+
+    states: np.ndarray
+    runs: list[RunStep]
+
+
+def runs_of(task: GroundTask, comp: Compression, x0: np.ndarray, steps: list[tuple[int, int, np.ndarray]]) -> Start:
     """A unit-step plan ``(t, a, u)`` as level states and runs ``(level, a, U, k)`` of a compressed model.
 
     Consecutive steps of one compressible action become one run (``U`` the sum of their controls);
@@ -250,7 +269,7 @@ def runs_of(task: GroundTask, comp: Compression, x0: np.ndarray, steps: list[tup
         for col, eff in task.actions[a].effects:
             nxt[col] = eff.value(z)
         states.append(nxt)
-    return np.array(states), [(i, a, U, k) for i, (a, U, k) in enumerate(merged)]
+    return Start(np.array(states), [RunStep(i, a, U, k) for i, (a, U, k) in enumerate(merged)])
 
 
 def length(runs: list[tuple[int, int, np.ndarray, int]]) -> int:
@@ -258,9 +277,10 @@ def length(runs: list[tuple[int, int, np.ndarray, int]]) -> int:
     return sum(k for *_, k in runs)
 
 
-def start_cost(task, start: tuple) -> float:
+def start_cost(task, start: Start) -> float:
     """The objective of a start (level states, runs) once expanded into unit steps."""
-    return steps_cost(task, *expand(task, start[0][0], start[1]))
+    states, runs = start
+    return steps_cost(task, *expand(task, states[0], runs))
 
 
 def steps_cost(task, states: np.ndarray, steps: list[tuple[int, int, np.ndarray]]) -> float:

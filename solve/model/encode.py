@@ -42,7 +42,7 @@ from gtpmip.hfg.landmarks import action_landmarks, untouched_before
 from gtpmip.logs import logger
 from gtpmip.solve.backend.scip import Model, quicksum
 
-from .compress import Compression, expand, is_control_guard
+from .compress import Compression, RunStep, Start, expand, is_control_guard
 from .skeleton import group_of
 
 log = logger(__name__)
@@ -850,8 +850,7 @@ class Encoding:
         m = self.model
         return ModelSize(m.getNBinVars(), m.getNVars() - m.getNBinVars() - m.getNIntVars(), m.getNConss())
 
-    def read_runs(self, sol=None, up: float | None = None
-                  ) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray, int]]]:
+    def read_runs(self, sol=None, up: float | None = None) -> Start:
         """States per level (L+1, n) and the levels' actions ``(level, action, controls, unit steps)``;
         ``up``: run lengths rounded up, less that tolerance (lengths made continuous, :mod:`gtpmip.solve.policy.rounding`)."""
         m = self.model
@@ -863,8 +862,8 @@ class Encoding:
             for a, qa in qt.items():
                 if val(qa) > 0.5:
                     k = int(whole(val(self.k[t][a]))) if a in self.k[t] else 1
-                    runs.append((t, a, np.array([val(v) for v in self.u[t][a]]), k))
-        return states, runs
+                    runs.append(RunStep(t, a, np.array([val(v) for v in self.u[t][a]]), k))
+        return Start(states, runs)
 
     def read(self, sol=None) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
         """Unit-step states (T'+1, n) and real steps (t, action, controls): runs expanded into equal steps."""

@@ -42,7 +42,7 @@ import numpy as np
 
 from gtpmip.hfg.ground import GroundTask
 
-from .compress import Compression
+from .compress import Compression, RunStep, Start
 
 MAX_STATES = 10_000  # abstract states explored before giving up (free orders explode combinatorially)
 
@@ -55,19 +55,19 @@ class Skeleton:
     levels: list[tuple[int | tuple[int, ...], bool]]
     forced: list[int]  # the non-motion actions, in order (empty for a group skeleton)
 
-    def place(self, states: np.ndarray, runs: list) -> tuple[np.ndarray, list] | None:
+    def place(self, states: np.ndarray, runs: list) -> Start | None:
         """A plan of this sequence (level states, runs ``(level, a, U, k)``) laid out on these levels
         (an empty optional level repeats the state), or None when it follows another sequence."""
         runs = sorted(runs, key=lambda r: r[0])
         rows, placed, i = [states[0]], [], 0
         for t, (a, required) in enumerate(self.levels):
             if i < len(runs) and runs[i][1] in group_of(a):
-                placed.append((t, *runs[i][1:]))
+                placed.append(RunStep(t, *runs[i][1:]))
                 i += 1
             elif required:
                 return None
             rows.append(states[i])
-        return (np.array(rows), placed) if i == len(runs) else None
+        return Start(np.array(rows), placed) if i == len(runs) else None
 
     def describe(self, task: GroundTask) -> str:
         names = [task.actions[a].name for a in self.forced]

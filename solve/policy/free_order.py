@@ -392,7 +392,7 @@ def sequence_model(ctx: SolveContext, T: int, along: Sequence, deadline: float |
     levels = None
     if along.window is not None:
         i, j, columns = along.window
-        placed = [t for t, *_ in fixed[1]]
+        placed = [r.level for r in fixed.runs]
         levels = (range(placed[i] + 1 if i >= 0 else 0, placed[j] if j < len(placed) else len(sk.levels)), columns)
     spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, comp, len(sk.levels), sk.levels)
     run = models.run(ctx, spec, deadline, Guide(start=first, around=fixed, live=live, below=along.below,

@@ -56,7 +56,7 @@ import numpy as np
 from gtpmip.dsl.expr import Sym
 from gtpmip.hfg.ground import GroundTask
 from gtpmip.logs import logger
-from gtpmip.solve.model.compress import Compression
+from gtpmip.solve.model.compress import Compression, RunStep, Start
 from gtpmip.solve.model.skeleton import symbolically_valid
 
 log = logger(__name__)
@@ -68,7 +68,6 @@ log = logger(__name__)
 WINDOW_FROM = 9
 IMPROVEMENT = 1e-6  # relative: a plan counts as cheaper below (1 - this) times the current cost
 
-Start = tuple  # (level states, runs (level, action, U, k)), as the solver's starts
 
 
 @dataclass(frozen=True)
@@ -151,7 +150,7 @@ class _Renamer:
             return None
         moved = np.empty_like(states)
         moved[:, cols] = states
-        return moved, [(level, int(acts[a]), U, k) for level, a, U, k in runs]
+        return Start(moved, [RunStep(level, int(acts[a]), U, k) for level, a, U, k in runs])
 
 
 def _renamed(args: tuple, pi: dict[str, str]) -> tuple:
@@ -305,7 +304,7 @@ def _kept_outside(task: GroundTask, comp: Compression, best: Start, moved: Start
         j += 1
     kept = states.copy()
     kept[:i + 2] = best[0][:i + 2]  # row r is the state before run r (:meth:`gtpmip.solve.model.skeleton.Skeleton.place`)
-    return (kept, runs), (i, j, {c for c, s in enumerate(task.state_syms) if renamed & set(s.args)})
+    return Start(kept, runs), (i, j, {c for c, s in enumerate(task.state_syms) if renamed & set(s.args)})
 
 
 def windowed(task: GroundTask, comp: Compression, start: Start) -> bool:

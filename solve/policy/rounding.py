@@ -59,7 +59,7 @@ from gtpmip.hfg.ground import GroundTask
 from gtpmip.logs import logger
 from gtpmip.solve.backend.interrupt import optimize
 from gtpmip.solve.backend.scip import SCIP_PARAMSETTING, Model
-from gtpmip.solve.model.compress import Compression, expand, length
+from gtpmip.solve.model.compress import Compression, RunStep, Start, expand, length
 from gtpmip.solve.model.encode import Encoding
 from gtpmip.solve.plan.plan import Plan, build_plan
 from gtpmip.solve.plan.validate import objective_value, validate
@@ -123,7 +123,7 @@ def rounded_plan(task: GroundTask, ir, enc: Encoding, deadline: float | None,
     plan.validation = {"valid": True, "errors": []}
     log.info("feasible first: %d unit steps with the run lengths rounded up (relaxed %.6g) in %.2f s, cost %.6g",
              length(runs), relaxed, time.perf_counter() - t0, objective)
-    return (states, runs), plan
+    return Start(states, runs), plan
 
 
 def retimed(task: GroundTask, comp: Compression, twin, start: tuple, deadline: float | None,
@@ -152,7 +152,7 @@ def retimed(task: GroundTask, comp: Compression, twin, start: tuple, deadline: f
         real = relaxed.run_lengths()
         lengths, least = _lengths_within(task, comp, states, runs, real)
         if lengths is not None:
-            return (states, [(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
+            return Start(states, [RunStep(t, a, U, lengths.get((t, a), k)) for t, a, U, k in runs]), m.getObjVal()
         held.update({r: n for r, n in least.items() if n > real[r] + INTEGRAL})
     log.info("re-timing the start: the rounded lengths do not fit the relaxed total")
     return None

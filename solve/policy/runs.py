@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from gtpmip.hfg.landmarks import action_landmarks
 from gtpmip.logs import logger
 from gtpmip.solve.bounds.order_bound import order_bound
-from gtpmip.solve.model.compress import length, start_cost
+from gtpmip.solve.model.compress import Start, length, start_cost
 from gtpmip.solve.model.encode import Encoding
 from gtpmip.solve.model.skeleton import Skeleton, forced_skeleton, schema_skeletons
 from gtpmip.solve.options import OPTIMALITY_GAP
@@ -83,7 +83,7 @@ def solve_runs(ctx: SolveContext, graph) -> Plan:
         start, T_start = read_start(task, comp, opts.start)
         reason = (f"the start plan's horizon {T_start}" if opts.horizon is None else
                   f"fixed by the caller (horizon={opts.horizon})")
-        return optimise(ctx, Horizon(opts.horizon or T_start, max(S, len(start[1]) + opts.extra_slots), start,
+        return optimise(ctx, Horizon(opts.horizon or T_start, max(S, len(start.runs) + opts.extra_slots), start,
                                      reason))
     fixed = opts.horizon  # the caller's horizon, or None: the fewest unit steps (+ extra_levels)
     first = starts.goal_by_goal(ctx, ctx.deadline)
@@ -91,13 +91,13 @@ def solve_runs(ctx: SolveContext, graph) -> Plan:
         ctx.timing["first_plan"] = time.perf_counter() - ctx.t_start  # when a valid plan was first known
     if fixed is None:  # with a fixed horizon optimise does this, re-timing the cheapest-next plan at it
         first, _ = better_start(ctx, first, opts.max_levels)
-    if first is not None and length(first[1]) > (fixed or opts.max_levels):
+    if first is not None and length(first.runs) > (fixed or opts.max_levels):
         log.info("feasible first: the goal-by-goal plan is longer than %s", f"the horizon {fixed}" if fixed else
                  f"max_levels={opts.max_levels}")
         first = None
         ctx.timing.pop("first_plan", None)  # not a plan of this horizon
     if fixed is not None and first is not None:
-        return optimise(ctx, Horizon(fixed, max(S, len(first[1]) + opts.extra_slots), first,
+        return optimise(ctx, Horizon(fixed, max(S, len(first.runs) + opts.extra_slots), first,
                                      f"fixed by the caller (horizon={fixed})", retime=True))
     if first is None and ctx.budget.passed():
         # no model started past the limit could help: 30 boxes of task 2 with a free order at time_limit=60
@@ -118,8 +118,8 @@ def _counted(ctx: SolveContext, graph, first: tuple | None, S: int) -> Plan:
     fixed = opts.horizon
     K = opts.horizon or opts.max_levels
     if first is not None:
-        S = max(S, len(first[1]) + opts.extra_slots)
-        K = length(first[1])  # the fewest unit steps are at most the goal-by-goal plan's
+        S = max(S, len(first.runs) + opts.extra_slots)
+        K = length(first.runs)  # the fewest unit steps are at most the goal-by-goal plan's
     cgraph = ctx.compressed_graph(K)
     cap = opts.max_levels if fixed is None else min(fixed, opts.max_levels)
     # with a fixed horizon and no plan that fits, finding one is all that is left
@@ -130,7 +130,7 @@ def _counted(ctx: SolveContext, graph, first: tuple | None, S: int) -> Plan:
             # a plan within the caller's horizon is all the count model is for: proving its steps the
             # fewest took four boxes of task 2 at horizon 46 the whole 60 s, and the answer was 100.05
             ctx.timing["first_plan"] = time.perf_counter() - ctx.t_start
-            return optimise(ctx, Horizon(fixed, max(S, len(start[1]) + opts.extra_slots), start,
+            return optimise(ctx, Horizon(fixed, max(S, len(start.runs) + opts.extra_slots), start,
                                          f"fixed by the caller (horizon={fixed}); the goal-by-goal plan did not "
                                          "fit, the plan with the goal's order fixed does", retime=True))
         spec = ModelSpec(task, cgraph, K, "count", ctx.comp, S)
@@ -156,8 +156,8 @@ def _counted(ctx: SolveContext, graph, first: tuple | None, S: int) -> Plan:
     if ctx.objective == "count" and (fixed is not None or opts.extra_levels == 0) and run.objective is not None:
         return finish(ctx, run, reason)
     T = fixed or t_star + opts.extra_levels
-    start = (states, runs)
-    if first is not None and first is not start and length(first[1]) <= T \
+    start = Start(states, runs)
+    if first is not None and first is not start and length(first.runs) <= T \
             and start_cost(task, first) < start_cost(task, start):
         start = first  # the goal-by-goal plan fits the horizon and costs less than the count model's plan
     return optimise(ctx, Horizon(T, S, start, reason, retime=fixed is not None))
@@ -263,11 +263,11 @@ def _skeleton_counted(ctx: SolveContext, sk: Skeleton) -> Plan | tuple[int, tupl
         return _within_cap(ctx, finish(ctx, count, reason), count)
     ctx.timing.setdefault("first_plan", time.perf_counter() - ctx.t_start)  # the count model's plan
     start = count.enc.read_runs() if count.objective is not None else greedy[0]
-    T = length(start[1]) + opts.extra_levels
-    counted = (f"the fewest unit steps is {length(start[1])}" if count.status == Status.OPTIMAL else
-               f"{length(start[1])} unit steps, the fewest the count model found before its limit, not proven "
+    T = length(start.runs) + opts.extra_levels
+    counted = (f"the fewest unit steps is {length(start.runs)}" if count.status == Status.OPTIMAL else
+               f"{length(start.runs)} unit steps, the fewest the count model found before its limit, not proven "
                f"the fewest" if count.objective is not None else
-               f"{length(start[1])} unit steps, the goal-by-goal plan's (the count model found none in time)")
+               f"{length(start.runs)} unit steps, the goal-by-goal plan's (the count model found none in time)")
     reason = f"{why}; {counted}" + (f", + {opts.extra_levels} extra" if opts.extra_levels else "")
     if ctx.budget.left() < count.encode_seconds:
         # the objective's model is as large as the count model: too little time is left to even build
@@ -290,13 +290,13 @@ def optimise(ctx: SolveContext, at: Horizon) -> Plan:
     runner_up = None  # the order search's second start (:func:`gtpmip.solve.policy.starts.better_start`)
     if opts.start is not None or at.retime:
         start, runner_up = better_start(ctx, start, T, retime=True)
-        S = max(S, len(start[1]) + opts.extra_slots)
+        S = max(S, len(start.runs) + opts.extra_slots)
     proofs = Proofs(floor=path_floor(ctx, T))
     if opts.skeleton and ctx.objective != "count":
         start, answer = _by_skeletons(ctx, T, start, runner_up, proofs, at.reason)
         if answer is not None:
             return answer
-        S = max(S, len(start[1]))
+        S = max(S, len(start.runs))
     S = min(S, T)
     spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, ctx.comp, S)
     run = models.run(ctx, spec, ctx.deadline, Guide(start=start))
@@ -341,7 +341,7 @@ def _answer(ctx: SolveContext, start: tuple | None, run: Run, T: int, reason: st
     plan as read back, validated and repaired, at all: four boxes of task 2 in the suite returned
     81.04106 from a start of 81.04033, SCIP's value being within its 1e-5 gap of the start.
     """
-    if start is None or length(start[1]) > T:
+    if start is None or length(start.runs) > T:
         return finish(ctx, run, reason)
     cost = start_cost(ctx.task, start)
     if run.objective is None or (run.status != Status.OPTIMAL and run.objective > cost * (1 + OPTIMALITY_GAP)):

@@ -71,7 +71,7 @@ def better_start(ctx: SolveContext, start: tuple | None, T: int,
     def below_start(plan: tuple) -> bool:
         return start is None or start_cost(task, plan) < start_cost(task, start) - 1e-9
 
-    fits = length(alt[1]) <= T
+    fits = length(alt.runs) <= T
     cheaper = fits and below_start(alt)
     # where it fits and is cheaper already it is the start either way, and the order search's first
     # model re-times it (30 boxes of task 2: re-timed here too, 8.7 s more for the same plan)
@@ -79,7 +79,7 @@ def better_start(ctx: SolveContext, start: tuple | None, T: int,
         timed = _retimed(ctx, T, alt)
         if timed is not None:
             log.info("feasible first: the cheapest-next plan re-timed: %.6g in %d steps -> %.6g in %d, the start's "
-                     "cost %.6g", start_cost(task, alt), length(alt[1]), start_cost(task, timed), length(timed[1]),
+                     "cost %.6g", start_cost(task, alt), length(alt.runs), start_cost(task, timed), length(timed.runs),
                      start_cost(task, start))
             alt, fits, cheaper = timed, True, below_start(timed)
     if cheaper:
@@ -117,7 +117,7 @@ def solve_stage(ctx: SolveContext, sub, sub_comp, S: int, deadline: float | None
     run = models.run(ctx, ModelSpec(sub, cg, opts.max_levels, "count", sub_comp, S), deadline, Guide(small=True))
     if run.objective is None:
         return None
-    T = length(run.enc.read_runs()[1])
+    T = length(run.enc.read_runs().runs)
     if T == 0 or ctx.objective == "count":
         return (*run.enc.read(), run.objective)
     # No start: completing the count model's plan took most of the objective model's time, in a twin

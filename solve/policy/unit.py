@@ -31,6 +31,7 @@ import math
 
 from gtpmip.hfg.ground import GroundTask
 from gtpmip.logs import logger
+from gtpmip.solve.model.compress import RunStep, Start
 from gtpmip.solve.model.skeleton import Skeleton, fewest_actions_skeleton
 from gtpmip.solve.options import Options
 from gtpmip.solve.plan.plan import Plan
@@ -77,7 +78,8 @@ def solve_unit(ctx: SolveContext, graph) -> Plan:
     if ctx.objective == "count" and opts.extra_levels == 0:
         return finish(ctx, grown, reason)
     order = sorted(runs, key=lambda s: s[0])
-    start = (states[[0] + [t + 1 for t, *_ in order]], [(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
+    start = Start(states[[0] + [t + 1 for t, *_ in order]],
+                  [RunStep(i, a, u, 1) for i, (_, a, u, _) in enumerate(order)])
     # fewer actions than k are proven none only where the count model is optimal; where the first walk of the
     # abstraction found no skeleton (too many atom sets, or the options), a second walk finds none either
     sk = _fewest(task, opts, k, k) if grown.status == Status.OPTIMAL and sk is not None else None
