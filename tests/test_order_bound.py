@@ -458,7 +458,7 @@ def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_le
     """Three boxes on the letter I, plans with one box handled twice: just above the cheapest order's
     own bound only that order is left, so a model over every order starts again, one over that order
     does not, and none does with the restriction off."""
-    from gtpmip.solve.policy.free_order import _narrower
+    from gtpmip.solve.policy.free_order import fewer_orders
 
     task, comp, _, T = three_i
     floor = path_bound(task, comp, T)
@@ -470,6 +470,6 @@ def test_a_cutoff_model_starts_again_only_when_at_most_half_of_its_orders_are_le
     cost = bounds[0] * (1 + 1e-9)
     left = floor.orders.first_orders(L, T, cost)
     assert left is not None and len(left) == 1
-    assert _narrower(floor, Options(), L, T, cost, None) == left  # the orders it starts again over
-    assert _narrower(floor, Options(), L, T, cost, left) is None
-    assert _narrower(floor, Options(first_orders=False), L, T, cost, None) is None
+    assert fewer_orders(floor, Options(), L, T, cost, None) == left  # the orders it starts again over
+    assert fewer_orders(floor, Options(), L, T, cost, left) is None
+    assert fewer_orders(floor, Options(first_orders=False), L, T, cost, None) is None

@@ -346,7 +346,7 @@ def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_s
     """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
     the start is the answer, validated, with SCIP's bound and a message saying so."""
     from gtpmip.solve.policy.models import Run
-    from gtpmip.solve.policy.runs import _answer
+    from gtpmip.solve.policy.runs import model_or_start
     from gtpmip.solve.status import Status
 
     problem = letter_task("i2", paper_boxes(2), LETTER_I)
@@ -357,7 +357,7 @@ def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_s
     for status, objective in ((Status.TIME_LIMIT, cost * 1.1), (Status.TIME_LIMIT, None),
                               (Status.FEASIBLE, cost * 1.1)):
         run = Run(None, status, objective, cost * 0.5, 1.0, 0.0, {})
-        plan = _answer(ctx, start, run, T, "test")
+        plan = model_or_start(ctx, start, run, T, "test")
         assert plan.valid and plan.objective == pytest.approx(cost) and plan.bound == pytest.approx(cost * 0.5)
         assert plan.status == status and "the start plan is returned" in plan.message
         assert ("dearer than its start" in plan.message) == (objective is not None)

@@ -139,11 +139,11 @@ def test_the_last_skeleton_the_proof_needs_gets_all_the_time_left():
     import dataclasses
     import time
 
-    from gtpmip.solve.policy.free_order import _last_modelled
+    from gtpmip.solve.policy.free_order import last_modelled
 
     task, floor = _bound(paper_task(2, boxes=3), 35)
-    assert _last_modelled(floor, [8, 10], 67.96) and _last_modelled(floor, [], 67.96)
-    assert not _last_modelled(dataclasses.replace(floor, length=0.5 * floor.length), [8, 10], 67.96)
+    assert last_modelled(floor, [8, 10], 67.96) and last_modelled(floor, [], 67.96)
+    assert not last_modelled(dataclasses.replace(floor, length=0.5 * floor.length), [8, 10], 67.96)
     deadline = time.perf_counter() + 100.0
     assert Budget(deadline).share(0.5, True) == deadline and Budget(None).share(0.5, False) is None
     assert Budget(deadline).share(0.5, False) < deadline - 40.0

@@ -22,7 +22,7 @@ from gtpmip.solve.plan.validate import validate
 from gtpmip.solve.policy import models, starts
 from gtpmip.solve.policy.context import solve_context
 from gtpmip.solve.policy.models import BUILD_GRACE, Guide, ModelSpec
-from gtpmip.solve.policy.runs import _answer
+from gtpmip.solve.policy.runs import model_or_start
 
 from .brute import brute_force, shortest_symbolic
 from .conftest import shared_path
@@ -612,7 +612,7 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
     import threading
     import time
 
-    from gtpmip.solve.policy.free_order import _Beside
+    from gtpmip.solve.policy.free_order import Beside
 
     stop = threading.Event()
 
@@ -621,7 +621,7 @@ def test_ctrl_c_while_waiting_for_the_helper_stops_it_and_its_result_still_comes
             pass
         return "stopped"
 
-    beside = _Beside(helper)
+    beside = Beside(helper)
     threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()
     t0 = time.perf_counter()
     assert beside.result(stop) == "stopped" and stop.is_set()
@@ -765,7 +765,7 @@ def test_a_model_that_holds_a_start_is_not_solved_when_less_time_is_left_than_it
     assert late.status == "time_limit" and late.objective is None and late.seconds == 0.0
     assert late.enc.model.getStatus() == "unknown"  # never optimised
     assert late.encode_seconds > BUILD_GRACE
-    plan = _answer(ctx, start, late, T, "test")
+    plan = model_or_start(ctx, start, late, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
     monkeypatch.setattr(ModelSpec, "encoding", fast)
     timely = models.run(ctx, spec, time.perf_counter() + 60, Guide(start=start))
@@ -783,7 +783,7 @@ def test_a_model_that_holds_a_start_is_neither_built_nor_solved_past_its_deadlin
     problem, paper, ctx, start, T, spec = _two_boxes_from_paper_mode()
     late = models.run(ctx, spec, time.perf_counter() - 0.1, Guide(start=start))
     assert late.enc.unfinished and late.status == "time_limit" and late.objective is None and late.seconds == 0.0
-    plan = _answer(ctx, start, late, T, "test")
+    plan = model_or_start(ctx, start, late, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
     assert "no plan of its own" in plan.message and plan.model == {}  # not the size of a model never built
     real = models.complete_start
@@ -839,14 +839,14 @@ def test_the_answer_is_never_dearer_than_the_start_its_model_was_given(monkeypat
     monkeypatch.setattr(held.enc, "read", lambda: expand(task, start[0][0], start[1]))  # paper mode's plan
     for status in ("time_limit", "optimal"):
         run = dataclasses.replace(held, status=status, objective=cost * (1 - 1e-7), bound=cost * (1 - 1e-6))
-        plan = _answer(ctx, best, run, T, "test")
+        plan = model_or_start(ctx, best, run, T, "test")
         assert plan.valid and plan.objective == pytest.approx(cost, rel=1e-9) and plan.status == status
         assert plan.bound == pytest.approx(cost * (1 - 1e-6)) and "as read back and validated" in plan.message
     run = dataclasses.replace(held, status="time_limit", objective=paper.objective * 0.5)  # its plan is read
-    assert _answer(ctx, None, run, T, "test").objective == \
+    assert model_or_start(ctx, None, run, T, "test").objective == \
         pytest.approx(paper.objective, rel=1e-6)  # no start: SCIP's plan, whatever its value said
     run = dataclasses.replace(held, status="infeasible", objective=None, bound=None)
-    plan = _answer(ctx, best, run, T, "test")
+    plan = model_or_start(ctx, best, run, T, "test")
     assert plan.valid and plan.status == "feasible" and plan.bound is None and "numerically off" in plan.message
 
 
@@ -873,7 +873,7 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     assert len(solved) == 1 and solved[0].getStatus() == "timelimit" and solved[0].getNSols() == 0
     assert slow.status == "time_limit" and slow.objective is None and slow.completed is None
     assert slow.enc.model.getStatus() == "unknown" and slow.encode_seconds > BUILD_GRACE
-    plan = _answer(ctx, start, slow, T, "test")
+    plan = model_or_start(ctx, start, slow, T, "test")
     assert plan.valid and plan.objective == pytest.approx(paper.objective, rel=1e-6)
     monkeypatch.setattr(ModelSpec, "encoding", fast)
     solved.clear()

@@ -106,7 +106,7 @@ def skeletons_solved(ctx: SolveContext, T: int, start: tuple, sks: dict, proofs:
     if beside:  # built here, once, before two threads would build it at once
         ctx.compressed_graph(T)
     with soplex_filtered(opts.filter_stderr and not opts.verbose):  # one filter for both threads: fd 2 is the process's
-        lengths = _Beside(lambda: _cutoff_models(ctx, T, sks, floor, live, True)) if beside else None
+        lengths = Beside(lambda: _cutoff_models(ctx, T, sks, floor, live, True)) if beside else None
         try:
             start, proofs.searched = _order_searched(ctx, T, start, live, floor, runner_up)
             settled = start if proofs.searched is not None and proofs.searched["own_sequence"] else None
@@ -124,7 +124,7 @@ def skeletons_solved(ctx: SolveContext, T: int, start: tuple, sks: dict, proofs:
     return start, beside_models
 
 
-class _Beside:
+class Beside:
     """``work()`` in a second thread; :meth:`result` waits for it and returns its value or raises its error."""
 
     def __init__(self, work):
@@ -234,15 +234,15 @@ def _cutoff_models(ctx: SolveContext, T: int, sks: dict, floor: PathBound, live:
                 return found, False, better, narrowed
             if not proven:
                 return found, False, better, narrowed  # a length is unproven: the full model's time
-            share = ctx.budget.share(ctx.budget.LENGTH, _last_modelled(floor, longer, cost))
+            share = ctx.budget.share(ctx.budget.LENGTH, last_modelled(floor, longer, cost))
             levels = sks[L].levels
             covered = floor.floor_with(L)
             # after a restart, the orders left at a cost at or above this one: still every one below it
             orders = restart if restart is not None else _first_orders(floor, opts, L, T, cost)
             spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, ctx.comp, len(levels), levels, orders)
             guide = Guide(cutoff=cost, live=live, covered=covered,
-                          extend=lambda c, longer=longer: ctx.deadline if _last_modelled(floor, longer, c) else None,
-                          narrower=lambda c, L=L, orders=orders: _narrower(floor, opts, L, T, c, orders))
+                          extend=lambda c, longer=longer: ctx.deadline if last_modelled(floor, longer, c) else None,
+                          narrower=lambda c, L=L, orders=orders: fewer_orders(floor, opts, L, T, c, orders))
             run = models.run(ctx, spec, share, guide)
             restart = run.restart
             if restart is None:
@@ -282,7 +282,7 @@ def _first_orders(floor: PathBound | None, opts: Options, L: int, T: int, cost: 
     return None if orders is None else orders.first_orders(L, T, cost)
 
 
-def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orders: list | None) -> list | None:
+def fewer_orders(floor: PathBound, opts: Options, L: int, T: int, cost: float, orders: list | None) -> list | None:
     """The orders left at ``cost`` where they are at most half of a model's ``orders`` (None: all of
     them), else None: what a restart over them costs, a new model and its root, is then soon won back."""
     now = _first_orders(floor, opts, L, T, cost)
@@ -291,7 +291,7 @@ def _narrower(floor: PathBound, opts: Options, L: int, T: int, cost: float, orde
     return now
 
 
-def _last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
+def last_modelled(floor: PathBound | None, longer: list[int], cost: float) -> bool:
     """Whether the path bound covers every longer skeleton than this one (``longer``): then this one's
     model is the last the proof by lengths needs, and the full model has nothing left to find."""
     return floor is not None and floor.all_still and (not longer or floor.floor_with(longer[0]) >= cost)
@@ -308,7 +308,7 @@ def _by_schemas(ctx: SolveContext, T: int, start: tuple, sks: dict, floor: PathB
     (:meth:`Encoding._hull_guards`) that make its bound strong: three boxes solve to optimality in
     about 4 s, where the full model's gap is still 0.9 after 60 s.  Its plan is the best among
     plans that handle each object once; longer plans (a box laid down and fetched again) are
-    :func:`by_lengths`' part; where the path bound covers them all (:func:`_last_modelled`), this
+    :func:`by_lengths`' part; where the path bound covers them all (:func:`last_modelled`), this
     model gets all the time left.  Its status, cost and bound go into the plan's checks as
     ``schema_skeleton`` (with SCIP's root bound); its incumbents go to ``live``, the cutoff models' shared incumbent.
     ``(start, None)`` when the symbols give no such skeletons.
@@ -319,7 +319,7 @@ def _by_schemas(ctx: SolveContext, T: int, start: tuple, sks: dict, floor: PathB
     lengths = sorted(sks)
     shortest = sks[lengths[0]]
     cost = start_cost(task, start)
-    share = ctx.budget.share(ctx.budget.SCHEMA, _last_modelled(floor, lengths[1:], cost))
+    share = ctx.budget.share(ctx.budget.SCHEMA, last_modelled(floor, lengths[1:], cost))
     laid = shortest.place(*start)
     # the start's own order is one of these (its bound is below its cost): the class's optimum stays
     orders = _first_orders(floor, ctx.opts, lengths[0], T, cost) if laid is not None else None

@@ -214,7 +214,7 @@ def solve_skeleton(ctx: SolveContext, sk: Skeleton) -> Plan:
             break
         log.warning("SCIP declared the forced sequence's model infeasible at horizon %d, where the count model "
                     "found a plan; solving it again with the looser bounds of runs up to %d steps", T, opts.max_levels)
-    return _answer(ctx, start, run, T, reason)
+    return model_or_start(ctx, start, run, T, reason)
 
 
 def _skeleton_counted(ctx: SolveContext, sk: Skeleton) -> Plan | tuple[int, tuple, str]:
@@ -300,7 +300,7 @@ def optimise(ctx: SolveContext, at: Horizon) -> Plan:
     S = min(S, T)
     spec = ModelSpec(task, ctx.compressed_graph(T), T, ctx.objective, ctx.comp, S)
     run = models.run(ctx, spec, ctx.deadline, Guide(start=start))
-    return proofs.applied(_answer(ctx, start, run, T, f"{at.reason}; at most {S} runs"))
+    return proofs.applied(model_or_start(ctx, start, run, T, f"{at.reason}; at most {S} runs"))
 
 
 def _by_skeletons(ctx: SolveContext, T: int, start: tuple, runner_up: tuple | None, proofs: Proofs,
@@ -333,7 +333,7 @@ def _by_skeletons(ctx: SolveContext, T: int, start: tuple, runner_up: tuple | No
     return start, proofs.applied(plan)
 
 
-def _answer(ctx: SolveContext, start: tuple | None, run: Run, T: int, reason: str) -> Plan:
+def model_or_start(ctx: SolveContext, start: tuple | None, run: Run, T: int, reason: str) -> Plan:
     """The model's plan, or the start it was given where that is a plan of the horizon and SCIP has
     none or a dearer one (:func:`gtpmip.solve.policy.answer.plan_of_runs`): the answer is never dearer than its start.
 
