@@ -185,7 +185,8 @@ def plan_of_start(ctx: SolveContext, start: tuple, status: Status, bound: float 
     does, and is repaired as that one is (:func:`_repair`): 19 boxes of task 1 at ``time_limit=10``
     from paper mode's plan ended in an error, its search's plan missing a separation by 1e-6."""
     task, ir = ctx.task, ctx.ir
-    x, steps = expand(task, start.states[0], start.runs)
+    states, runs = start
+    x, steps = expand(task, states[0], runs)
     objective = steps_cost(task, x, steps)
     if bound is not None and not -1e19 < bound < 1e19:
         bound = None
