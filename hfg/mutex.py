@@ -2,7 +2,7 @@
 
 The bound over orders (:mod:`gtpmip.solve.bounds.order_bound`) argues from what a plan's non-motion actions can
 do in turn: which one may follow which, which atoms each may leave.  The exact answer walks every
-reachable atom set (:func:`gtpmip.solve.model.skeleton._abstract_graph`), which past a few objects is too many:
+reachable atom set (:func:`gtpmip.solve.model.skeleton.abstract_graph`), which past a few objects is too many:
 the warehouse's boxes are each placed or not, so twelve boxes already have more than 4,096 sets.
 This is the same question over-approximated in polynomial time by the classic pairwise (h^2)
 mutexes of the actions' symbolic part (guards ignored, as in the exact walk): a pair of atoms is

@@ -12,7 +12,7 @@ from gtpmip.hfg.ground import ground
 from gtpmip.hfg.landmarks import action_landmarks
 from gtpmip.solve import options, solve
 from gtpmip.solve.backend import scip_run
-from gtpmip.solve.model.compress import _budget_bounds, analyse, expand, length, runs_of, start_cost
+from gtpmip.solve.model.compress import budget_bounds, analyse, expand, length, runs_of, start_cost
 from gtpmip.solve.policy import starts
 from gtpmip.solve.policy.context import Budget, solve_context
 
@@ -227,15 +227,15 @@ def test_the_cheapest_next_plan_projects_its_stages_left_from_the_recent_mean():
     end by the deadline at the given mean time (0: not even one a round)."""
     import time
 
-    from gtpmip.solve.policy.greedy import _stages_left, _tried_within
+    from gtpmip.solve.policy.greedy import stages_left, tried_within
 
-    assert [_stages_left(m) for m in (0, 1, 2, 5, 7)] == [1, 2, 4, 16, 26]
-    assert [_stages_left(5, c) for c in (1, 2, 3, 4)] == [6, 10, 13, 15]
+    assert [stages_left(m) for m in (0, 1, 2, 5, 7)] == [1, 2, 4, 16, 26]
+    assert [stages_left(5, c) for c in (1, 2, 3, 4)] == [6, 10, 13, 15]
     now = time.perf_counter()
     # stages of 0.1 s, five goal atoms to go
-    assert [_tried_within(0.1, 5, now + s) for s in (3.0, 1.55, 1.35, 1.05, 0.7, 0.5)] == [5, 4, 3, 2, 1, 0]
-    assert _tried_within(0.0, 5, now + 0.1) == 5  # nothing solved yet: nothing to project from
-    assert _tried_within(0.1, 5, None) == 5
+    assert [tried_within(0.1, 5, now + s) for s in (3.0, 1.55, 1.35, 1.05, 0.7, 0.5)] == [5, 4, 3, 2, 1, 0]
+    assert tried_within(0.0, 5, now + 0.1) == 5  # nothing solved yet: nothing to project from
+    assert tried_within(0.1, 5, None) == 5
 
 
 @pytest.mark.parametrize("finish", [True, False])
@@ -380,7 +380,7 @@ def test_budget_bounds_hold_after_any_k_unit_steps(seed):
     task = ground(random_hybrid(seed).ir)
     comp, _ = analyse(task)
     K = 7
-    lower, upper = _budget_bounds(task, comp, K)
+    lower, upper = budget_bounds(task, comp, K)
     capped = np.flatnonzero(np.isfinite(lower) & ~np.isfinite(task.state_lower)
                             | np.isfinite(upper) & ~np.isfinite(task.state_upper))
     assert capped.size, "a compressible motion leaves some entry capped"
@@ -405,7 +405,7 @@ def test_budget_bounds_cap_the_robot_at_k_steps_of_motion():
     the boxes, set down where the robot stands, keep their (infinite) bounds."""
     task = ground(two_boxes().ir)
     comp, _ = analyse(task)
-    lower, upper = _budget_bounds(task, comp, 40)
+    lower, upper = budget_bounds(task, comp, 40)
     robot = [i for i, name in enumerate(task.state_names) if name.startswith("robot")]
     assert np.allclose(lower[robot], task.init_state[robot] - 60) and np.allclose(upper[robot],
                                                                                    task.init_state[robot] + 60)
@@ -419,5 +419,5 @@ def test_an_entry_another_action_also_sets_keeps_its_bounds():
     task = ground(p.ir)
     comp, why = analyse(task)
     assert comp is not None and comp.compressible.tolist() == [True, False], why
-    lower, upper = _budget_bounds(task, comp, 4)
+    lower, upper = budget_bounds(task, comp, 4)
     assert np.all(np.isinf(lower)) and np.all(np.isinf(upper))

@@ -10,14 +10,14 @@ from gtpmip.examples.warehouse.tasks import paper_task
 from gtpmip.hfg.ground import ground
 from gtpmip.hfg.mutex import follows, reachable_pairs
 from gtpmip.solve.model.compress import analyse
-from gtpmip.solve.model.skeleton import MAX_STATES, _abstract_graph
+from gtpmip.solve.model.skeleton import MAX_STATES, abstract_graph
 
 from .generators import random_hybrid, random_symbolic
 
 
 def _exact(task, actions):
     """The exact walk's relations: ``after``, the atoms each action may leave, the first actions."""
-    edges, start = _abstract_graph(task, actions, "free")
+    edges, start = abstract_graph(task, actions, "free")
     after: dict[int, set] = {}
     left: dict[int, np.ndarray] = {}
     for outs in edges.values():
@@ -67,7 +67,7 @@ def test_twelve_boxes_pass_the_exact_walk_s_budget_but_not_the_pairwise_one():
     task = ground(paper_task(2, boxes=12).ir)
     comp, _ = analyse(task)
     actions = np.flatnonzero(~comp.compressible)
-    assert MAX_STATES < 12 * 2 ** 12 and _abstract_graph(task, actions, "free") is None
+    assert MAX_STATES < 12 * 2 ** 12 and abstract_graph(task, actions, "free") is None
     got = follows(task, actions)
     names = {a.index: a.name for a in task.actions}
     picks = [a for a in actions if names[a].startswith("pick")]

@@ -23,7 +23,7 @@ from gtpmip.solve.policy.context import solve_context
 from gtpmip.solve.policy.free_order import sequence_model
 from gtpmip.solve.policy.models import ModelSpec
 from gtpmip.solve.policy.order_search import Sequence, sequence_of
-from gtpmip.solve.policy.rounding import _allocate, retimed
+from gtpmip.solve.policy.rounding import allocate_lengths, retimed
 from gtpmip.solve.policy.starts import goal_by_goal
 
 
@@ -35,7 +35,7 @@ def test_the_lengths_given_are_the_cheapest_whole_lengths_within_the_total(seed)
     least = {r: int(rng.integers(1, 4)) for r in runs}
     cost = {r: float(rng.choice([0.0, rng.uniform(0.1, 10.0)], p=[0.2, 0.8])) for r in runs}
     total = sum(least.values()) + int(rng.integers(-1, 6))
-    got = _allocate(least, cost, total)
+    got = allocate_lengths(least, cost, total)
     spare = total - sum(least.values())
     if spare < 0:
         assert got is None

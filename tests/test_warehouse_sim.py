@@ -22,7 +22,7 @@ from gtpmip.examples.warehouse.tasks import letter_task, two_boxes
 from gtpmip.robots.warehouse import ExecutionFailed, PlanFormatError, SimConfig, execute, read_plan
 from gtpmip.robots.warehouse.__main__ import main
 from gtpmip.robots.warehouse.letter import LetterFormatError, is_thin, parse_letter, segment_polygon, thin_ends
-from gtpmip.robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, _scene, render_gif, render_png
+from gtpmip.robots.warehouse.render import BOX_COLORS, ROBOT_COLOR, scene_of, render_gif, render_png
 
 from .conftest import shared_path
 
@@ -273,12 +273,12 @@ def test_a_blitted_frame_is_the_frame_drawn_afresh(two_report):
     """Frames after the first restore the static background and draw the moving artists over it: the
     picture must be the one a new figure draws for that sample (no trail of earlier frames)."""
     n = len(two_report.trajectory)
-    scene = _scene(two_report, TWO_LETTER)
+    scene = scene_of(two_report, TWO_LETTER)
     try:
         for k in (0, n // 3, n - 1):
             scene.show(k)
             blitted = np.asarray(scene.image())
-            fresh = _scene(two_report, TWO_LETTER)
+            fresh = scene_of(two_report, TWO_LETTER)
             try:
                 fresh.show(k)
                 assert np.array_equal(blitted, np.asarray(fresh.image())), k

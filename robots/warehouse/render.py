@@ -194,7 +194,8 @@ def _unpack(source: ExecutionReport | Trajectory) -> tuple[Trajectory, str]:
     raise TypeError(f"render expects an ExecutionReport or a Trajectory, got {type(source).__name__}")
 
 
-def _scene(source, letter) -> _Scene:
+def scene_of(source, letter) -> _Scene:
+    """What a picture of ``source`` (an execution report or a trajectory) over ``letter`` (or none) draws."""
     tr, title = _unpack(source)
     return _Scene(tr, parse_letter(letter) if letter is not None else None, title)
 
@@ -202,7 +203,7 @@ def _scene(source, letter) -> _Scene:
 def render_png(source: ExecutionReport | Trajectory, path: str | Path,
                letter: Sequence[Sequence[Row]] | None = None) -> Path:
     """Write the final scene with the robot's whole path to ``path`` (PNG); returns the path."""
-    scene = _scene(source, letter)
+    scene = scene_of(source, letter)
     try:
         scene.show(len(scene.tr) - 1)
         scene.image().save(path, format="PNG", optimize=True)
@@ -222,7 +223,7 @@ def render_gif(source: ExecutionReport | Trajectory, path: str | Path,
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, got {fps!r}")
-    scene = _scene(source, letter)
+    scene = scene_of(source, letter)
     try:
         frames, palette = [], None
         for k in scene.tr.frame_indices(max_frames):

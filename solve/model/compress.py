@@ -158,7 +158,7 @@ def compressed_task(task: GroundTask, comp: Compression, K: int) -> GroundTask:
     Its graph over-approximates what a plan of runs can reach: level s bounds the state after s
     runs of at most K unit steps each.  Guards on controls are dropped there (a relaxation, so sound):
     they bound the mean control, which the encoder enforces.  Every model over this graph has at
-    most K unit steps in all, so the state bounds also get :func:`_budget_bounds`.
+    most K unit steps in all, so the state bounds also get :func:`budget_bounds`.
     """
     n = task.n_state
     actions = []
@@ -167,11 +167,11 @@ def compressed_task(task: GroundTask, comp: Compression, K: int) -> GroundTask:
             a = dataclasses.replace(a, control_lower=a.control_lower * K, control_upper=a.control_upper * K,
                                     guards=[g for g in a.guards if not is_control_guard(g, n)])
         actions.append(a)
-    lower, upper = _budget_bounds(task, comp, K)
+    lower, upper = budget_bounds(task, comp, K)
     return dataclasses.replace(task, actions=actions, state_lower=lower, state_upper=upper)
 
 
-def _budget_bounds(task: GroundTask, comp: Compression, K: int) -> tuple[np.ndarray, np.ndarray]:
+def budget_bounds(task: GroundTask, comp: Compression, K: int) -> tuple[np.ndarray, np.ndarray]:
     """The state bounds, tightened where K unit steps in all reach less far.
 
     Why: level s of the compressed graph allows s runs of K steps each, so a moving robot's bounds

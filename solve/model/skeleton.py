@@ -92,7 +92,7 @@ def forced_skeleton(task: GroundTask, comp: Compression, order: str = "free") ->
     if not all(keeps_atoms(task, a) for a in np.flatnonzero(comp.compressible)):
         return None
     others = np.flatnonzero(~comp.compressible)
-    graph = _abstract_graph(task, others, order)
+    graph = abstract_graph(task, others, order)
     if graph is None:
         return None
     edges, start = graph
@@ -165,7 +165,7 @@ def _meets_goal(task: GroundTask, state: bytes) -> bool:
     return bool(atoms[task.goal_pos].all() and not atoms[task.goal_neg].any())
 
 
-def _abstract_graph(task: GroundTask, actions: np.ndarray, order: str):
+def abstract_graph(task: GroundTask, actions: np.ndarray, order: str):
     """Reachable atom sets and their edges ``state -> [(action, next state)]``; None past the budget."""
     pos, neg = task.pre_pos_mask[actions], task.pre_neg_mask[actions]
     add, dele = task.add_mask[actions], task.del_mask[actions] & ~task.add_mask[actions]
@@ -232,7 +232,7 @@ def schema_skeletons(task: GroundTask, comp: Compression, order: str, max_len: i
     moving = np.flatnonzero(comp.compressible)
     if not all(keeps_atoms(task, a) for a in moving):
         return None
-    graph = _abstract_graph(task, np.flatnonzero(~comp.compressible), order)
+    graph = abstract_graph(task, np.flatnonzero(~comp.compressible), order)
     if graph is None:
         return None
     edges, start = graph
@@ -277,7 +277,7 @@ def fewest_actions_skeleton(task: GroundTask, order: str, at_least: int, at_most
     item's pick once (:meth:`gtpmip.solve.model.encode.Encoding._counted_groups`) and takes each group's hull,
     which its full model of 12 levels, with every action possible at every level, did not.
     """
-    graph = _abstract_graph(task, np.arange(len(task.actions)), order)
+    graph = abstract_graph(task, np.arange(len(task.actions)), order)
     if graph is None:
         return None
     edges, start = graph

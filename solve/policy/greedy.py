@@ -83,10 +83,10 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
         candidates = [None] if last else [g for g in goals if g not in achieved][:None if cheapest else 1]
         if cheapest and (per_round > 1 or not finish):
             mean = float(np.mean(durations[-RECENT:])) if durations else 0.0
-            fits = _tried_within(mean, to_go, deadline)
-            if not fits and not finish and not _tried_within(mean, to_go, late):
+            fits = tried_within(mean, to_go, deadline)
+            if not fits and not finish and not tried_within(mean, to_go, late):
                 log.info("feasible first: the cheapest-next plan given up after %d goal atoms: its %d stages "
-                         "left would end past its deadline", len(achieved), _stages_left(to_go, 1))
+                         "left would end past its deadline", len(achieved), stages_left(to_go, 1))
                 return None
             if max(fits, 1) < per_round:
                 per_round = max(fits, 1)
@@ -131,19 +131,19 @@ def greedy_plan(task: GroundTask, comp: Compression, solve_stage, deadline: floa
         settled |= set(task.atoms[g].args)
 
 
-def _stages_left(m: int, per_round: int = CHEAPEST_TRIED) -> int:
+def stages_left(m: int, per_round: int = CHEAPEST_TRIED) -> int:
     """Stages the cheapest-next plan has left with ``m`` goal atoms to go, past its first round, pricing
     ``per_round`` a round: at most that many, then ..., one, and the last stage."""
     return sum(min(j, per_round) for j in range(1, m + 1)) + 1
 
 
-def _tried_within(mean: float, m: int, deadline: float | None) -> int:
+def tried_within(mean: float, m: int, deadline: float | None) -> int:
     """The most goal atoms a round, at most ``CHEAPEST_TRIED``, whose stages left with ``m`` to go,
     ``mean`` seconds each (0: nothing to project from), end by ``deadline`` (0: not even one)."""
     if deadline is None or not mean:
         return CHEAPEST_TRIED
     now = time.perf_counter()
-    return next((c for c in range(CHEAPEST_TRIED, 0, -1) if now + _stages_left(m, c) * mean <= deadline), 0)
+    return next((c for c in range(CHEAPEST_TRIED, 0, -1) if now + stages_left(m, c) * mean <= deadline), 0)
 
 
 @dataclass

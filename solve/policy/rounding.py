@@ -175,7 +175,7 @@ def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, run
                     real: dict[tuple[int, int], float]) -> tuple[dict[tuple[int, int], int] | None,
                                                                  dict[tuple[int, int], int]]:
     """Whole run lengths within the relaxed lengths' total: each rounded down, but not below what its
-    relaxed controls need, the steps left where the stage cost falls most (:func:`_allocate`); None
+    relaxed controls need, the steps left where the stage cost falls most (:func:`allocate_lengths`); None
     where those least lengths exceed the total.  Also the least lengths themselves, so that
     :func:`retimed` can hold the runs that need more than their relaxed length."""
     least, cost = {}, {}
@@ -188,10 +188,10 @@ def _lengths_within(task: GroundTask, comp: Compression, states: np.ndarray, run
         least[t, a] = max(1, math.floor(real[t, a] + INTEGRAL), *(math.ceil(r - INTEGRAL) for r in ratios))
         delta = states[t + 1] - states[t]
         cost[t, a] = float(np.sum((comp.stage_rows @ delta) ** 2)) if len(comp.stage_rows) else 0.0
-    return _allocate(least, cost, math.floor(sum(real[r] for r in least) + INTEGRAL)), least
+    return allocate_lengths(least, cost, math.floor(sum(real[r] for r in least) + INTEGRAL)), least
 
 
-def _allocate(least: dict, cost: dict, total: int) -> dict | None:
+def allocate_lengths(least: dict, cost: dict, total: int) -> dict | None:
     """The whole lengths ``k >= least`` summing to at most ``total`` with the least ``sum cost / k``;
     None where ``least`` alone exceeds the total.  Each cost falls less with each step more (convex),
     so giving the steps one by one where the next saves most is optimal."""
