@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import numbers
 import threading
@@ -86,3 +87,15 @@ def _count(name: str, value, least: int, none: bool = False, why: str | None = N
     if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < least:
         raise OptionError(f"{name}={value!r}: " + (why or f"an integer of at least {least}")
                          + (" (or None)" if none else ""))
+
+
+def options_from(given: dict[str, Any]) -> Options:
+    """:class:`Options` from a caller's keywords; a misspelt one (``time_limt=60``) is refused with the
+    nearest option's name, not Python's bare ``TypeError``."""
+    known = [f.name for f in dataclasses.fields(Options) if f.init]
+    for name in given:
+        if name not in known:
+            near = difflib.get_close_matches(name, known, n=1)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise OptionError(f"solve(): no option {name!r}: {hint}the options are {', '.join(known)}")
+    return Options(**given)

@@ -309,6 +309,18 @@ def test_an_option_out_of_range_is_refused_by_name_before_anything_is_solved(opt
         two_boxes().solve(**{option: value})
 
 
+@pytest.mark.parametrize("given, near", [("time_limt", "time_limit"), ("maxlevels", "max_levels"),
+                                         ("handle_sigint_", "handle_sigint"), ("warp_speed", None)])
+def test_a_misspelt_option_is_refused_with_the_nearest_name(given, near):
+    """``solve(p, time_limt=60)`` was Python's ``TypeError: Options.__init__() got an unexpected keyword
+    argument``; it is an OptionError naming the option, the nearest one, and the options there are."""
+    with pytest.raises(OptionError) as raised:
+        solve(two_boxes(), **{given: 60})
+    text = str(raised.value)
+    assert text.startswith(f"solve(): no option {given!r}") and "the options are horizon, " in text
+    assert (f"did you mean {near!r}?" in text) if near else "did you mean" not in text
+
+
 def test_the_cli_prints_an_option_error_without_a_traceback(capsys):
     d = shared_path("hpd", "paper", "serve", "domain.hpd")
     assert main(["solve", str(d), str(d).replace("domain", "problem"), "--gap", "-1"]) == 2

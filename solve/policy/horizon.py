@@ -36,7 +36,7 @@ from gtpmip.logs import logger
 from gtpmip.solve.backend.interrupt import stop_on_ctrl_c
 from gtpmip.solve.model.compress import analyse
 from gtpmip.solve.model.graphs import backend_for
-from gtpmip.solve.options import Options
+from gtpmip.solve.options import options_from
 from gtpmip.solve.plan.plan import STOPPED, Plan, build_plan, read_plan_file
 from gtpmip.solve.plan.validate import validate
 from gtpmip.solve.status import Status
@@ -74,7 +74,7 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     if not isinstance(ir, ProblemIR):
         raise GtpmipError(f"solve() takes a DSL Problem or a ProblemIR (gtpmip.load(domain, problem) for files), "
                           f"not {problem!r}")
-    opts = Options(**options)
+    opts = options_from(options)
     if isinstance(opts.start, (str, os.PathLike)):  # read once, before anything is built
         opts.start = read_plan_file(opts.start)
     t_start = time.perf_counter() if started is None else started
