@@ -203,11 +203,21 @@ class Domain:
         if not names:
             raise DslError("an action function takes the action builder as its first argument",
                            location, name)
-        params = []
+        params, positional, by_name = [], [], {}
         for pname in names[1:]:
-            ann = sig.parameters[pname].annotation
+            declared = sig.parameters[pname]
+            if declared.kind in (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD):
+                raise DslError(f"parameter '{pname}': an action's parameters are its objects, one name each "
+                               "(not *args or **kwargs)", location, name)
+            ann = declared.annotation
             if isinstance(ann, str):  # postponed annotations: resolve where the action is defined
                 ann = caller.f_locals.get(ann, fn.__globals__.get(ann, ann))
+            if declared.default is not inspect.Parameter.empty:
+                if isinstance(ann, TypeHandle):
+                    raise TypeMismatchError(f"parameter '{pname}' is an object of type '{ann.name}' and takes no "
+                                            "default value", location, name)
+                # a Python value of the action (``step=1.0``, or a loop's ``w=w``): it keeps its default
+                continue
             if ann is inspect.Parameter.empty:
                 tname = "object"
             elif isinstance(ann, TypeHandle):
@@ -215,10 +225,15 @@ class Domain:
             else:
                 raise TypeMismatchError(f"parameter '{pname}' is annotated with {ann!r}, "
                                         f"not a type of domain '{self.ir.name}'", location, name)
-            params.append(Param(pname, tname))
+            param = Param(pname, tname)
+            params.append(param)
+            if declared.kind is inspect.Parameter.KEYWORD_ONLY:
+                by_name[pname] = param
+            else:
+                positional.append(param)
         builder = ActionBuilder(self, name, tuple(params), location)
         try:
-            fn(builder, *params)
+            fn(builder, *positional, **by_name)
         except DslError as err:
             raise err.at(action=name)
         handle = ActionHandle(builder.schema)

@@ -334,3 +334,55 @@ def test_dsl_example_gives_the_same_ir_as_the_hpd_file(task, make):
     assert mine.keys() == hpd.keys()
     for key in mine:
         assert mine[key] == hpd[key], key
+
+
+def _stepper(step_bound: float):
+    """A robot on a line whose move's bound is an action function's default argument (``step=...``), and
+    one ``reach`` action per waypoint made in a loop that binds its index as ``k=k``."""
+    d = Domain("stepper")
+    robot = d.variable("robot")
+
+    @d.action
+    def move(a, step=step_bound):
+        v = a.control("v", lower=-step, upper=step)
+        a.sets(robot, robot + v)
+
+    reached = []
+    for k in range(2):
+        flag = d.predicate(f"reached{k}")
+        reached.append(flag)
+
+        def reach(a, k=k, flag=flag):
+            a.requires(robot == 2.0 * (k + 1))
+            a.causes(flag)
+        reach.__name__ = f"reach{k}"
+        d.action(reach)
+    p = d.problem("line")
+    p.init(robot == 0.0)
+    p.goal(*reached)
+    return d, p
+
+
+def test_a_default_argument_of_an_action_function_is_a_python_value_not_an_object_parameter():
+    """``def move(a, step=1.0)`` was taken as an object parameter (``TypeError: bad operand type for unary
+    -: 'Param'``), and a loop's ``k=k`` the same way: they keep their values; the plan uses them."""
+    d, p = _stepper(1.0)
+    assert [(s.name, s.params) for s in d.ir.actions] == [("move", ()), ("reach0", ()), ("reach1", ())]
+    plan = p.solve(time_limit=60)
+    assert plan.status == "optimal" and plan.valid
+    moves = [s for s in plan.steps if s.action == "move"]
+    assert len(moves) == 4  # four unit moves reach 4.0: the default bound 1.0 holds
+    assert [s.action for s in plan.steps if s.action != "move"] == ["reach0", "reach1"]
+
+
+def test_an_object_parameter_with_a_default_or_a_star_parameter_is_refused_at_the_users_line():
+    d = Domain("bad")
+    Box = d.type("box")
+    with pytest.raises(TypeMismatchError, match=r"parameter 'b' is an object of type 'box' and takes no default"):
+        @d.action
+        def pick(a, b: Box = None):
+            pass
+    with pytest.raises(DslError, match=r"parameter 'boxes': an action's parameters are its objects"):
+        @d.action
+        def pick_all(a, *boxes):
+            pass
