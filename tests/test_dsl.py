@@ -386,3 +386,23 @@ def test_an_object_parameter_with_a_default_or_a_star_parameter_is_refused_at_th
         @d.action
         def pick_all(a, *boxes):
             pass
+
+
+def test_a_missing_initial_value_is_refused_at_the_problems_line_before_anything_is_built():
+    """A battery no ``init`` gives a value was found by the encoder, seconds into the solve, as
+    ``no initial value for battery`` with no line; it is refused first, at the problem's line."""
+    d = Domain("battery")
+    robot = d.variable("robot")
+    battery = d.variable("battery", lower=0, upper=10)
+
+    @d.action
+    def move(a):
+        v = a.control("v", lower=-1, upper=1)
+        a.sets(robot, robot + v)
+        a.sets(battery, battery - 1)
+
+    p = d.problem("p")  # E-no-init
+    p.init(robot == 0.0)
+    p.goal(robot == 2.0)
+    with _expect(DslError, "# E-no-init", "problem 'p': no initial value for battery; give each one in init()"):
+        p.solve(time_limit=30)

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from gtpmip.dsl.errors import GtpmipError
+from gtpmip.dsl.errors import DslError, GtpmipError
 from gtpmip.dsl.ir import ProblemIR
 from gtpmip.hfg.graph import build_graph
 from gtpmip.hfg.ground import GroundTask, ground
@@ -78,7 +78,9 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
     if isinstance(opts.start, (str, os.PathLike)):  # read once, before anything is built
         opts.start = read_plan_file(opts.start)
     t_start = time.perf_counter() if started is None else started
-    ctx = solve_context(ir, ground(ir), opts, t_start=t_start)
+    task = ground(ir)
+    _check_initial_values(ir, task)
+    ctx = solve_context(ir, task, opts, t_start=t_start)
     with stop_on_ctrl_c(opts.stop, opts.handle_sigint):
         plan = _solve(ctx)
     if opts.stop.is_set():  # what ended the solve (the models after the Ctrl-C were not solved)
@@ -86,6 +88,15 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
         plan.message = STOPPED + ": " + (
             "the best plan found by then" if plan.objective is not None else "no plan had been found by then")
     return exact_guards(ir, ctx.task, plan, opts.disc_sides) if opts.disc_sides and plan.steps else plan
+
+
+def _check_initial_values(ir: ProblemIR, task: GroundTask) -> None:
+    """Every state entry needs an initial value: refused before the graph is built, at the problem's own
+    line (the encoder found it seconds into the solve, without it)."""
+    missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
+    if missing:
+        raise DslError(f"problem '{ir.name}': no initial value for {', '.join(missing)}; give each one in "
+                       f"init(), e.g. init({missing[0].split('[')[0]} == ...)", ir.location)
 
 
 def _solve(ctx: SolveContext) -> Plan:
