@@ -891,3 +891,35 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     solved.clear()
     quick = models.run(ctx, spec, time.perf_counter() + 60, Guide(start=start))
     assert len(solved) == 2 and quick.seconds > 0.0 and quick.objective is not None
+
+
+def test_a_control_without_bounds_and_a_switched_guard_solve_to_the_optimum():
+    """A robot whose ``move`` control has no bounds visiting two waypoints (``robot == wp[w]``): the hull
+    copies of the guard lived in ``w`` times an infinite box, and SCIP stopped with 'coefficient ... is
+    infinite' and ``error in input data``.  Such a level keeps its switched rows alone; the optimum is
+    the nearer waypoint first: |(1, 2)| + |(3, 1) - (1, 2)| = 2 sqrt(5)."""
+    d = gtpmip.Domain("waypoints")
+    W = d.type("waypoint")
+    robot = d.variable("robot", shape=2)
+    wp = d.variable("wp", W, shape=2)
+    visited = d.predicate("visited", W)
+
+    @d.action
+    def move(a):
+        v = a.control("v", shape=2)  # no bounds
+        a.sets(robot, robot + v)
+
+    @d.action
+    def visit(a, w: W):
+        a.requires(robot == wp[w])
+        a.causes(visited(w))
+
+    p = d.problem("two_waypoints")
+    w1, w2 = p.objects(W, "w1", "w2")
+    p.init(robot == [0, 0], wp[w1] == [1, 2], wp[w2] == [3, 1])
+    p.goal(visited(w1), visited(w2))
+    p.minimize(gtpmip.norm(gtpmip.delta(robot)))
+    plan = p.solve(time_limit=60)
+    assert plan.status == "optimal" and plan.valid
+    assert abs(plan.objective - 2 * 5 ** 0.5) <= 1e-5
+    assert [s.args for s in plan.steps if s.action == "visit"] == [["w1"], ["w2"]]

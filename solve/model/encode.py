@@ -320,7 +320,8 @@ class Encoding:
             self._atoms(t, qt, forced)
             x_next = self._states(t, qt, lvl, nxt, setters)
             disjuncts = self._guards(t, qt)
-            if self.hull and self.skeleton is not None and self.skeleton[t][1] and len(qt) > 1:
+            if self.hull and self.skeleton is not None and self.skeleton[t][1] and len(qt) > 1 \
+                    and self._bounded_level(t, qt):
                 self._hull_guards(t, qt, disjuncts, x_next, nxt)
         self._across_levels(marks)
 
@@ -493,6 +494,16 @@ class Encoding:
             self.infeasible_reason = self.infeasible_reason or (
                 f"the graph rules out {names} at level {t}, where the sequence takes it")
         return kept
+
+    def _bounded_level(self, t: int, qt: dict) -> bool:
+        """Whether every column a hull copy of level t could take has a finite box: the copies live in
+        ``w`` times that box, and an unbounded control (no bounds given, none the graph derives) has
+        none, so the level keeps its switched rows alone (the hull's rows are cuts: no plan is lost)."""
+        for a in qt:
+            _, lo, hi = self._z(t, a)
+            if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+                return False
+        return True
 
     def _hull_guards(self, t: int, qt: dict, disjuncts: dict, x_next: list, nxt) -> None:
         """The convex hull of a group level's disjunction (exactly one of its actions is taken): valid cuts.
