@@ -345,8 +345,8 @@ def test_free_order_solve_records_the_search_and_can_turn_it_off():
 def test_a_full_model_that_stops_with_a_plan_dearer_than_its_start_returns_the_start():
     """SCIP at its limit with a worse plan than the MIP start it was given (nine boxes of task 2 did):
     the start is the answer, validated, with SCIP's bound and a message saying so."""
+    from gtpmip.solve.policy.answer import model_or_start
     from gtpmip.solve.policy.models import Run
-    from gtpmip.solve.policy.runs import model_or_start
     from gtpmip.solve.status import Status
 
     problem = letter_task("i2", paper_boxes(2), LETTER_I)

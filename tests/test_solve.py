@@ -20,9 +20,9 @@ from gtpmip.solve.options import OPTIMALITY_GAP
 from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.plan.validate import validate
 from gtpmip.solve.policy import models, starts
+from gtpmip.solve.policy.answer import model_or_start
 from gtpmip.solve.policy.context import solve_context
 from gtpmip.solve.policy.models import BUILD_GRACE, Guide, ModelSpec
-from gtpmip.solve.policy.runs import model_or_start
 
 from .brute import brute_force, shortest_symbolic
 from .conftest import shared_path
@@ -893,11 +893,9 @@ def test_a_large_model_whose_twin_runs_out_of_time_is_not_solved(monkeypatch):
     assert len(solved) == 2 and quick.seconds > 0.0 and quick.objective is not None
 
 
-def test_a_control_without_bounds_and_a_switched_guard_solve_to_the_optimum():
-    """A robot whose ``move`` control has no bounds visiting two waypoints (``robot == wp[w]``): the hull
-    copies of the guard lived in ``w`` times an infinite box, and SCIP stopped with 'coefficient ... is
-    infinite' and ``error in input data``.  Such a level keeps its switched rows alone; the optimum is
-    the nearer waypoint first: |(1, 2)| + |(3, 1) - (1, 2)| = 2 sqrt(5)."""
+def _two_waypoints():
+    """A robot whose ``move`` control has no bounds, to visit two waypoints (``robot == wp[w]``), the
+    distance driven its cost: optimal is the nearer one first, |(1, 2)| + |(3, 1) - (1, 2)| = 2 sqrt(5)."""
     d = gtpmip.Domain("waypoints")
     W = d.type("waypoint")
     robot = d.variable("robot", shape=2)
@@ -919,7 +917,34 @@ def test_a_control_without_bounds_and_a_switched_guard_solve_to_the_optimum():
     p.init(robot == [0, 0], wp[w1] == [1, 2], wp[w2] == [3, 1])
     p.goal(visited(w1), visited(w2))
     p.minimize(gtpmip.norm(gtpmip.delta(robot)))
-    plan = p.solve(time_limit=60)
+    return p
+
+
+def test_a_control_without_bounds_and_a_switched_guard_solve_to_the_optimum():
+    """The hull copies of the guard lived in ``w`` times an infinite box, and SCIP stopped with
+    'coefficient ... is infinite' and ``error in input data``.  Such a level keeps its switched rows
+    alone."""
+    plan = _two_waypoints().solve(time_limit=60)
     assert plan.status == "optimal" and plan.valid
     assert abs(plan.objective - 2 * 5 ** 0.5) <= 1e-5
     assert [s.args for s in plan.steps if s.action == "visit"] == [["w1"], ["w2"]]
+
+
+def test_the_count_models_plan_is_the_answer_where_the_objectives_model_has_none(monkeypatch):
+    """The graph's first goal level (3) is infeasible; the count model finds the fewest actions (4) and its
+    plan starts the objective's model.  Where that model ends with no plan of its own (its time limit: two
+    robots sharing four tasks), the answer was 'no plan: the MICP at horizon 13 is time_limit' with the
+    count model's plan in hand; it is that plan, validated, status time_limit."""
+    real = models.run
+
+    def no_plan_with_a_start(ctx, spec, deadline, guide=None):
+        run = real(ctx, spec, deadline, guide or Guide())
+        if guide is not None and guide.start is not None:
+            return dataclasses.replace(run, status="time_limit", objective=None, bound=None)
+        return run
+
+    monkeypatch.setattr(models, "run", no_plan_with_a_start)
+    plan = _two_waypoints().solve(time_limit=60)
+    assert "is infeasible; feasible at" in plan.horizon_reason  # the count models' path
+    assert plan.status == "time_limit" and plan.valid and len(plan.steps) == 4 and plan.objective is not None
+    assert plan.message == "SCIP found no plan of its own within the time limit: the start plan is returned"

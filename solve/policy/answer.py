@@ -14,7 +14,7 @@ from gtpmip.dsl.errors import GtpmipError
 from gtpmip.dsl.ir import ProblemIR
 from gtpmip.hfg.ground import GroundTask
 from gtpmip.logs import logger
-from gtpmip.solve.model.compress import expand, steps_cost
+from gtpmip.solve.model.compress import expand, length, start_cost, steps_cost
 from gtpmip.solve.options import OPTIMALITY_GAP
 from gtpmip.solve.plan.plan import Plan, build_plan, gap_of
 from gtpmip.solve.plan.validate import read_steps, validate
@@ -250,3 +250,25 @@ def lift_bound(plan: Plan, bound: float) -> None:
     plan.gap = gap_of(plan.objective, plan.bound)
     if plan.gap <= OPTIMALITY_GAP:
         plan.status = Status.OPTIMAL
+
+
+def model_or_start(ctx: SolveContext, start: tuple | None, run: Run, T: int, reason: str) -> Plan:
+    """The model's plan, or the start it was given where that is a plan of the horizon and SCIP has
+    none or a dearer one (:func:`plan_of_runs`): the answer is never dearer than its start.
+
+    Dearer by SCIP's value past its gap (its plan is then not even read back), or by the cost of its
+    plan as read back, validated and repaired, at all: four boxes of task 2 in the suite returned
+    81.04106 from a start of 81.04033, SCIP's value being within its 1e-5 gap of the start.
+    """
+    if start is None or length(start.runs) > T:
+        return finish(ctx, run, reason)
+    cost = start_cost(ctx.task, start)
+    if run.objective is None or (run.status != Status.OPTIMAL and run.objective > cost * (1 + OPTIMALITY_GAP)):
+        return plan_of_runs(ctx, start, run, reason)
+    plan = finish(ctx, run, reason)
+    if plan.objective > cost * (1 + START_TOL):
+        return polished(ctx, plan_of_runs(ctx, start, run, reason, read_back=plan.objective))
+    return plan
+
+
+START_TOL = 1e-9  # relative: a plan of the model this much dearer than its start is its start's equal

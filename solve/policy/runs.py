@@ -23,7 +23,7 @@ from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.status import AT_LIMIT, LARGER, Status
 
 from . import models, starts  # models.run, starts.goal_by_goal: called through their modules, one name to wrap
-from .answer import cross_check, finish, plan_of_runs, plan_of_start, polished, rounded_answer
+from .answer import cross_check, finish, model_or_start, plan_of_start, rounded_answer
 from .context import SolveContext
 from .free_order import Proofs, by_lengths, path_floor, skeletons_solved
 from .models import Guide, ModelSpec, Run
@@ -331,28 +331,6 @@ def _by_skeletons(ctx: SolveContext, T: int, start: tuple, runner_up: tuple | No
     if proven and ctx.opts.polish:
         plan = cross_check(task, ctx.ir, plan)
     return start, proofs.applied(plan)
-
-
-def model_or_start(ctx: SolveContext, start: tuple | None, run: Run, T: int, reason: str) -> Plan:
-    """The model's plan, or the start it was given where that is a plan of the horizon and SCIP has
-    none or a dearer one (:func:`gtpmip.solve.policy.answer.plan_of_runs`): the answer is never dearer than its start.
-
-    Dearer by SCIP's value past its gap (its plan is then not even read back), or by the cost of its
-    plan as read back, validated and repaired, at all: four boxes of task 2 in the suite returned
-    81.04106 from a start of 81.04033, SCIP's value being within its 1e-5 gap of the start.
-    """
-    if start is None or length(start.runs) > T:
-        return finish(ctx, run, reason)
-    cost = start_cost(ctx.task, start)
-    if run.objective is None or (run.status != Status.OPTIMAL and run.objective > cost * (1 + OPTIMALITY_GAP)):
-        return plan_of_runs(ctx, start, run, reason)
-    plan = finish(ctx, run, reason)
-    if plan.objective > cost * (1 + START_TOL):
-        return polished(ctx, plan_of_runs(ctx, start, run, reason, read_back=plan.objective))
-    return plan
-
-
-START_TOL = 1e-9  # relative: a plan of the model this much dearer than its start is its start's equal
 
 
 def _within_cap(ctx: SolveContext, plan: Plan, run: Run) -> Plan:

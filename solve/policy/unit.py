@@ -38,7 +38,7 @@ from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.status import AT_LIMIT, LARGER, Status
 
 from . import models  # models.run: called through its module, one name to wrap
-from .answer import finish
+from .answer import finish, model_or_start
 from .context import SolveContext
 from .models import Guide, ModelSpec, Run
 
@@ -84,7 +84,9 @@ def solve_unit(ctx: SolveContext, graph) -> Plan:
     # abstraction found no skeleton (too many atom sets, or the options), a second walk finds none either
     sk = _fewest(task, opts, k, k) if grown.status == Status.OPTIMAL and sk is not None else None
     spec = ModelSpec(task, graph, k + opts.extra_levels, ctx.objective, skeleton=sk.levels if sk else None)
-    return finish(ctx, models.run(ctx, spec, ctx.deadline, Guide(start=start)), reason)
+    # the count model's plan is a plan of the problem: where this model has none (or a dearer one) in its
+    # time, that plan is the answer (two robots sharing four tasks returned no plan at all here)
+    return model_or_start(ctx, start, models.run(ctx, spec, ctx.deadline, Guide(start=start)), spec.T, reason)
 
 
 def _fewest(task: GroundTask, opts: Options, at_least: int, at_most: int) -> Skeleton | None:
