@@ -105,6 +105,10 @@ class GroundTask:
     def atom_name(self, i: int) -> str:
         return str(self.atoms[i])
 
+    def missing_initial_values(self) -> list[str]:
+        """The state entries the problem gives no initial value (NaN in ``init_state``), by name."""
+        return [self.state_names[i] for i in np.flatnonzero(np.isnan(self.init_state))]
+
     def summary(self) -> dict:
         """Counts that ``gtpmip check`` prints."""
         acts = self.actions

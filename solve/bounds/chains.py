@@ -15,9 +15,6 @@ import numpy as np
 from gtpmip.hfg.ground import GroundAction, GroundTask
 from gtpmip.hfg.intervals import IntervalForm
 from gtpmip.hfg.landmarks import untouched_before
-from gtpmip.logs import logger
-
-log = logger(__name__)
 
 SLACK = 1e-3  # relative: below the bound by more than SCIP's tolerances can move a tangent optimum
 

@@ -39,13 +39,10 @@ from gtpmip.dsl.expr import Lowered
 from gtpmip.hfg.ground import GroundConstraint, GroundTask, UnionOfRegions
 from gtpmip.hfg.intervals import IntervalForm, affine_range
 from gtpmip.hfg.landmarks import action_landmarks, untouched_before
-from gtpmip.logs import logger
 from gtpmip.solve.backend.scip import Model, quicksum
 
 from .compress import Compression, RunStep, Start, expand, is_control_guard
 from .skeleton import group_of
-
-log = logger(__name__)
 
 
 class EncodingError(GtpmipError):
@@ -301,7 +298,7 @@ class Encoding:
         """The whole model: the start, then level by level its actions, atoms, states and guards, then
         the rows over all levels (:meth:`_across_levels`), the goal and the objective."""
         task, g = self.task, self.graph
-        missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
+        missing = task.missing_initial_values()
         if missing:
             raise EncodingError(f"problem '{task.problem.name}': no initial value for {', '.join(missing)}")
         self.x.append([float(v) for v in task.init_state])

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from gtpmip.hfg.graph import build_graph
 from gtpmip.hfg.ground import GroundTask
-from gtpmip.logs import logger
 from gtpmip.solve.options import Options
 
 from .compress import Compression, compressed_task
-
-log = logger(__name__)
-
 
 JAX_ABOVE = 200_000  # funnels x state entries beyond which JAX's 1-3 s compile pays for itself
 
@@ -21,7 +17,6 @@ def backend_for(task: GroundTask, backend: str) -> str:
     if backend != "auto":
         return backend
     return "jax" if len(task.actions) * max(1, task.n_state) > JAX_ABOVE else "numpy"
-
 
 
 def compressed_graph(task: GroundTask, comp: Compression, K: int, opts: Options):

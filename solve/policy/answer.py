@@ -50,6 +50,13 @@ def record_check(plan: Plan, check, what: str = "the solver's plan") -> None:
         raise SolverError(f"{what} does not validate:\n  " + "\n  ".join(check.errors))
 
 
+def no_plan(ctx: SolveContext, status: Status, why: str, horizon: int = 0, **more) -> Plan:
+    """The answer without a plan, with ``why`` there is none (its message reads "no plan: ..."); ``more``:
+    the other fields of the :class:`Plan` (``bound``, ``model``, ``horizon_reason``, ``validation``)."""
+    return Plan(**ctx.names, status=status, objective=None, bound=more.pop("bound", None), gap=None,
+                horizon=horizon, timing_s=ctx.timing_s(), message=f"no plan: {why}", **more)
+
+
 def finish(ctx: SolveContext, run: Run, reason: str) -> Plan:
     """The model's own plan (validated, repaired, cross-checked), or its lack of one, as the answer."""
     task, ir = ctx.task, ctx.ir
@@ -57,8 +64,7 @@ def finish(ctx: SolveContext, run: Run, reason: str) -> Plan:
     size = run.size
     if run.objective is None:
         msg = run.enc.infeasible_reason or f"the MICP at horizon {T} is {run.status}"
-        return Plan(**ctx.names, status=run.status, objective=None, bound=run.bound, gap=None, horizon=T,
-                    timing_s=ctx.timing_s(), model=size, message=f"no plan: {msg}", horizon_reason=reason)
+        return no_plan(ctx, run.status, msg, T, bound=run.bound, model=size, horizon_reason=reason)
     states, steps = run.enc.read()
     states, horizon = _trim(states, steps, run.enc._idle_is_free())
     # the reported cost is that of the returned trajectory (SCIP's value can differ in the 7th digit)

@@ -43,7 +43,7 @@ from gtpmip.solve.status import Status
 from gtpmip.solve.strips.search import is_strips
 from gtpmip.solve.strips.search import search as strips_search
 
-from .answer import exact_guards, record_check
+from .answer import exact_guards, no_plan, record_check
 from .context import SolveContext, solve_context
 
 log = logger(__name__)
@@ -93,7 +93,7 @@ def solve(problem, *, started: float | None = None, **options: Any) -> Plan:
 def _check_initial_values(ir: ProblemIR, task: GroundTask) -> None:
     """Every state entry needs an initial value: refused before the graph is built, at the problem's own
     line (the encoder found it seconds into the solve, without it)."""
-    missing = [task.state_names[i] for i in np.flatnonzero(np.isnan(task.init_state))]
+    missing = task.missing_initial_values()
     if missing:
         raise DslError(f"problem '{ir.name}': no initial value for {', '.join(missing)}; give each one in "
                        f"init(), e.g. init({missing[0].split('[')[0]} == ...)", ir.location)
@@ -108,9 +108,7 @@ def _solve(ctx: SolveContext) -> Plan:
     ctx.timing["graph"] = graph.seconds
     log.info("graph: %d levels, first goal level %s", len(graph.levels), graph.first_goal_level)
     if opts.horizon is None and graph.first_goal_level is None:
-        return Plan(**ctx.names, status=_no_plan(graph), objective=None, bound=None, gap=None, horizon=0,
-                    timing_s=ctx.timing_s(), message=f"no plan: {graph.unsolvable_reason}",
-                    validation={"valid": False, "errors": []})
+        return no_plan(ctx, _no_plan(graph), graph.unsolvable_reason, validation={"valid": False, "errors": []})
     if is_strips(task) and opts.horizon is None and opts.extra_levels == 0:
         return _solve_strips(ctx, graph)
     ctx.objective = "count" if ctx.ir.objective.stage is None and not _has_costs(task) else "problem"
@@ -136,10 +134,8 @@ def _solve_strips(ctx: SolveContext, graph) -> Plan:
     size = found.tests[-1].size if found.tests else None
     log.info("strips: %d feasibility tests, %s", len(found.tests), found.reason)
     if found.actions is None:
-        return Plan(**ctx.names, status=found.status, objective=None, gap=None,
-                    bound=None if found.status == Status.INFEASIBLE else float(found.lower),
-                    horizon=found.lower, timing_s=ctx.timing_s(), model=size,
-                    message=f"no plan: {found.reason}", horizon_reason=found.reason)
+        return no_plan(ctx, found.status, found.reason, found.lower, model=size, horizon_reason=found.reason,
+                       bound=None if found.status == Status.INFEASIBLE else float(found.lower))
     T = len(found.actions)
     states = np.zeros((T + 1, 0))
     steps = [(t, a, np.zeros(0)) for t, a in enumerate(found.actions)]

@@ -23,7 +23,7 @@ from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.status import AT_LIMIT, LARGER, Status
 
 from . import models, starts  # models.run, starts.goal_by_goal: called through their modules, one name to wrap
-from .answer import cross_check, finish, model_or_start, plan_of_start, rounded_answer
+from .answer import cross_check, finish, model_or_start, no_plan, plan_of_start, rounded_answer
 from .context import SolveContext
 from .free_order import Proofs, by_lengths, path_floor, skeletons_solved
 from .models import Guide, ModelSpec, Run
@@ -70,10 +70,8 @@ def solve_runs(ctx: SolveContext, graph) -> Plan:
     if cgraph.first_goal_level is None:
         # its levels are runs of up to K steps: where it levels off, no plan is within max_levels unit steps
         capped = opts.horizon is None and (cgraph.at_level_limit or cgraph.leveled_off_at is not None)
-        return Plan(**ctx.names, status=Status.ERROR if capped else Status.INFEASIBLE, objective=None, bound=None,
-                    gap=None, horizon=0, timing_s=ctx.timing_s(),
-                    message=f"no plan: {cgraph.unsolvable_reason}" + (
-                        f" (the compressed graph, runs of up to {K} steps){LARGER}" if capped else ""))
+        return no_plan(ctx, Status.ERROR if capped else Status.INFEASIBLE, cgraph.unsolvable_reason + (
+            f" (the compressed graph, runs of up to {K} steps){LARGER}" if capped else ""))
     sk = forced_skeleton(task, comp, opts.order) if opts.skeleton else None
     if sk is not None:
         return solve_skeleton(ctx, sk)
@@ -102,11 +100,9 @@ def solve_runs(ctx: SolveContext, graph) -> Plan:
     if first is None and ctx.budget.passed():
         # no model started past the limit could help: 30 boxes of task 2 with a free order at time_limit=60
         # spent 44 s more encoding two count models of 330k rows, and ended at 132 s with no plan anyway
-        return Plan(**ctx.names, status=Status.TIME_LIMIT, objective=None, bound=None, gap=None, horizon=0,
-                    timing_s=ctx.timing_s(),
-                    message="no plan: the time limit was reached, and the goal-by-goal plans found none (a stage "
-                    "had no plan, or time ran out); give a free order its first plan with start=..., e.g. the "
-                    "plan of order='fixed'")
+        return no_plan(ctx, Status.TIME_LIMIT, "the time limit was reached, and the goal-by-goal plans found none "
+                       "(a stage had no plan, or time ran out); give a free order its first plan with start=..., "
+                       "e.g. the plan of order='fixed'")
     return _counted(ctx, graph, first, S)
 
 
@@ -139,7 +135,7 @@ def _counted(ctx: SolveContext, graph, first: tuple | None, S: int) -> Plan:
             break
         S = min(max(S + 1, math.ceil(S * 1.5)), cap)
     if run.objective is None and first is None:
-        return _no_count_plan(ctx, run, S)
+        return no_plan(ctx, *_no_plan_status(ctx, run, S))  # neither a goal-by-goal plan nor a count model's
     if run.objective is not None:
         states, runs = run.enc.read_runs()
         counted = ("the fewest unit steps over plans of at most {S} runs is {T}" if run.status == Status.OPTIMAL
@@ -174,13 +170,6 @@ def _no_plan_status(ctx: SolveContext, run: Run, S: int) -> tuple[Status, str]:
         return Status.INFEASIBLE, f"none within the horizon {fixed} fixed by the caller (horizon={fixed})"
     # the runs grew to max_levels (a reason the encoder gives here is about this horizon)
     return Status.ERROR, f"{AT_LIMIT} {ctx.opts.max_levels} runs{LARGER}"
-
-
-def _no_count_plan(ctx: SolveContext, run: Run, S: int) -> Plan:
-    """The answer where neither a goal-by-goal plan nor the count models have a plan."""
-    status, why = _no_plan_status(ctx, run, S)
-    return Plan(**ctx.names, status=status, objective=None, bound=None, gap=None, horizon=0,
-                timing_s=ctx.timing_s(), message=f"no plan: {why}")
 
 
 def solve_skeleton(ctx: SolveContext, sk: Skeleton) -> Plan:

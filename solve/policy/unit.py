@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 
 from gtpmip.hfg.ground import GroundTask
-from gtpmip.logs import logger
 from gtpmip.solve.model.compress import RunStep, Start
 from gtpmip.solve.model.skeleton import Skeleton, fewest_actions_skeleton
 from gtpmip.solve.options import Options
@@ -38,11 +37,9 @@ from gtpmip.solve.plan.plan import Plan
 from gtpmip.solve.status import AT_LIMIT, LARGER, Status
 
 from . import models  # models.run: called through its module, one name to wrap
-from .answer import finish, model_or_start
+from .answer import finish, model_or_start, no_plan
 from .context import SolveContext
 from .models import Guide, ModelSpec, Run
-
-log = logger(__name__)
 
 
 def solve_unit(ctx: SolveContext, graph) -> Plan:
@@ -69,8 +66,7 @@ def solve_unit(ctx: SolveContext, graph) -> Plan:
         return finish(ctx, run, reason)
     grown, status, why = _grow(ctx, graph, T)
     if grown is None:
-        return Plan(**ctx.names, status=status, objective=None, bound=None, gap=None, horizon=T,
-                    timing_s=ctx.timing_s(), message=f"no plan: the MICP was {why}", horizon_reason=reason)
+        return no_plan(ctx, status, f"the MICP was {why}", T, horizon_reason=reason)
     states, runs = grown.enc.read_runs()
     k = len(runs)
     proven = "the fewest" if grown.status == Status.OPTIMAL else "at most"
